@@ -1,0 +1,128 @@
+"""Where dataset objects come from: procedural generators or a folder of mesh files."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from activehof.objects.mesh import MeshError, load_mesh, normalize_mesh
+
+
+@dataclass(frozen=True)
+class ObjectSource:
+    """One object to put in a dataset: an id, its class, its split and how to make its mesh.
+
+    Plain data (picklable), so that worker processes can make the mesh themselves: either a
+    procedural generator's seed, or a mesh file path.
+    """
+
+    object_id: str
+    class_name: str
+    split: str
+    seed: int | None = None
+    """Generator seed for a procedural object (``path`` is None)."""
+    path: str | None = None
+    """Mesh file for an imported object."""
+    units: str = "m"
+    """Length unit of the mesh file."""
+
+    @property
+    def description(self) -> str:
+        return (f"mesh {self.path}" if self.path is not None
+                else f"procedural {self.class_name} seed {self.seed}")
+
+    def make_mesh(self) -> trimesh.Trimesh:
+        """The normalised mesh (metres, on z = 0, centred in x/y)."""
+        if self.path is not None:
+            return normalize_mesh(load_mesh(self.path, units=self.units))
+        from activehof.objects.procedural import generate
+
+        return normalize_mesh(generate(self.class_name, self.seed))
+
+
+def split_indices(count: int, test_fraction: float, seed: int) -> np.ndarray:
+    """Boolean (count,) marking the test objects: a seeded permutation's last share."""
+    if not 0.0 <= test_fraction < 1.0:
+        raise ValueError(f"test fraction must be in [0, 1), got {test_fraction}")
+    n_test = int(round(count * test_fraction))
+    if count > 1 and test_fraction > 0:
+        n_test = min(max(n_test, 1), count - 1)
+    is_test = np.zeros(count, dtype=bool)
+    is_test[np.random.default_rng(seed).permutation(count)[:n_test]] = True
+    return is_test
+
+
+def object_seed(base_seed: int, class_name: str, index: int) -> int:
+    """A seed per generated object, stable across runs and independent between classes."""
+    class_key = int.from_bytes(class_name.encode()[:8].ljust(8, b"\0"), "little")
+    return int(np.random.SeedSequence([base_seed, class_key, index]).generate_state(1)[0])
+
+
+def procedural_sources(counts: dict[str, int], test_fraction: float, seed: int
+                       ) -> list[ObjectSource]:
+    """Objects from the procedural generators: ``counts`` maps class name -> how many."""
+    from activehof.objects.procedural import CLASSES
+
+    sources = []
+    for class_name, count in counts.items():
+        if class_name not in CLASSES:
+            raise ValueError(f"unknown object class {class_name!r}; known: {', '.join(CLASSES)}")
+        is_test = split_indices(count, test_fraction, seed)
+        for i in range(count):
+            sources.append(ObjectSource(f"{class_name}-{i:04d}", class_name,
+                                        "test" if is_test[i] else "train",
+                                        seed=object_seed(seed, class_name, i)))
+    return sources
+
+
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl", ".off")
+
+
+def mesh_folder_sources(root: str | Path, split: str = "test", test_fraction: float = 0.2,
+                        seed: int = 0, units: str = "m") -> list[ObjectSource]:
+    """Objects from a folder of meshes: one object per sub-folder (``mesh.obj`` + material +
+    texture, like ``shared/data/real-dev``) or one object per mesh file.
+
+    The class is read from a ``manifest.csv`` (columns id, category) when there is one, else from
+    the name's prefix before the first '-'. ``split`` is "train", "test" or "auto" (seeded split by
+    ``test_fraction``).
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise MeshError(f"mesh folder not found: {root}")
+    found: list[tuple[str, Path]] = []
+    for entry in sorted(root.iterdir()):
+        if entry.is_dir():
+            meshes = sorted(p for p in entry.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
+            if meshes:
+                preferred = [p for p in meshes if p.stem == "mesh"] or meshes
+                found.append((entry.name, preferred[0]))
+        elif entry.suffix.lower() in MESH_SUFFIXES:
+            found.append((entry.stem, entry))
+    if not found:
+        raise MeshError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) in {root}")
+    categories = _read_categories(root / "manifest.csv")
+    if split == "auto":
+        is_test = split_indices(len(found), test_fraction, seed)
+        splits = ["test" if t else "train" for t in is_test]
+    elif split in ("train", "test"):
+        splits = [split] * len(found)
+    else:
+        raise ValueError(f"split must be train, test or auto, got {split!r}")
+    sources = []
+    for (name, path), object_split in zip(found, splits, strict=True):
+        sources.append(ObjectSource(name, categories.get(name, name.split("-")[0]), object_split,
+                                    path=str(path), units=units))
+    return sources
+
+
+def _read_categories(path: Path) -> dict[str, str]:
+    if not path.exists():
+        return {}
+    with path.open() as fh:
+        return {row["id"]: row["category"] for row in csv.DictReader(fh)
+                if "id" in row and "category" in row}

@@ -1,0 +1,106 @@
+"""The on-disk dataset format, and its reader.
+
+Layout (format "activehof-dataset", version 1)::
+
+    DIR/manifest.json              build config + one entry per finished object
+    DIR/objects/<id>/views.npz     rgb (V,S,S,3) uint8, mask (V,S,S) bool,
+                                   depth (V,S,S) float16 metres (0 = no hit),
+                                   camera_to_world (V,4,4) float32
+    DIR/objects/<id>/points.npz    points (M,3) float32, normals (M,3) float32 (surface samples)
+    DIR/objects/<id>/mesh.glb      the normalised mesh (metres, z up, on z = 0), textures kept
+    DIR/objects/<id>/meta.json     id, class, split, source, seed, intrinsics, view space;
+                                   written last: an object is finished iff meta.json exists
+
+All files are written atomically (temporary file + rename), so an interrupted build leaves only
+finished objects behind and resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from activehof.geometry.camera import Intrinsics
+
+FORMAT_NAME = "activehof-dataset"
+FORMAT_VERSION = 1
+
+
+class DatasetError(ValueError):
+    """A dataset folder that is missing, incomplete or of another format."""
+
+
+@dataclass
+class ObjectViews:
+    """Every rendered view of one object (V views of S x S pixels)."""
+
+    rgb: np.ndarray
+    """(V, S, S, 3) uint8."""
+    mask: np.ndarray
+    """(V, S, S) bool."""
+    depth: np.ndarray
+    """(V, S, S) float32 metres, 0 = no hit."""
+    camera_to_world: np.ndarray
+    """(V, 4, 4) float64."""
+
+    def __len__(self) -> int:
+        return len(self.rgb)
+
+
+class Dataset:
+    """Read access to a dataset built by ``activehof data build``."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        manifest_path = self.root / "manifest.json"
+        if not manifest_path.exists():
+            raise DatasetError(f"{self.root} is not an activehof dataset (no manifest.json); "
+                               "build one with `activehof data build`")
+        manifest = json.loads(manifest_path.read_text())
+        if manifest.get("format") != FORMAT_NAME or manifest.get("version") != FORMAT_VERSION:
+            raise DatasetError(f"{manifest_path} is format {manifest.get('format')!r} version "
+                               f"{manifest.get('version')!r}; expected {FORMAT_NAME!r} "
+                               f"version {FORMAT_VERSION}")
+        self.manifest = manifest
+        self.config: dict = manifest.get("config", {})
+        self.entries: list[dict] = manifest["objects"]
+        self._by_id = {e["id"]: e for e in self.entries}
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return Intrinsics.from_dict(self.config["intrinsics"])
+
+    def object_ids(self, split: str | None = None,
+                   classes: list[str] | tuple[str, ...] | None = None) -> list[str]:
+        """Ids of finished objects, optionally of one split ("train"/"test") and some classes."""
+        return [e["id"] for e in self.entries
+                if (split is None or e["split"] == split)
+                and (classes is None or e["class"] in classes)]
+
+    def meta(self, object_id: str) -> dict:
+        if object_id not in self._by_id:
+            raise DatasetError(f"object {object_id!r} is not in {self.root}")
+        return json.loads((self.object_dir(object_id) / "meta.json").read_text())
+
+    def object_dir(self, object_id: str) -> Path:
+        return self.root / "objects" / object_id
+
+    def views(self, object_id: str) -> ObjectViews:
+        with np.load(self.object_dir(object_id) / "views.npz") as z:
+            return ObjectViews(rgb=z["rgb"], mask=z["mask"].astype(bool),
+                               depth=z["depth"].astype(np.float32),
+                               camera_to_world=z["camera_to_world"].astype(np.float64))
+
+    def points(self, object_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth surface points and normals, (M, 3) each, world frame."""
+        with np.load(self.object_dir(object_id) / "points.npz") as z:
+            return z["points"].astype(np.float64), z["normals"].astype(np.float64)
+
+    def mesh_path(self, object_id: str) -> Path:
+        return self.object_dir(object_id) / "mesh.glb"
+
+    def __len__(self) -> int:
+        return len(self.entries)

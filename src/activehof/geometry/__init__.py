@@ -1,0 +1,22 @@
+"""Pure geometry on numpy arrays: cameras, the viewing space, visibility and voxels."""
+
+from activehof.geometry.camera import (
+    Intrinsics,
+    backproject_depth,
+    camera_centers,
+    look_at,
+    project,
+    world_to_camera,
+)
+from activehof.geometry.viewspace import ViewSpace, epsilon_net_count
+
+__all__ = [
+    "Intrinsics",
+    "ViewSpace",
+    "backproject_depth",
+    "camera_centers",
+    "epsilon_net_count",
+    "look_at",
+    "project",
+    "world_to_camera",
+]

@@ -1,0 +1,1 @@
+"""activehof.model."""

@@ -1,0 +1,121 @@
+"""Reconstruction quality of a Multi-HOF model on a dataset split, for every number of views k.
+
+Per test object the views are shuffled once, deterministically from (seed, object id), and the
+first k are used for each k, so the view sets are nested. Each view goes through
+:meth:`Predictor.add` exactly like a planner's observation. Metrics per object and k: voxel IoU
+(``activehof.geometry.voxels.occupancy_iou``, 32^3 over the true points' bounding cube),
+Chamfer-L1/L2 and F-score@1% of the true bounding-box diagonal (:mod:`activehof.model.metrics`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import zlib
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from activehof.capture.sensor import Observation
+from activehof.data.store import Dataset
+from activehof.geometry.voxels import occupancy_iou
+from activehof.io import atomic_write_bytes, atomic_write_json
+from activehof.model.metrics import point_metrics
+from activehof.model.network import MultiHOF
+from activehof.model.predictor import Predictor
+
+METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
+
+
+def parse_views(spec: str) -> list[int]:
+    """``"1..11"``, ``"1,2,4"`` or ``"3"`` -> sorted list of k >= 1."""
+    ks: set[int] = set()
+    try:
+        for part in spec.split(","):
+            if ".." in part:
+                lo, hi = part.split("..")
+                ks.update(range(int(lo), int(hi) + 1))
+            else:
+                ks.add(int(part))
+    except ValueError as exc:
+        raise ValueError(f"cannot read --views {spec!r}: use e.g. 1..11 or 1,2,4") from exc
+    if not ks or min(ks) < 1:
+        raise ValueError(f"--views {spec!r} must name numbers of views >= 1")
+    return sorted(ks)
+
+
+def view_order(object_id: str, n_views: int, seed: int) -> np.ndarray:
+    """The deterministic order in which an object's views are fed (first k for each k)."""
+    return np.random.default_rng([seed, zlib.crc32(object_id.encode())]).permutation(n_views)
+
+
+def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str = "test",
+                   n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
+                   progress: bool = True) -> dict:
+    """Evaluate on every object of ``split``; returns {"rows": [...], "per_k": {k: summary}}.
+
+    n_points: predicted points per reconstruction (default: as many as the true points).
+    Each row: object id, k, and the metrics of :data:`METRICS` (+ precision, recall, tau).
+    per_k[k]: mean of each metric, its std (``<metric>_std``) and the object count ``n``.
+    """
+    ids = dataset.object_ids(split)
+    if not ids:
+        raise ValueError(f"{dataset.root} has no objects in split {split!r}")
+    predictor = Predictor(model)
+    intr = dataset.intrinsics
+    rows = []
+    for oid in tqdm(ids, desc=f"eval {split}", disable=not progress, leave=False):
+        views = dataset.views(oid)
+        if max(ks) > len(views):
+            raise ValueError(f"object {oid} has {len(views)} views, fewer than k = {max(ks)}")
+        true, _ = dataset.points(oid)
+        predictor.reset()
+        for i, v in enumerate(view_order(oid, len(views), seed)[:max(ks)]):
+            predictor.add(Observation(views.rgb[v], views.mask[v], views.depth[v], intr,
+                                      views.camera_to_world[v]))
+            if i + 1 in ks:
+                pred = predictor.sample(n_points or len(true), seed=seed)
+                m = point_metrics(pred, true)
+                rows.append({"object": oid, "k": i + 1,
+                             "iou": occupancy_iou(pred, true, iou_resolution),
+                             "chamfer_l1": m.chamfer_l1, "chamfer_l2": m.chamfer_l2,
+                             "fscore": m.fscore, "precision": m.precision, "recall": m.recall,
+                             "tau": m.tau})
+    per_k = {}
+    for k in ks:
+        sel = [r for r in rows if r["k"] == k]
+        summary: dict = {"n": len(sel)}
+        for name in METRICS:
+            vals = np.array([r[name] for r in sel])
+            summary[name], summary[f"{name}_std"] = float(vals.mean()), float(vals.std())
+        per_k[k] = summary
+    return {"split": split, "views": ks, "seed": seed, "objects": len(ids), "rows": rows,
+            "per_k": per_k}
+
+
+def markdown_table(result: dict) -> str:
+    """The per-k summary as a Markdown table (mean / std)."""
+    lines = ["| k | IoU | Chamfer-L1 (mm) | Chamfer-L2 (mm²) | F-score@1% |",
+             "|---|---|---|---|---|"]
+    for k, s in result["per_k"].items():
+        lines.append(f"| {k} | {s['iou']:.3f} / {s['iou_std']:.3f} "
+                     f"| {1e3 * s['chamfer_l1']:.2f} / {1e3 * s['chamfer_l1_std']:.2f} "
+                     f"| {1e6 * s['chamfer_l2']:.2f} / {1e6 * s['chamfer_l2_std']:.2f} "
+                     f"| {s['fscore']:.3f} / {s['fscore_std']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(result: dict, out: str | Path) -> None:
+    """OUT/per_object.csv, OUT/summary.json (per_k and settings) and OUT/summary.md."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fields = ["object", "k", *METRICS, "precision", "recall", "tau"]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(result["rows"])
+    atomic_write_bytes(out / "per_object.csv", buf.getvalue().encode())
+    atomic_write_json(out / "summary.json", {k: v for k, v in result.items() if k != "rows"})
+    atomic_write_bytes(out / "summary.md", markdown_table(result).encode())
+

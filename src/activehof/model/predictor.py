@@ -1,0 +1,144 @@
+"""Incremental multi-view reconstruction for planners: add observations, sample the surface.
+
+``Predictor.add`` runs the image encoder once per observation and caches its code; ``sample``
+pools the cached codes (max-pooling is cheap) and maps unit-ball points through f_theta.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activehof.capture.sensor import Observation, require_object_in_view
+from activehof.model.checkpoint import ModelLoadError, load_weights, sha256_file
+from activehof.model.config import ModelConfig, model_config_from_dict
+from activehof.model.network import MultiHOF, sample_unit_ball
+from activehof.model.torch_dataset import to_network_images
+from activehof.model.train import resolve_device
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+def shipped_models() -> list[str]:
+    """Names of the models shipped in ``activehof/model/weights``."""
+    return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
+
+
+def _resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
+    """(weights file, sidecar json or None) for a shipped name, a run folder or a file."""
+    path = Path(name_or_path)
+    if path.is_dir():
+        return path / "model.safetensors", None
+    if path.suffix == ".safetensors" or path.exists():
+        card = path.with_suffix(".json")
+        return path, card if card.exists() else None
+    if "/" not in str(name_or_path) and (WEIGHTS_DIR / f"{name_or_path}.safetensors").exists():
+        return (WEIGHTS_DIR / f"{name_or_path}.safetensors",
+                WEIGHTS_DIR / f"{name_or_path}.json")
+    names = shipped_models()
+    raise ModelLoadError(
+        f"no model {str(name_or_path)!r}: not a file or run folder, and not a shipped model "
+        f"(shipped: {names or 'none yet'}). Train one with `activehof train --data DIR --out RUN "
+        f"--export NAME`, or pass a path to a .safetensors file or a run folder.")
+
+
+def load_model(name_or_path: str | Path = "default",
+               device: str | None = None) -> tuple[MultiHOF, ModelConfig]:
+    """A Multi-HOF network in eval mode on ``device`` (None/auto: cuda if available), + config.
+
+    name_or_path: a shipped model name (``default``), a ``.safetensors`` file or a training run
+    folder (its ``model.safetensors``). A shipped model's sidecar JSON must match its weights
+    (sha256 and config); any mismatch or corruption raises :class:`ModelLoadError`.
+    """
+    weights, card = _resolve(name_or_path)
+    expected = None
+    if card is not None:
+        try:
+            info = json.loads(card.read_text())
+            expected = model_config_from_dict(info["model_config"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ModelLoadError(f"{card} is not a valid model card JSON ({exc})") from exc
+        if weights.is_file() and info.get("sha256") not in (None, sha256_file(weights)):
+            raise ModelLoadError(f"{weights} does not match the checksum in {card}: the file is "
+                                 "corrupt or was replaced; re-export the model")
+    model = load_weights(weights, expected=expected)
+    model.to(resolve_device(device or "auto")).eval()
+    return model, model.config
+
+
+def load_predictor(name_or_path: str | Path = "default", device: str | None = None) -> Predictor:
+    """A :class:`Predictor` for :func:`load_model`'s network."""
+    return Predictor(load_model(name_or_path, device)[0])
+
+
+class Predictor:
+    """Multi-HOF reconstruction from a growing set of observations.
+
+    >>> p = load_predictor("default"); p.add(obs); points = p.sample(2048)  # (2048, 3) metres
+    """
+
+    def __init__(self, model: MultiHOF, device: str | None = None):
+        self.model = model
+        if device is not None:
+            self.model.to(resolve_device(device))
+        self.model.eval()
+        self.device = next(model.parameters()).device
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every observation."""
+        self._codes: list[torch.Tensor] = []
+        self._poses: list[torch.Tensor] = []
+        self._theta: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    @property
+    def num_views(self) -> int:
+        return len(self._codes)
+
+    def add(self, obs: Observation) -> None:
+        """Encode one observation (its masked RGB, cropped/resized like the training images).
+
+        Raises :class:`~activehof.capture.sensor.EmptyMaskError` if the object is not in view.
+        """
+        require_object_in_view(obs)
+        img = to_network_images(obs.masked_rgb[None], obs.intrinsics, self.model.config)
+        with torch.no_grad():
+            code = self.model.encode(img.float().div(255).to(self.device))[0]
+        self._codes.append(code)
+        self._poses.append(torch.as_tensor(obs.camera_to_world, dtype=torch.float32,
+                                           device=self.device))
+        self._theta = None
+
+    def _pooled_theta(self) -> tuple[torch.Tensor, torch.Tensor]:
+        if not self._codes:
+            raise ValueError("Predictor.sample needs at least one observation; call add() first")
+        if self._theta is None:
+            codes = torch.stack(self._codes)[None]
+            poses = torch.stack(self._poses)[None]
+            valid = torch.ones(1, len(self._codes), dtype=torch.bool, device=self.device)
+            with torch.no_grad():
+                pooled, yaw = self.model.pooled_code(codes, poses, valid)
+                self._theta = (self.model.theta(pooled), yaw)
+        return self._theta
+
+    def sample(self, n: int, seed: int | None = 0) -> np.ndarray:
+        """(n, 3) float64 points on the predicted surface, world frame, metres.
+
+        seed: seeds the unit-ball samples (same seed + same views = same points); None = random.
+        """
+        if n < 1:
+            raise ValueError(f"n must be a positive number of points, got {n}")
+        theta, yaw = self._pooled_theta()
+        gen = torch.Generator()
+        if seed is None:
+            gen.seed()
+        else:
+            gen.manual_seed(int(seed))
+        x = sample_unit_ball(1, n, gen, self.device)
+        with torch.no_grad():
+            pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
+        return pts.double().cpu().numpy()
+

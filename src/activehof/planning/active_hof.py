@@ -1,0 +1,163 @@
+"""Active-HOF (the paper's Algorithm 1) and the greedy visibility-coverage core it shares with
+the oracle baseline.
+
+Each step: predict P with Multi-HOF from the images so far (dynamic) or from the first image
+only (static); voxelize P (majority rule); X_V^{1:k} = voxels seen from every past view; score
+each candidate V' by |X_V' ∩ (X − X_V^{1:k})| and take the best; stop when
+|X_V^{1:k}| >= alpha |X|. When P is re-predicted, X changes, so X_V^{1:k} is recomputed from all
+past views on the new P.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from activehof.capture.sensor import Observation, require_object_in_view
+from activehof.geometry.viewspace import ViewSpace
+from activehof.geometry.voxels import VoxelGrid
+from activehof.planning.base import check_candidates
+from activehof.planning.coverage import CoverageState, Visibility, make_visibility
+
+
+class PredictorLike(Protocol):
+    """What Active-HOF needs of :class:`activehof.model.Predictor` (duck typing)."""
+
+    num_views: int
+
+    def reset(self) -> None: ...
+
+    def add(self, observation: Observation) -> None: ...
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray: ...
+
+
+class GreedyCoveragePlanner:
+    """Greedy maximisation of newly covered voxels of a point set P (subclasses provide P).
+
+    Subclasses set ``self._visibility`` and call :meth:`_set_points` whenever P changes.
+    """
+
+    name = "greedy-coverage"
+
+    def __init__(self, resolution: int, reference_views: int = 0,
+                 viewspace: ViewSpace | None = None):
+        if resolution < 2:
+            raise ValueError(f"voxel resolution must be >= 2 per edge, got {resolution}")
+        if reference_views and viewspace is None:
+            raise ValueError("reference views need the view space they are drawn from")
+        self.resolution = int(resolution)
+        self.reference_views = int(reference_views)
+        self.viewspace = viewspace
+        self.poses: list[np.ndarray] = []
+        self.points: np.ndarray | None = None
+        self.state: CoverageState | None = None
+        self.last_gains: np.ndarray | None = None
+        self._visibility: Visibility | None = None
+
+    def _set_points(self, points: np.ndarray) -> None:
+        """Voxelize a new P and recompute X_V^{1:k} from all past views on it."""
+        points = np.asarray(points, dtype=np.float64)
+        grid = VoxelGrid.bounding_cube(points, self.resolution)
+        past = self._visibility(points, np.stack(self.poses))
+        reference = None
+        if self.reference_views:
+            ref_poses = self.viewspace.poses(self.viewspace.fibonacci(self.reference_views))
+            reference = self._visibility(points, ref_poses)
+        self.points = points
+        self.state = CoverageState.build(points, grid, past, reference)
+
+    def _add_view(self, pose: np.ndarray) -> None:
+        self.poses.append(np.asarray(pose, dtype=np.float64))
+        self.state.add(self._visibility(self.points, pose[None]))
+
+    def next_view(self, candidates: np.ndarray) -> int:
+        """argmax over candidates (n, 4, 4) of newly covered voxels (first index on ties)."""
+        if self.state is None:
+            raise RuntimeError(f"{self.name}: call reset(first_observation) before next_view")
+        candidates = check_candidates(candidates)
+        self.last_gains = self.state.gains(self._visibility(self.points, candidates))
+        return int(np.argmax(self.last_gains))
+
+    def predicted_coverage(self) -> float | None:
+        """|X_V^{1:k}| / |X| on the current P."""
+        return None if self.state is None else self.state.fraction
+
+
+@dataclass
+class ActiveHOFConfig:
+    """Settings of Active-HOF."""
+
+    dynamic: bool = True
+    """Re-predict P from all images after every view (True) or keep the first prediction."""
+    n_points: int = 4096
+    """Points sampled from the predictor for P at every prediction."""
+    resolution: int = 24
+    """Voxels per edge of P's bounding cube."""
+    visibility: str = "fast"
+    """Point-set visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper)."""
+    reference_views: int = 64
+    """X keeps only voxels seen from one of this many Fibonacci views of W (the paper's
+    externally-visible assumption: "our algorithm can cover only the visible points"), so the
+    coverage estimate can reach 1. 0 = X is every voxel of P, Algorithm 1 to the letter."""
+    seed: int = 0
+    """Seed of the predictor's point samples (same seed = same P for the same images)."""
+
+
+class ActiveHOFPlanner(GreedyCoveragePlanner):
+    """Algorithm 1 driven by a Multi-HOF predictor (dynamic or static prediction)."""
+
+    def __init__(self, predictor: PredictorLike, viewspace: ViewSpace,
+                 config: ActiveHOFConfig | None = None):
+        self.config = config or ActiveHOFConfig()
+        super().__init__(self.config.resolution, self.config.reference_views, viewspace)
+        if self.config.visibility not in ("fast", "hpr"):
+            raise ValueError(f"Active-HOF visibility must be 'fast' or 'hpr', got "
+                             f"{self.config.visibility!r} (exact needs the true mesh)")
+        if self.config.n_points < 16:
+            raise ValueError(f"n_points must be >= 16, got {self.config.n_points}")
+        self.predictor = predictor
+        self.name = "active-hof" if self.config.dynamic else "active-hof-static"
+        # Static mode plans on the first prediction; later images wait for the reconstruction.
+        self._unused: list[Observation] = []
+
+    def reset(self, observation: Observation) -> None:
+        require_object_in_view(observation)
+        self._visibility = make_visibility(self.config.visibility, observation.intrinsics)
+        self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
+        self._unused = []
+        self.predictor.reset()
+        self.predictor.add(observation)
+        self._set_points(self._predict())
+
+    def update(self, observation: Observation) -> None:
+        require_object_in_view(observation)
+        if self.state is None:
+            raise RuntimeError(f"{self.name}: call reset(first_observation) before update")
+        if self.config.dynamic:
+            self.poses.append(np.asarray(observation.camera_to_world, dtype=np.float64))
+            self.predictor.add(observation)
+            self._set_points(self._predict())
+        else:
+            self._unused.append(observation)
+            self._add_view(observation.camera_to_world)
+
+    def _predict(self) -> np.ndarray:
+        points = np.asarray(self.predictor.sample(self.config.n_points, seed=self.config.seed))
+        if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
+            raise ValueError(f"the predictor returned {points.shape} points (or non-finite "
+                             "ones); expected finite (n, 3) world-frame points")
+        return points
+
+    def reconstruction(self, n: int, seed: int = 0) -> np.ndarray:
+        """A high-resolution reconstruction (n, 3) from every image taken so far.
+
+        In static mode the images taken after the first are given to the predictor now (the
+        plan already made keeps using the first prediction).
+        """
+        for observation in self._unused:
+            self.predictor.add(observation)
+        self._unused = []
+        return np.asarray(self.predictor.sample(n, seed=seed))
