@@ -15,7 +15,7 @@ import trimesh
 from activehof.capture.appearance import SurfaceColors
 from activehof.capture.noise import DepthNoise
 from activehof.capture.sensor import Observation
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, rotate_vectors
 from activehof.geometry.raycast import MeshRaycaster
 from activehof.objects.mesh import validate_mesh
 
@@ -88,13 +88,13 @@ class SimulatedCamera:
             raise ValueError("capture needs a finite 4x4 camera_to_world pose")
         k, s = self.intrinsics, self.supersample
         rot, origin = pose[:3, :3], pose[:3, 3]
-        rgb, on_object, t = self._shade(origin, self._dirs @ rot.T)
+        rgb, on_object, t = self._shade(origin, rotate_vectors(self._dirs, rot))
         if s > 1:
             rgb = rgb.reshape(k.height, s, k.width, s, 3).mean(axis=(1, 3))
             # Mask and depth are not averaged across a silhouette: both come from one ray through
             # each pixel centre, so that every masked pixel back-projects onto the object.
             centre = self._raycaster.cast(np.broadcast_to(origin, self._center_dirs.shape),
-                                          self._center_dirs @ rot.T)
+                                          rotate_vectors(self._center_dirs, rot))
             mask = (centre.hit & (centre.triangle < self._n_object_faces)).reshape(
                 k.height, k.width)
             t = centre.t

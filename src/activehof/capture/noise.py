@@ -36,8 +36,8 @@ class DepthNoise:
         big = np.where(valid, depth, np.inf)
         local_min = ndimage.minimum_filter(big, size=3)
         local_max = ndimage.maximum_filter(np.where(valid, depth, 0.0), size=3)
-        edge = valid & (((depth - local_min) > self.edge_jump) | ((local_max - depth) > self.edge_jump)
-                        | (ndimage.minimum_filter(valid.astype(np.uint8), size=3) == 0))
+        jump = ((depth - local_min) > self.edge_jump) | ((local_max - depth) > self.edge_jump)
+        edge = valid & (jump | (ndimage.minimum_filter(valid.astype(np.uint8), size=3) == 0))
         drop = (edge & (rng.random(depth.shape) < self.edge_dropout)) | (
             rng.random(depth.shape) < self.random_dropout)
         if self.quantization > 0:

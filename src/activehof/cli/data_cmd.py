@@ -91,7 +91,8 @@ def run_show(args: argparse.Namespace) -> int:
     dataset = Dataset(args.data)
     ids = dataset.object_ids(args.split)[: args.objects]
     if not ids:
-        raise ValueError(f"{args.data} has no objects{' in split ' + args.split if args.split else ''}")
+        where = f" in split {args.split}" if args.split else ""
+        raise ValueError(f"{args.data} has no objects{where}")
     images, labels = [], []
     for object_id in ids:
         views = dataset.views(object_id)

@@ -24,7 +24,8 @@ def epsilon_net_count(area: float, epsilon: float, c: float = 1.0) -> int:
     as a fraction of ``area`` by passing area=1.
     """
     if area <= 0 or epsilon <= 0:
-        raise ValueError(f"epsilon_net_count needs area > 0 and epsilon > 0 (got {area}, {epsilon})")
+        raise ValueError(
+            f"epsilon_net_count needs area > 0 and epsilon > 0 (got {area}, {epsilon})")
     ratio = area / epsilon
     if ratio <= 1.0:
         return 1
@@ -46,7 +47,8 @@ class ViewSpace:
 
     def __post_init__(self) -> None:
         if self.radius <= 0 or not np.isfinite(self.radius):
-            raise ValueError(f"ViewSpace radius must be a positive number of metres, got {self.radius}")
+            raise ValueError(
+                f"ViewSpace radius must be a positive number of metres, got {self.radius}")
         if not -90.0 <= self.min_elevation_deg < self.max_elevation_deg <= 90.0:
             raise ValueError("ViewSpace needs -90 <= min_elevation_deg < max_elevation_deg <= 90, "
                              f"got {self.min_elevation_deg}, {self.max_elevation_deg}")

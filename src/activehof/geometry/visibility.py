@@ -13,28 +13,21 @@ centres), N points (N, 3) in the world frame (docs/conventions.md).
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
 from activehof.geometry.camera import Intrinsics, world_to_camera
 from activehof.geometry.raycast import MeshRaycaster
 
-# Rays per RaycastingScene call: 4M rays are 96 MB of float32 rays, plus results.
+# Rays per raycaster call: 4M rays are 96 MB of float32 origins and directions.
 _RAY_CHUNK = 1 << 22
 # Default exact-visibility tolerance, as a fraction of the mesh's bounding-box diagonal.
 _EXACT_TOL_FRACTION = 1e-3
-
-
-def _open3d():
-    try:
-        import open3d as o3d
-    except ImportError as exc:  # Open3D's wheel needs a few system libraries (libusb, libgomp)
-        raise ImportError(f"hidden point removal needs Open3D, which could not be loaded ({exc}); "
-                          "install it with `pip install open3d`") from exc
-    return o3d
 
 
 def _as_points(points: np.ndarray) -> np.ndarray:
@@ -63,10 +56,10 @@ def project_all(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Int
     depth <= 0 and meaningless uv.
     """
     p_cam = _camera_points(_as_points(points), _as_poses(camera_to_world))
-    z = p_cam[..., 2]
+    z = p_cam[:, 2]
     safe = np.where(np.abs(z) < 1e-12, 1e-12, z)
-    uv = np.stack([intrinsics.fx * p_cam[..., 0] / safe + intrinsics.cx,
-                   intrinsics.fy * p_cam[..., 1] / safe + intrinsics.cy], axis=-1)
+    uv = np.stack([intrinsics.fx * p_cam[:, 0] / safe + intrinsics.cx,
+                   intrinsics.fy * p_cam[:, 1] / safe + intrinsics.cy], axis=-1)
     return uv, z
 
 
@@ -78,10 +71,10 @@ def in_image_all(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: In
             & (uv[..., 1] >= 0) & (uv[..., 1] < intrinsics.height))
 
 
-def _camera_points(points: np.ndarray, poses: np.ndarray, dtype=np.float64) -> np.ndarray:
-    """(V, N, 3) points in each camera frame."""
-    w2c = world_to_camera(poses).astype(dtype)
-    return np.einsum("vij,nj->vni", w2c[:, :3, :3], points.astype(dtype)) + w2c[:, None, :3, 3]
+def _camera_points(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """(V, 3, N) points in each camera frame."""
+    w2c = world_to_camera(poses)
+    return np.matmul(w2c[:, :3, :3], points.T) + w2c[:, :3, 3:]
 
 
 def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_world: np.ndarray,
@@ -121,20 +114,23 @@ def hpr_visibility(points: np.ndarray, camera_centers: np.ndarray, gamma: float 
 
     The points are spherically flipped about each centre with radius
     ``R = max ||p - C|| * 10**gamma`` and the visible ones are the vertices of the convex hull
-    of the flipped set and C (Open3D's ``hidden_point_removal``, one hull per view). Larger
-    gamma keeps fewer points (higher precision, lower recall).
+    of the flipped set and C (one Qhull hull per view, through scipy; Open3D's
+    ``hidden_point_removal`` computes the same hull with the same library). A larger gamma keeps
+    more points (higher recall, lower precision).
     """
-    o3d = _open3d()
     p = _as_points(points)
     centers = np.atleast_2d(np.asarray(camera_centers, dtype=np.float64))
     if centers.shape[1] != 3:
         raise ValueError(f"camera_centers must be (V, 3), got {centers.shape}")
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     visible = np.zeros((len(centers), len(p)), dtype=bool)
     for v, c in enumerate(centers):
-        radius = float(np.max(np.linalg.norm(p - c, axis=1))) * 10.0 ** gamma
-        _, idx = cloud.hidden_point_removal(c, radius)
-        visible[v, np.asarray(idx, dtype=np.int64)] = True
+        rel = p - c
+        norm = np.maximum(np.linalg.norm(rel, axis=1, keepdims=True), 1e-12)
+        radius = float(norm.max()) * 10.0 ** gamma
+        flipped = rel + 2.0 * (radius - norm) * rel / norm
+        hull = ConvexHull(np.vstack([flipped, np.zeros((1, 3))]))
+        idx = hull.vertices[hull.vertices < len(p)]
+        visible[v, idx] = True
     return visible
 
 
@@ -152,55 +148,168 @@ def point_spacing(points: np.ndarray, k: int = 4, sample: int = 2048, seed: int 
     return float(np.median(dist[:, k]))
 
 
-def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
-                    resolution: int = 64, splat: int = 1, depth_tol: float = 4.0,
-                    spacing: float | None = None) -> np.ndarray:
-    """(V, N) bool visibility of a point set from all V cameras in one batched z-buffer pass.
+def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
+    """Unit normals (N, 3) of a point set from the plane through each point's k neighbours.
 
-    Every point is projected into every camera; a square depth buffer of ``resolution`` pixels
-    per view covers the points' projected extent. Each point writes its depth to the pixels
-    within ``splat`` pixels of its own (a torch scatter-min), and a point is visible when its
-    depth is within ``depth_tol * spacing`` of the front depth at its pixel and it projects
-    inside the camera's image. ``spacing`` (metres) defaults to :func:`point_spacing`.
+    The sign of each normal is arbitrary. PCA over a cKDTree neighbourhood, batched with
+    numpy's ``eigh`` (what Open3D's ``estimate_normals`` does, without its system libraries).
     """
     p = _as_points(points)
+    k = max(3, min(k, len(p)))
+    _, idx = cKDTree(p).query(p, k=k)
+    nbrs = p[idx] - p[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbrs, nbrs)
+    _, vecs = np.linalg.eigh(cov)
+    return vecs[:, :, 0]
+
+
+@dataclass(frozen=True)
+class FastVisibilityConfig:
+    """Settings of :func:`fast_visibility`; lengths are in units of the point spacing s."""
+
+    pixel: float = 0.6
+    """Depth-buffer pixel size at the view's mean depth, in units of s (sets the resolution)."""
+    radius: int = 1
+    """Splat radius in pixels: each point covers a (2 radius + 1)^2 square of the buffer."""
+    depth_tol: float = 1.0
+    """Depth tolerance behind the front surface, in units of s."""
+    slope: float = 1.0
+    """Extra tolerance per unit tan(angle between normal and ray) times the splat half-width:
+    a surface seen at a grazing angle recedes across one splat, so its own points lie deeper
+    than the splat's minimum depth."""
+    max_tol: float = 8.0
+    """Upper bound on the total depth tolerance, in units of s."""
+    orient: bool = True
+    """Cull back faces: orient each normal by a vote of the views that see the point."""
+    orient_confidence: float = 0.5
+    """Cull only points whose vote is at least this one-sided (|mean sign| in [0, 1])."""
+    max_resolution: int = 256
+    """Largest buffer side in pixels (caps memory: V * side^2 float32)."""
+
+
+def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+                    config: FastVisibilityConfig | None = None, spacing: float | None = None,
+                    normals: np.ndarray | None = None, **overrides) -> np.ndarray:
+    """(V, N) bool visibility of a point set from all V cameras in one batched z-buffer pass.
+
+    points: (N, 3) world; camera_to_world: (V, 4, 4). Every point is projected into every
+    camera at once (torch, float32, in blocks of views that fit the CPU cache). Per view, a
+    square depth buffer over the points' projected extent, with pixels ``pixel * spacing`` wide
+    at the view's mean depth, takes the nearest depth per pixel (scatter-min) and is eroded by
+    a (2 radius + 1)^2 min filter, which is the same as splatting every point as a square of
+    that size. A point is visible when it projects inside the image and its depth is within the
+    tolerance of the buffer at its pixel; the tolerance grows at grazing angles (``slope``).
+    With ``orient`` the unoriented normals are signed by a vote of the views that see each
+    point and back-facing points are culled.
+
+    spacing: the point spacing s in metres (default :func:`point_spacing`); normals: (N, 3),
+    any sign (default :func:`estimate_normals`). ``overrides`` replace fields of ``config``.
+    """
+    cfg = dataclasses.replace(config or FastVisibilityConfig(), **overrides)
+    if cfg.pixel <= 0 or cfg.radius < 0 or cfg.max_resolution < 2:
+        raise ValueError(f"fast_visibility needs pixel > 0, radius >= 0 and max_resolution >= 2, "
+                         f"got {cfg.pixel}, {cfg.radius}, {cfg.max_resolution}")
+    p = _as_points(points)
     poses = _as_poses(camera_to_world)
-    if resolution < 2 or splat < 0:
-        raise ValueError(f"need resolution >= 2 and splat >= 0, got {resolution}, {splat}")
-    if spacing is None:
-        spacing = point_spacing(p)
-    cam = torch.from_numpy(_camera_points(p, poses, np.float32))
-    z = cam[..., 2]
-    front = z > 1e-6
-    zs = torch.where(front, z, torch.ones_like(z))
-    x, y = cam[..., 0] / zs, cam[..., 1] / zs
-    in_img = (front & (x * intrinsics.fx + intrinsics.cx >= 0)
-              & (x * intrinsics.fx + intrinsics.cx < intrinsics.width)
-              & (y * intrinsics.fy + intrinsics.cy >= 0)
-              & (y * intrinsics.fy + intrinsics.cy < intrinsics.height))
-    # Per-view square window over the projected points in front of the camera.
-    big = torch.tensor(torch.finfo(torch.float32).max)
-    xmin = torch.where(front, x, big).amin(1, keepdim=True)
-    ymin = torch.where(front, y, big).amin(1, keepdim=True)
-    xmax = torch.where(front, x, -big).amax(1, keepdim=True)
-    ymax = torch.where(front, y, -big).amax(1, keepdim=True)
-    extent = torch.maximum(xmax - xmin, ymax - ymin).clamp_min(1e-9) * (1 + 1e-4)
-    scale = resolution / extent
-    u = ((x - xmin) * scale).long().clamp_(0, resolution - 1)
-    v = ((y - ymin) * scale).long().clamp_(0, resolution - 1)
-    n_views = len(poses)
-    pad = resolution + 2 * splat
-    pix = (v + splat) * pad + (u + splat)
-    pix = pix + torch.arange(n_views)[:, None] * (pad * pad)
-    depth = torch.where(front, z, big)
-    buffer = torch.full((n_views * pad * pad,), float(big))
-    for dv in range(-splat, splat + 1):
-        for du in range(-splat, splat + 1):
-            buffer.scatter_reduce_(0, (pix + dv * pad + du).reshape(-1), depth.reshape(-1),
-                                   reduce="amin")
-    front_depth = buffer[pix]
-    visible = in_img & (depth <= front_depth + depth_tol * spacing)
+    s = point_spacing(p) if spacing is None else float(spacing)
+    n = estimate_normals(p) if normals is None else _as_points(normals)
+    if n.shape != p.shape:
+        raise ValueError(f"normals must match points {p.shape}, got {n.shape}")
+    w2c = torch.from_numpy(world_to_camera(poses)).float()
+    p_t, n_t = torch.from_numpy(p).float().T, torch.from_numpy(n).float().T
+    visible = torch.empty((len(poses), len(p)), dtype=torch.bool)
+    cos = torch.empty((len(poses), len(p)))
+    block = max(1, _BLOCK_ELEMENTS // len(p))
+    for i in range(0, len(poses), block):
+        visible[i:i + block], cos[i:i + block] = _splat_views(
+            p_t, n_t, w2c[i:i + block], intrinsics, s, cfg)
+    if cfg.orient:
+        visible &= ~_back_facing(visible, cos, cfg.orient_confidence)
     return visible.numpy()
+
+
+_FAR = float(torch.finfo(torch.float32).max)
+# Views per block in fast_visibility: about 2^18 point-views keep each (V, N) array in cache.
+_BLOCK_ELEMENTS = 1 << 18
+
+
+def _splat_views(p_t: torch.Tensor, n_t: torch.Tensor, w2c: torch.Tensor,
+                 intrinsics: Intrinsics, spacing: float, cfg: FastVisibilityConfig
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Visibility (V, N) bool before back-face culling, and cos(normal, ray) (V, N)."""
+    rot = w2c[:, :3, :3]
+    cam = rot @ p_t + w2c[:, :3, 3:]                                  # (V, 3, N)
+    x, y, z = cam[:, 0], cam[:, 1], cam[:, 2]
+    front = z > 1e-9
+    # Points behind a camera get the depth 1 in the division and are masked out after.
+    zs = torch.where(front, z, torch.ones_like(z))
+    xn, yn = x / zs, y / zs
+    depth = torch.where(front, z, torch.full_like(z, _FAR))
+    depth_buffer, pix = _depth_buffer(xn, yn, depth, front, spacing, cfg)
+    nc = rot @ n_t
+    cos = -(nc[:, 0] * x + nc[:, 1] * y + nc[:, 2] * z) / torch.sqrt(x * x + y * y + z * z)
+    c = cos.abs().clamp_(1e-3, 1.0)
+    tan = torch.sqrt(1.0 - c * c).div_(c)
+    # A surface at angle theta recedes by half_width * tan(theta) across one splat.
+    half_width = (cfg.radius + 0.5) * cfg.pixel
+    tol = tan.mul_(cfg.slope * half_width).add_(cfg.depth_tol).clamp_(max=cfg.max_tol)
+    visible = depth <= depth_buffer[pix] + tol.mul_(spacing)
+    return visible & _in_image(xn, yn, front, intrinsics), cos
+
+
+def _in_image(xn: torch.Tensor, yn: torch.Tensor, front: torch.Tensor,
+              intrinsics: Intrinsics) -> torch.Tensor:
+    """(V, N) bool from normalised image coordinates (x/z, y/z)."""
+    k = intrinsics
+    return (front & (xn >= -k.cx / k.fx) & (xn < (k.width - k.cx) / k.fx)
+            & (yn >= -k.cy / k.fy) & (yn < (k.height - k.cy) / k.fy))
+
+
+def _depth_buffer(xn: torch.Tensor, yn: torch.Tensor, depth: torch.Tensor, front: torch.Tensor,
+                  spacing: float, cfg: FastVisibilityConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """The eroded depth buffers, flat (V * side^2,), and each point's flat pixel (V, N)."""
+    n_views = depth.shape[0]
+    # Window bounds over the points in front of each camera (the others sit at xn = yn = 0).
+    xmin, xmax = torch.aminmax(torch.where(front, xn, 0.0), dim=1, keepdim=True)
+    ymin, ymax = torch.aminmax(torch.where(front, yn, 0.0), dim=1, keepdim=True)
+    extent = torch.maximum(xmax - xmin, ymax - ymin).clamp_min(1e-9)
+    # Pixels per unit of normalised image coordinate: `pixel` spacings wide at the mean depth.
+    count = front.sum(1, keepdim=True).clamp_min(1)
+    mean_depth = torch.where(front, depth, 0.0).sum(1, keepdim=True) / count
+    scale = mean_depth.clamp_min(1e-9) / (cfg.pixel * spacing)
+    side = int(min(float((extent * scale).max()) + 1, cfg.max_resolution))
+    scale = torch.minimum(scale, (side - 1e-3) / extent)
+    # A border of `radius` pixels lets the min filter run on plain slices.
+    r, padded = cfg.radius, side + 2 * cfg.radius
+    u = (xn - xmin).mul_(scale).long().clamp_(0, side - 1)
+    v = (yn - ymin).mul_(scale).long().clamp_(0, side - 1)
+    pix = (v + r).mul_(padded).add_(u + r).add_(torch.arange(n_views)[:, None] * padded**2)
+    buffer = torch.full((n_views * padded * padded,), _FAR)
+    buffer.scatter_reduce_(0, pix.reshape(-1), depth.reshape(-1), reduce="amin")
+    if r > 0:  # separable min filter over a (2r + 1)^2 window
+        grid = buffer.view(n_views, padded, padded)
+        rows = grid.clone()
+        for d in range(1, r + 1):
+            torch.minimum(rows[:, :, d:], grid[:, :, :-d], out=rows[:, :, d:])
+            torch.minimum(rows[:, :, :-d], grid[:, :, d:], out=rows[:, :, :-d])
+        out = rows.clone()
+        for d in range(1, r + 1):
+            torch.minimum(out[:, d:], rows[:, :-d], out=out[:, d:])
+            torch.minimum(out[:, :-d], rows[:, d:], out=out[:, :-d])
+        buffer = out.reshape(-1)
+    return buffer, pix
+
+
+def _back_facing(visible: torch.Tensor, cos: torch.Tensor, confidence: float) -> torch.Tensor:
+    """(V, N) bool: the point faces away from the view, by its normal signed by a vote.
+
+    Each point's normal sign is the |cos|-weighted vote of the views that see it: front faces
+    see it head-on, while the views that wrongly keep a back face graze it. Points whose vote is
+    split (a thin sheet seen from both sides) are never culled.
+    """
+    w = visible.float()
+    vote = (w * cos).sum(0) / (w * cos.abs()).sum(0).clamp_min(1e-12)
+    return (vote.abs() >= confidence) & (vote * cos < 0)
 
 
 def point_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,

@@ -49,7 +49,8 @@ class VoxelGrid:
         if not np.all(np.isfinite(origin)):
             raise ValueError(f"VoxelGrid origin must be finite, got {origin}")
         if not (np.isfinite(self.voxel_size) and self.voxel_size > 0):
-            raise ValueError(f"VoxelGrid voxel_size must be a positive length, got {self.voxel_size}")
+            raise ValueError(
+                f"VoxelGrid voxel_size must be a positive length, got {self.voxel_size}")
         if min(dims) < 1:
             raise ValueError(f"VoxelGrid dims must be >= 1 along every axis, got {dims}")
         object.__setattr__(self, "origin", origin)
@@ -174,10 +175,15 @@ def occupancy_iou(pred: np.ndarray, true: np.ndarray, resolution: int = 32) -> f
     if len(true) == 0:
         raise ValueError("occupancy_iou needs a non-empty true point set")
     grid = VoxelGrid.bounding_cube(true, resolution)
-    a = np.unique(voxel_keys(pred, grid.voxel_size, grid.origin))
-    b = np.unique(voxel_keys(true, grid.voxel_size, grid.origin))
-    inter = np.intersect1d(a, b, assume_unique=True).size
-    return float(inter / (a.size + b.size - inter))
+    true_voxels = np.unique(grid.indices(true), axis=0)
+    # Far-off predicted voxels are counted as rows, so no index range limits them.
+    scaled = (pred - np.asarray(grid.origin)) / grid.voxel_size
+    pred_voxels = np.unique(np.floor(np.clip(scaled, -2.0**62, 2.0**62)).astype(np.int64), axis=0)
+    # Only predicted voxels inside the true grid can be shared; pack those as flat ids.
+    inside = np.all((pred_voxels >= 0) & (pred_voxels < np.asarray(grid.dims)), axis=1)
+    shared = np.intersect1d(np.ravel_multi_index(tuple(pred_voxels[inside].T), grid.dims),
+                            np.ravel_multi_index(tuple(true_voxels.T), grid.dims)).size
+    return float(shared / (len(pred_voxels) + len(true_voxels) - shared))
 
 
 def voting_probability(point_sets: list[np.ndarray], grid: VoxelGrid) -> np.ndarray:

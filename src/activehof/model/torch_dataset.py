@@ -41,7 +41,8 @@ def crop_box(intrinsics: Intrinsics, fov_x_deg: float, fov_y_deg: float
     hw = intrinsics.fx * math.tan(math.radians(fov_x_deg) / 2)
     hh = intrinsics.fy * math.tan(math.radians(fov_y_deg) / 2)
     left, top = round(intrinsics.cx - hw), round(intrinsics.cy - hh)
-    return left, top, max(1, round(intrinsics.cx + hw) - left), max(1, round(intrinsics.cy + hh) - top)
+    width = max(1, round(intrinsics.cx + hw) - left)
+    return left, top, width, max(1, round(intrinsics.cy + hh) - top)
 
 
 def to_network_images(masked_rgb: np.ndarray, intrinsics: Intrinsics,

@@ -248,7 +248,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         rates.append(rate)
         if rank != 0:
             continue
-        row = {"step": step, "epoch": step / per_epoch, "loss": float(loss) * scale2,
+        row = {"step": step, "epoch": step / per_epoch, "loss": loss.item() * scale2,
                "lr": optimizer.param_groups[0]["lr"], "samples_per_s": rate}
         bar.set_postfix(loss=f"{row['loss']:.2e}", sps=f"{rate:.1f}")
         done = step + 1

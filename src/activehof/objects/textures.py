@@ -150,12 +150,26 @@ def paint(points: np.ndarray, base: np.ndarray, rng: np.random.Generator, patter
     return np.clip(colors + mottle[:, None], 0.0, 1.0)
 
 
-def shade_edges(colors: np.ndarray, amount: np.ndarray) -> np.ndarray:
-    """Darken colours (N, 3) by ``amount`` (N,) in [0, 1], e.g. along seams."""
-    return colors * (1.0 - np.clip(amount, 0.0, 1.0))[:, None]
-
-
 def to_rgba8(colors: np.ndarray) -> np.ndarray:
     """RGB floats (N, 3) in [0, 1] to opaque uint8 RGBA (N, 4) for ``ColorVisuals``."""
     rgb = np.clip(np.round(np.asarray(colors, float) * 255), 0, 255).astype(np.uint8)
     return np.concatenate([rgb, np.full((len(rgb), 1), 255, np.uint8)], axis=1)
+
+
+def decorate(points: np.ndarray, normals: np.ndarray, rng: np.random.Generator,
+             base: np.ndarray, pattern: str, scale: float, logo_center: np.ndarray,
+             logo_facing: np.ndarray, logo_size: float) -> np.ndarray:
+    """:func:`paint` a body, then for ``pattern="logo"`` stamp a random logo shape on it.
+
+    points/normals: (N, 3); the logo sits at ``logo_center`` (3,) facing ``logo_facing`` (3,),
+    upright (its v axis along +z), ``logo_size`` metres in half width. Returns (N, 3) colours.
+    """
+    second = contrasting_color(rng, base)
+    colors = paint(points, base, rng, pattern, second, scale)
+    if pattern == "logo":
+        facing = np.asarray(logo_facing, float)
+        u_axis = np.cross([0.0, 0.0, 1.0], facing)
+        mask = stamp_logo(points, normals, np.asarray(logo_center, float), u_axis, facing,
+                          logo_size, str(rng.choice(LOGO_SHAPES)))
+        colors[mask] = second
+    return colors

@@ -137,3 +137,19 @@ def view_space_half_extent(viewspace: ViewSpace, intrinsics: Intrinsics,
     space was built for lies within R = r * sin(half_fov) / margin of the centre.
     """
     return float(viewspace.radius * np.sin(min(intrinsics.half_fov)) / margin)
+
+
+def check_object_in_view_space(mesh_bounds_radius: float, viewspace: ViewSpace,
+                               intrinsics: Intrinsics) -> None:
+    """Raise ValueError unless an object of bounding radius R around W's centre fits W.
+
+    Every camera of W must be outside the object's bounding sphere and see all of it:
+    R < r * sin(half_fov). The message gives the smallest radius that works.
+    """
+    need = mesh_bounds_radius / np.sin(min(intrinsics.half_fov))
+    if viewspace.radius <= need:
+        raise ValueError(
+            f"the object (bounding radius {mesh_bounds_radius:.3f} m around the view-space "
+            f"centre) does not fit the view space: from radius {viewspace.radius:.3f} m the "
+            f"camera cannot see all of it. Use a radius above {need:.3f} m (the default rule "
+            f"fit_radius gives {1.25 * need:.3f} m)")

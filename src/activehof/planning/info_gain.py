@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from activehof.capture.sensor import Observation, require_object_in_view
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, rotate_vectors
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.voxels import VoxelGrid, binary_entropy
 from activehof.planning.base import check_candidates, view_space_half_extent
@@ -83,10 +83,15 @@ def march(grid: VoxelGrid, origins: np.ndarray, directions: np.ndarray, t_max: n
     n_samples = int(np.ceil(length.max() / step)) if len(length) else 0
     if n_samples == 0:
         return np.full((len(origins), 0), -1, dtype=np.int64)
-    t = t_near[:, None] + (np.arange(n_samples) + 0.5) * step
+    t = (t_near[:, None] + (np.arange(n_samples) + 0.5) * step).astype(np.float32)
     inside_ray = t < t_far[:, None]
-    points = origins[:, None, :] + t[..., None] * directions[:, None, :]
-    ids = grid.flat_index(points.reshape(-1, 3)).reshape(t.shape)
+    # Voxel coordinates straight from the ray parameters (float32: this is the hot loop).
+    start = ((origins - lo) / grid.voxel_size).astype(np.float32)
+    slope = (directions / grid.voxel_size).astype(np.float32)
+    ijk = np.floor(start[:, None, :] + t[..., None] * slope[:, None, :]).astype(np.int64)
+    dims = np.asarray(grid.dims)
+    inside_ray &= np.all((ijk >= 0) & (ijk < dims), axis=-1)
+    ids = (ijk[..., 0] * dims[1] + ijk[..., 1]) * dims[2] + ijk[..., 2]
     ids[~inside_ray] = -1
     repeat = np.zeros_like(inside_ray)
     repeat[:, 1:] = ids[:, 1:] == ids[:, :-1]
@@ -138,7 +143,7 @@ class LogOddsGrid:
         depth = observation.depth[::stride, ::stride].reshape(-1).astype(np.float64)
         on_object = observation.mask[::stride, ::stride].reshape(-1) & (depth > 0)
         pose = observation.camera_to_world
-        dirs = dirs_cam @ pose[:3, :3].T
+        dirs = rotate_vectors(dirs_cam, pose[:3, :3])
         origins = np.broadcast_to(pose[:3, 3], dirs.shape)
         t_depth = np.where(depth > 0, depth / dirs_cam[:, 2], np.inf)
         hits = self.grid.flat_index(origins[on_object] + dirs[on_object]
@@ -158,7 +163,7 @@ class LogOddsGrid:
         """Expected information of one candidate pose (4, 4) under ``metric`` (see METRICS)."""
         if metric not in METRICS:
             raise ValueError(f"unknown information metric {metric!r}; use one of {METRICS}")
-        dirs = intrinsics.ray_directions().reshape(-1, 3) @ camera_to_world[:3, :3].T
+        dirs = rotate_vectors(intrinsics.ray_directions().reshape(-1, 3), camera_to_world[:3, :3])
         origins = np.broadcast_to(camera_to_world[:3, 3], dirs.shape)
         ids = march(self.grid, origins, dirs, np.full(len(dirs), np.inf))
         valid = ids >= 0
@@ -209,7 +214,7 @@ def default_info_grid(viewspace: ViewSpace, intrinsics: Intrinsics, resolution: 
 class InfoGainPlanner:
     """Next view = the candidate with the largest expected information on the log-odds map."""
 
-    def __init__(self, viewspace: ViewSpace, metric: str = "occlusion-aware",
+    def __init__(self, viewspace: ViewSpace, metric: str = "rear-side-entropy",
                  resolution: int = 32, config: LogOddsConfig | None = None,
                  ray_stride: int = 4, integrate_stride: int = 1, floor_z: float | None = 0.0):
         if metric not in METRICS:

@@ -5,7 +5,7 @@ inside, metres). The grid is passed as ``x`` (nx, 1, 1), ``y`` (1, ny, 1), ``z``
 term that depends on fewer axes (an extrusion's 2D outline, a lofted profile along x) is computed
 on its small slice and broadcast only when it meets the other axes; the same functions evaluate
 (N,) point arrays for labelling mesh vertices. Values away from the surface are bounds rather
-than exact distances (scaled ellipsoids, bent slabs): marching cubes needs the sign and a smooth
+than exact distances (scaled ellipses, bent slabs): marching cubes needs the sign and a smooth
 function near the zero level, not a true metric far from it.
 """
 
@@ -48,14 +48,6 @@ def smoothstep(e0: float, e1: float, t: np.ndarray) -> np.ndarray:
 
 
 # ---- primitives -----------------------------------------------------------------------------
-
-def ellipsoid(x, y, z, center, radii) -> np.ndarray:
-    """Approximate SDF of an axis-aligned ellipsoid (the scaled-sphere bound)."""
-    cx, cy, cz = center
-    rx, ry, rz = radii
-    q = np.sqrt(((x - cx) / rx) ** 2 + ((y - cy) / ry) ** 2 + ((z - cz) / rz) ** 2)
-    return (q - 1.0) * min(radii)
-
 
 def capsule(x, y, z, a, b, radius: float) -> np.ndarray:
     """SDF of a capsule: the segment ``a``-``b`` (3,) thickened by ``radius``."""
@@ -183,42 +175,60 @@ def revolve(table: Table2D, x, y, z, squareness: float = 2.0) -> np.ndarray:
 
 # ---- extraction -----------------------------------------------------------------------------
 
-def grid_axes(lo, hi, max_cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Grid coordinates covering the box ``lo``-``hi`` (3,) with one voxel pad on every side.
+# Marching cubes gives about this many triangles per square voxel of surface area.
+FACES_PER_VOXEL_AREA = 2.8
+GRID_PHASE = 0.3819660  # (3 - sqrt 5) / 2, of a voxel
 
-    The voxel is the largest extent over ``max_cells``; returns ``x`` (nx, 1, 1), ``y``
-    (1, ny, 1), ``z`` (1, 1, nz) and the voxel size.
-    """
+
+def voxel_for_faces(area: float, faces: int = 24000) -> float:
+    """The voxel size (m) at which a surface of ``area`` (m^2) gives about ``faces`` triangles."""
+    return float(np.sqrt(FACES_PER_VOXEL_AREA * area / faces))
+
+
+def grid_axes(lo, hi, voxel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Grid coordinates with spacing ``voxel`` covering the box ``lo``-``hi`` (3,), padded by
+    two voxels on every side: ``x`` (nx, 1, 1), ``y`` (1, ny, 1), ``z`` (1, 1, nz)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    voxel = float(np.max(hi - lo)) / max_cells
-    axes = [lo[i] - 2 * voxel + voxel * np.arange(int(np.ceil((hi[i] - lo[i]) / voxel)) + 5)
+    # an odd fraction of a voxel off the box, so that grid planes miss the flat faces (z = 0,
+    # box sides) that shapes put at round numbers: samples exactly on the surface make
+    # marching cubes emit degenerate, non-manifold triangles
+    start = lo - (2 + GRID_PHASE) * voxel
+    axes = [start[i] + voxel * np.arange(int(np.ceil((hi[i] - lo[i]) / voxel)) + 6)
             for i in range(3)]
-    return (axes[0][:, None, None], axes[1][None, :, None], axes[2][None, None, :], voxel)
+    return axes[0][:, None, None], axes[1][None, :, None], axes[2][None, None, :]
 
 
-def mesh_from_sdf(sdf: SDF, lo, hi, max_cells: int = 88) -> trimesh.Trimesh:
-    """Marching-cubes surface of ``sdf``'s zero level inside the box ``lo``-``hi`` (3,), metres.
+def mesh_from_sdf(sdf: SDF, lo, hi, voxel: float) -> trimesh.Trimesh:
+    """Marching-cubes surface of ``sdf``'s zero level inside the box ``lo``-``hi`` (3,), metres,
+    sampled every ``voxel`` metres.
 
     The box must contain the whole solid: the grid is padded so that the surface is closed.
     Returns a watertight mesh with outward normals (skimage's default "descent" winding is
     outward for a negative-inside field).
     """
-    x, y, z, voxel = grid_axes(lo, hi, max_cells)
+    x, y, z = grid_axes(lo, hi, voxel)
     values = np.broadcast_to(sdf(x, y, z), (x.shape[0], y.shape[1], z.shape[2]))
     values = np.array(values, dtype=np.float32)
     # force the padding outside so that a solid touching the box is still closed
     values[[0, -1], :, :] = values[:, [0, -1], :] = values[:, :, [0, -1]] = voxel
     if values.min() >= 0:
         raise ValueError("the shape is empty: its SDF is positive everywhere in its box")
+    # a sample (almost) on the surface puts several marching-cubes vertices (almost) on one
+    # point; merged, they pinch the surface into non-manifold edges. Keep samples off it.
+    eps = np.float32(1e-3 * voxel)
+    near = np.abs(values) < eps
+    values[near] = np.where(values[near] < 0, -eps, eps)
     verts, faces, _, _ = marching_cubes(values, level=0.0, spacing=(voxel,) * 3)
-    verts += np.array([x.ravel()[0], y.ravel()[0], z.ravel()[0]])
-    mesh = trimesh.Trimesh(verts, faces, process=True)
+    verts = verts.astype(np.float64) + [x.ravel()[0], y.ravel()[0], z.ravel()[0]]
+    mesh = trimesh.Trimesh(verts, faces, process=True)  # merges duplicates, drops degenerates
     mesh.remove_unreferenced_vertices()
+    mesh.metadata.clear()  # trimesh's bookkeeping; the caller writes the object's label
     return mesh
 
 
 def place_upright(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """Translate in place so that min z = 0 and the bounding-box centre is at x = y = 0."""
     lo, hi = mesh.bounds
-    mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    # set the vertices directly: trimesh skips transforms within 1e-8 of the identity
+    mesh.vertices = mesh.vertices - [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]
     return mesh

@@ -1,0 +1,54 @@
+"""`activehof eval recon`: reconstruction quality of a model for every number of views k."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from activehof.cli.common import print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate models")
+    ev = p.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
+    r = ev.add_parser(
+        "recon", help="voxel IoU, Chamfer and F-score per number of views",
+        description="Reconstruct every object of a split from k = 1, 2, ... views (nested, drawn "
+                    "from --seed) and report voxel IoU (32^3 over the true bounding cube), "
+                    "Chamfer-L1 (m) / L2 (m^2) (mean of both directions) and F-score at 1%% of "
+                    "the true bounding-box diagonal: mean and std over objects.")
+    r.add_argument("--model", default="default", help="shipped model name, run folder or file")
+    r.add_argument("--data", type=Path, required=True, help="dataset folder")
+    r.add_argument("--views", default="1..11", help="values of k: 1..11, 1,2,4 or 3")
+    r.add_argument("--split", default="test", help="dataset split")
+    r.add_argument("--points", type=int, default=None,
+                   help="predicted points (default: as many as the true points)")
+    r.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
+    r.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
+    r.add_argument("--device", default=None, help="auto, cpu or cuda")
+    r.add_argument("--out", type=Path, default=None,
+                   help="write per_object.csv, summary.json and summary.md here")
+    r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    r.set_defaults(func=run_recon)
+
+
+def run_recon(args: argparse.Namespace) -> int:
+    from activehof.data.store import Dataset
+    from activehof.model.evaluate import evaluate_recon, markdown_table, parse_views, write_report
+    from activehof.model.predictor import load_model
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    model, _ = load_model(args.model, device=args.device)
+    result = evaluate_recon(model, Dataset(args.data), parse_views(args.views), split=args.split,
+                            n_points=args.points, seed=args.seed, progress=not args.json)
+    if args.out is not None:
+        write_report(result, args.out)
+    if args.json:
+        print_json({"model": args.model, "split": args.split, "objects": result["objects"],
+                    "per_k": {str(k): v for k, v in result["per_k"].items()}})
+    else:
+        print(markdown_table(result), end="")
+    return 0

@@ -1,0 +1,166 @@
+"""``activehof plan``: run one view planner on a mesh with the simulated camera.
+
+Writes to ``--out``: ``poses.json`` (the chosen camera_to_world poses), ``images/view_KK.png``,
+``coverage.csv`` (per step: chosen index, predicted and true coverage, seconds),
+``reconstruction.ply`` (planners with a predictor) and ``coverage.png`` (coverage vs views).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+from activehof.io import atomic_write_bytes, atomic_write_json
+
+DEFAULT_RECON_POINTS = 20000
+
+
+def register(subparsers) -> None:
+    from activehof.planning.factory import PLANNERS
+    from activehof.planning.info_gain import METRICS
+
+    p = subparsers.add_parser(
+        "plan", help="plan views of a mesh with Active-HOF or a baseline",
+        description="Run one planner on a mesh (metres, z up, resting on z = 0) with the "
+                    "simulated camera until its coverage reaches --coverage or --max-views. "
+                    "The view space is a cap around the mesh's bounding-box centre; its default "
+                    "radius is 1.25 R / sin(half fov) for the mesh's bounding radius R.")
+    p.add_argument("mesh", type=Path, help="mesh file (.obj, .ply, .glb, .stl, .off)")
+    p.add_argument("--planner", choices=PLANNERS, default="active-hof")
+    p.add_argument("--coverage", type=float, default=0.9, help="target coverage alpha in (0, 1]")
+    p.add_argument("--max-views", type=int, default=20, help="hard limit on views (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="fixes the first view and candidates")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--model", default="default", help="shipped model name or weights path")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--candidates", type=int, help="candidate views per step")
+    group.add_argument("--epsilon", type=float,
+                       help="ε-net: smallest visibility region as a fraction of W's area "
+                            "(default 0.05 = 60 candidates)")
+    p.add_argument("--fixed-candidates", action="store_true",
+                   help="one candidate set for the whole episode (always so for set-cover)")
+    p.add_argument("--visibility", choices=("fast", "hpr"), default="fast",
+                   help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper)")
+    p.add_argument("--stop", choices=("own", "true"), default="own",
+                   help="own: the planner's coverage estimate; true: the true coverage")
+    p.add_argument("--radius", type=float, help="view-space radius in metres")
+    p.add_argument("--size", type=int, default=128, help="square image size in pixels")
+    p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
+                   help="information metric of the info-gain planner")
+    p.add_argument("--resolution", type=int, default=24, help="coverage voxels per edge")
+    p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
+    p.add_argument("--recon-points", type=int, default=DEFAULT_RECON_POINTS,
+                   help="points of the final reconstruction (PLY)")
+    p.set_defaults(func=run)
+
+
+def load_planner_predictor(planner: str, model: str):
+    """The model's Predictor for planners that need one, else None."""
+    from activehof.planning.factory import NEEDS_PREDICTOR
+
+    if planner not in NEEDS_PREDICTOR:
+        return None
+    from activehof.model.predictor import load_predictor
+
+    return load_predictor(model)
+
+
+def run(args: argparse.Namespace) -> int:
+    from activehof.objects.mesh import load_mesh
+    from activehof.planning.base import check_alpha
+    from activehof.planning.scene import PlanningScene, plan
+
+    check_alpha(args.coverage)
+    predictor = load_planner_predictor(args.planner, args.model)
+    scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
+                                    seed=args.seed)
+    t0 = time.perf_counter()
+    record, planner = plan(scene, args.planner, args.coverage, args.max_views, args.seed,
+                           args.candidates, args.epsilon, args.fixed_candidates, args.stop,
+                           args.visibility, args.resolution, args.ig_metric, predictor,
+                           progress=True)
+    wall = time.perf_counter() - t0
+    recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
+    plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
+    summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
+               "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),
+               "out": str(args.out), "reconstruction": recon}
+    summary.pop("steps")
+    if args.json:
+        from activehof.cli.common import print_json
+
+        print_json(summary)
+    else:
+        true = record.coverage_true[-1]
+        print(f"{record.planner}: {record.views} views, true coverage {true:.3f}, stopped by "
+              f"{record.stopped_by}, {record.seconds:.1f} s planning -> {args.out}")
+    return 0
+
+
+def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_POINTS,
+                  seed: int = 0) -> str | None:
+    """Write poses, images, the coverage CSV and (with a predictor) the reconstruction PLY.
+
+    Returns the PLY path, or None for planners without a predictor.
+    """
+    from PIL import Image
+
+    out = Path(out)
+    atomic_write_json(out / "poses.json", {
+        "planner": record.planner, "convention": "camera_to_world, OpenCV camera, world z up",
+        "poses": [{"view": k, "index": s.index, "camera_to_world": s.pose}
+                  for k, s in enumerate(record.steps)]})
+    for k, obs in enumerate(record.observations):
+        buf = io.BytesIO()
+        Image.fromarray(obs.rgb).save(buf, format="PNG")
+        atomic_write_bytes(out / "images" / f"view_{k:02d}.png", buf.getvalue())
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(["view", "index", "coverage_pred", "coverage_true", "seconds",
+                     "capture_seconds"])
+    for k, s in enumerate(record.steps):
+        writer.writerow([k, s.index, "" if s.coverage_pred is None else f"{s.coverage_pred:.6f}",
+                         "" if s.coverage_true is None else f"{s.coverage_true:.6f}",
+                         f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}"])
+    atomic_write_bytes(out / "coverage.csv", text.getvalue().encode())
+    if not hasattr(planner, "reconstruction"):
+        return None
+    import trimesh
+
+    points = planner.reconstruction(recon_points, seed=seed)
+    path = out / "reconstruction.ply"
+    atomic_write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
+    return str(path)
+
+
+def plot_coverage(records: dict, alpha: float, path: Path) -> None:
+    """Coverage-vs-views plot (true solid, predicted dashed) of several episodes, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    for k, (name, record) in enumerate(records.items()):
+        color = f"C{k}"
+        views = np.arange(1, record.views + 1)
+        if record.coverage_true is not None:
+            ax.plot(views, record.coverage_true, "-o", color=color, ms=3, label=f"{name} (true)")
+        if record.coverage_pred is not None:
+            ax.plot(views, record.coverage_pred, "--", color=color, alpha=0.7,
+                    label=f"{name} (own estimate)")
+    ax.axhline(alpha, color="0.5", lw=0.8, ls=":")
+    ax.set(xlabel="views", ylabel="surface coverage", ylim=(0, 1.02))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())

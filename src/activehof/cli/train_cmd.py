@@ -1,0 +1,69 @@
+"""`activehof train`: train (or resume) a Multi-HOF model on a dataset, optionally export it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from activehof.cli.common import print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from activehof.model.config import MODES, PRESETS
+
+    p = sub.add_parser(
+        "train", help="train the Multi-HOF reconstruction network",
+        description="Train Multi-HOF with the Chamfer loss on k in 1..4 random views per object "
+                    "(docs/model.md). RUN gets config.json, log.jsonl, loss.png, a resumable "
+                    "checkpoint and model.safetensors.")
+    p.add_argument("--data", type=Path, required=True, help="dataset folder (activehof data build)")
+    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--config", default="default", choices=sorted(PRESETS), help="preset")
+    length = p.add_mutually_exclusive_group()
+    length.add_argument("--steps", type=int, default=None, help="total optimisation steps")
+    length.add_argument("--epochs", type=float, default=None,
+                        help="total epochs over the train objects")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: the preset's, 0)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    p.add_argument("--threads", type=int, default=None,
+                   help="CPU threads for torch (1 is fastest on a busy 2-core machine)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--mode", choices=MODES, default=None, help="override the preset's mode")
+    p.add_argument("--encoder", choices=("resnet18", "resnet34"), default=None)
+    p.add_argument("--image-size", type=int, default=None, help="network input size (pixels)")
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--lr", type=float, default=None)
+    p.add_argument("--val-every", type=int, default=None, help="validate/checkpoint interval")
+    p.add_argument("--export", metavar="NAME", default=None,
+                   help="afterwards export as shipped model NAME (weights/NAME.safetensors, "
+                        "NAME.json, docs/model-card-NAME.md)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from activehof.model.export import export_model
+    from activehof.model.train import train
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    overrides = {"mode": args.mode, "encoder": args.encoder, "image_size": args.image_size,
+                 "batch_size": args.batch_size, "lr": args.lr, "val_every": args.val_every}
+    result = train(args.data, args.out, preset=args.config, steps=args.steps, epochs=args.epochs,
+                   seed=args.seed, device=args.device, resume=args.resume, overrides=overrides,
+                   progress=not args.no_progress)
+    summary = {"run": str(result.run), "step": result.step,
+               "val_chamfer_l2": result.val_chamfer_l2, "samples_per_s": result.samples_per_s}
+    if args.export:
+        summary["export"] = export_model(result.run, args.export)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"run {result.run}: step {result.step}, val Chamfer {result.val_chamfer_l2}, "
+              f"{result.samples_per_s:.1f} samples/s")
+        if args.export:
+            print(f"exported model {args.export!r} ({summary['export']['size_mb']} MB)")
+    return 0

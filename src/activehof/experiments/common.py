@@ -1,0 +1,238 @@
+"""What every experiment shares: its context (CLI settings), objects, models, outputs, stats.
+
+An experiment writes into ``ctx.out``: ``units/<key>.json`` (the cached per-unit results),
+``results.csv`` (one row per unit), ``results.json`` (settings, summary, tables, findings, the
+command), ``tables.md`` (the tables laid out like the paper's) and ``figures/*.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import shlex
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from activehof.data.sources import ObjectSource, mesh_folder_sources
+from activehof.experiments.runner import Unit, UnitFn, run_units
+from activehof.experiments.tables import Table
+from activehof.io import atomic_write_bytes, atomic_write_json
+
+
+@dataclass
+class Context:
+    """Settings shared by every experiment (the common CLI options)."""
+
+    out: Path
+    """Output folder of this experiment."""
+    data: Path | None = None
+    """Dataset folder (``activehof data build``): test objects, mesh files, true points."""
+    model: str = "default"
+    """Multi-HOF model: a shipped name, a run folder or a .safetensors file."""
+    meshes: Path | None = None
+    """Extra mesh folder (e.g. shared/data/real-dev), one object per sub-folder."""
+    quick: bool = False
+    """CI-size run: 1-2 objects, few views and candidates, small ground truth."""
+    objects: int | None = None
+    """At most this many objects per source (None: all; quick: 1)."""
+    seeds: int | None = None
+    """First views / trials per object (None: the experiment's default)."""
+    workers: int = 1
+    """Parallel worker processes (or Ray CPUs with ``ray="local"``)."""
+    ray: str | None = None
+    """Ray address: "local" starts a local instance; None: the local process pool."""
+    device: str = "auto"
+    """Torch device of the predictor: auto, cpu or cuda."""
+    resume: bool = True
+    """Reuse cached unit results."""
+    progress: bool = True
+    command: str = field(default_factory=lambda: shlex.join(["activehof", *sys.argv[1:]]))
+    """The exact command line that produced the results (written into results.json)."""
+
+    def sweep(self, fn: UnitFn, units: list[Unit], desc: str, cache: str = "units"
+              ) -> list[dict]:
+        """Run units through :func:`run_units` with this context's cache, workers and Ray."""
+        return run_units(fn, units, self.out / cache, self.workers, self.ray, self.resume,
+                         self.progress, desc)
+
+    def n_seeds(self, default: int) -> int:
+        return self.seeds if self.seeds is not None else (1 if self.quick else default)
+
+    def limit(self, items: list, quick_default: int = 1) -> list:
+        n = self.objects if self.objects is not None else (quick_default if self.quick else None)
+        return items if n is None else items[:n]
+
+
+# --- objects ---------------------------------------------------------------------------------
+
+def source_dict(source: ObjectSource) -> dict:
+    """An object source as plain data (unit params)."""
+    return {"object_id": source.object_id, "class_name": source.class_name,
+            "split": source.split, "seed": source.seed, "path": source.path,
+            "units": source.units}
+
+
+def source_from_dict(data: dict) -> ObjectSource:
+    return ObjectSource(**data)
+
+
+def require_data(ctx: Context, what: str):
+    """The context's Dataset, or a clear error naming the experiment that needs it."""
+    from activehof.data.store import Dataset
+
+    if ctx.data is None:
+        raise ValueError(f"{what} needs --data DIR (a dataset from `activehof data build`)")
+    return Dataset(ctx.data)
+
+
+def dataset_sources(dataset, split: str = "test", classes: tuple[str, ...] | None = None
+                    ) -> list[ObjectSource]:
+    """The dataset's objects of ``split`` (and ``classes``) as sources of their mesh files."""
+    out = []
+    for oid in dataset.object_ids(split, classes):
+        meta = dataset.meta(oid)
+        out.append(ObjectSource(oid, meta["class"], meta["split"],
+                                path=str(dataset.mesh_path(oid).resolve())))
+    return out
+
+
+def mesh_sources(meshes: Path | None) -> list[ObjectSource]:
+    """The objects of a mesh folder (one per sub-folder or file), or none."""
+    return [] if meshes is None else mesh_folder_sources(meshes, split="test")
+
+
+def test_objects(ctx: Context, dataset, classes: tuple[str, ...] | None = None
+                 ) -> list[tuple[ObjectSource, str]]:
+    """The held-out objects of an experiment, each with its group: the dataset's test split
+    ("dataset") and, with ``--meshes``, the mesh folder's objects ("mesh folder"); each source
+    limited by ``ctx.limit``."""
+    found = [(s, "dataset") for s in ctx.limit(dataset_sources(dataset, "test", classes))]
+    extra = [s for s in mesh_sources(ctx.meshes) if classes is None or s.class_name in classes]
+    return found + [(s, "mesh folder") for s in ctx.limit(extra)]
+
+
+# --- models ----------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=4)
+def predictor(model: str, device: str = "auto"):
+    """One Predictor per (model, device) and process: workers load the network once."""
+    from activehof.model.predictor import load_predictor
+
+    return load_predictor(model, None if device == "auto" else device)
+
+
+def model_identity(model: str) -> str:
+    """sha256 of the model's weights file: part of every unit digest, so a retrained model
+    invalidates the cached results. Raises ModelLoadError (via load) for unknown models."""
+    from activehof.model.checkpoint import sha256_file
+    from activehof.model.predictor import WEIGHTS_DIR
+
+    path = Path(model)
+    if path.is_dir():
+        path = path / "model.safetensors"
+    elif not path.exists():
+        path = WEIGHTS_DIR / f"{model}.safetensors"
+    if not path.is_file():
+        predictor(model)  # raises ModelLoadError with the list of shipped models and advice
+    return sha256_file(path)
+
+
+# --- statistics ------------------------------------------------------------------------------
+
+def mean_std(values) -> tuple[float | None, float | None]:
+    """(mean, population std) of the finite values, (None, None) when there are none."""
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return None, None
+    return float(v.mean()), float(v.std())
+
+
+def first_reach(curve: list[float] | None, alpha: float) -> int | None:
+    """Number of views after which ``curve`` (per view) first reaches ``alpha``, or None."""
+    for k, value in enumerate(curve or [], start=1):
+        if value is not None and value >= alpha - 1e-12:
+            return k
+    return None
+
+
+def views_stats(views: list[int | None], cap: int) -> dict:
+    """Views-to-coverage over episodes: unreached episodes count as ``cap`` (the paper's hard
+    limit), and are counted in ``unreached``."""
+    filled = [cap if v is None else v for v in views]
+    mean, std = mean_std(filled)
+    return {"mean": mean, "std": std, "n": len(views),
+            "unreached": sum(v is None for v in views)}
+
+
+# --- outputs ---------------------------------------------------------------------------------
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    """Rows of scalars as CSV (columns: the union of keys, in first-seen order)."""
+    fields: list[str] = []
+    for row in rows:
+        fields += [k for k in row if k not in fields]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def write_outputs(ctx: Context, name: str, settings: dict, rows: list[dict], summary: dict,
+                  tables: list[Table], findings: list[str], figures: list[str],
+                  failures: list[dict]) -> dict:
+    """Write results.csv / results.json / tables.md into ``ctx.out``; returns the JSON data.
+
+    findings: generated lines on how ours compares with the paper (the report prints them).
+    figures: file names under ``ctx.out / "figures"``.
+    """
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    write_csv(ctx.out / "results.csv", rows)
+    data = {"experiment": name, "command": ctx.command, "quick": ctx.quick, "model": ctx.model,
+            "data": str(ctx.data) if ctx.data else None,
+            "meshes": str(ctx.meshes) if ctx.meshes else None, "settings": settings,
+            "summary": summary, "tables": [t.to_dict() for t in tables], "findings": findings,
+            "figures": figures, "failures": failures}
+    atomic_write_json(ctx.out / "results.json", data)
+    text = "\n".join(t.to_markdown() for t in tables)
+    if findings:
+        text += "\n" + "\n".join(f"- {f}" for f in findings) + "\n"
+    atomic_write_bytes(ctx.out / "tables.md", text.encode())
+    return data
+
+
+def failures_of(units: list[Unit], results: list[dict]) -> list[dict]:
+    """The units that raised: key and error message."""
+    return [{"key": u.key, "error": r["error"]} for u, r in zip(units, results, strict=True)
+            if "error" in r]
+
+
+def figure_path(ctx: Context, name: str) -> Path:
+    path = ctx.out / "figures" / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def save_figure(fig, path: Path) -> None:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def pyplot():
+    """matplotlib.pyplot with the non-interactive Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt

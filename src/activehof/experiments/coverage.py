@@ -1,0 +1,302 @@
+"""Experiment 2 (Table II, Fig. 4): views to cover 70 / 80 / 90 % of the true surface.
+
+Every planner runs on every test object (held-out dataset objects and, with ``--meshes``, the
+real development meshes) from several first views (seeds), with the simulated camera, until
+the *true* coverage reaches the highest level or the 20-view limit; the views to each level are
+read off the true-coverage curve (the planners' choices do not depend on the level, except
+set-cover's, which is solved once per level). Episodes that do not reach a level count as 20
+views (the paper's hard limit) and are counted as unreached.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from activehof.experiments.common import (
+    Context,
+    failures_of,
+    figure_path,
+    model_identity,
+    predictor,
+    pyplot,
+    require_data,
+    save_figure,
+    source_dict,
+    source_from_dict,
+    test_objects,
+    views_stats,
+    write_outputs,
+)
+from activehof.experiments.runner import Unit
+from activehof.experiments.tables import PAPER, Table, fmt_pair
+
+NAME = "coverage"
+PLANNERS = ("oracle", "info-gain", "active-hof", "set-cover", "random")
+LABELS = {"oracle": "Vis. max. (GT points)", "info-gain": "Info. max. (depth)",
+          "active-hof": "Active-HOF (pred. points)", "set-cover": "Set cover (optimal, GT)",
+          "random": "Random", "uniform": "Uniform spread", "active-hof-static": "Active-HOF static"}
+
+
+@dataclass(frozen=True)
+class CoverageConfig:
+    planners: tuple[str, ...] = PLANNERS
+    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
+    max_views: int = 20
+    """Hard limit of views per episode (the paper's 20)."""
+    candidates: int | None = None
+    """Candidate views per step (None: the ε-net count, 60)."""
+    seeds: int = 3
+    """First views (and candidate sets) per object."""
+    size: int | None = None
+    """Image size in pixels (None: the dataset's)."""
+    gt_points: int = 8192
+    """Surface points of the ground truth."""
+    gt_reference: int = 512
+    """Reference views deciding which surface points are externally visible."""
+    resolution: int = 24
+    """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
+    ig_metric: str = "rear-side-entropy"
+
+    def __post_init__(self) -> None:
+        from activehof.planning.factory import PLANNERS as KNOWN
+
+        unknown = set(self.planners) - set(KNOWN)
+        if unknown:
+            raise ValueError(f"unknown planners {sorted(unknown)}; choose from {KNOWN}")
+        if not self.alphas or not all(0 < a <= 1 for a in self.alphas):
+            raise ValueError(f"coverage levels must be fractions in (0, 1], got {self.alphas}")
+
+
+def default_config(quick: bool) -> CoverageConfig:
+    if quick:
+        return CoverageConfig(max_views=6, candidates=10, seeds=1, gt_points=1024,
+                              gt_reference=64)
+    return CoverageConfig()
+
+
+@functools.lru_cache(maxsize=2)
+def _scene(source_json: str, size: int, gt_points: int, gt_reference: int):
+    """One PlanningScene per object and process (the ground truth is the expensive part)."""
+    from activehof.planning.scene import PlanningScene
+
+    mesh = source_from_dict(json.loads(source_json)).make_mesh()
+    return PlanningScene.from_mesh(mesh, size=size, gt_points=gt_points,
+                                   gt_reference=gt_reference, seed=0)
+
+
+def scene_for(params: dict):
+    cfg = params["config"]
+    return _scene(json.dumps(params["source"], sort_keys=True), cfg["size"], cfg["gt_points"],
+                  cfg["gt_reference"])
+
+
+def episode_unit(params: dict) -> dict:
+    """One planner on one object from one first view; ``params["alpha"]`` is the level it runs
+    to (stop on the true coverage) and ``params["stop"]`` the stopping rule."""
+    from activehof.planning.base import UnreachableCoverageError
+    from activehof.planning.scene import plan
+
+    cfg = params["config"]
+    scene = scene_for(params)
+    net = (predictor(params["model"], params["device"])
+           if params["planner"].startswith("active-hof") else None)
+    try:
+        record, _ = plan(scene, params["planner"], params["alpha"], cfg["max_views"],
+                         seed=params["seed"], candidates=cfg["candidates"], stop=params["stop"],
+                         resolution=cfg["resolution"], ig_metric=cfg["ig_metric"],
+                         predictor=net)
+    except UnreachableCoverageError as exc:
+        return {"unreachable": True, "reason": str(exc), "views": None}
+    return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
+            "coverage_true": record.coverage_true, "coverage_pred": record.coverage_pred,
+            "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction}
+
+
+def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str | None
+               ) -> list[Unit]:
+    """Units object x seed x planner (x level for set-cover); sources: (ObjectSource, group)."""
+    config = asdict(cfg)
+    units = []
+    for s, group in sources:
+        for seed in range(ctx.n_seeds(cfg.seeds)):
+            for planner in cfg.planners:
+                # Set-cover's plan depends on the level: one exact solve per level.
+                levels = cfg.alphas if planner == "set-cover" else (max(cfg.alphas),)
+                for alpha in levels:
+                    tag = f"__a{round(100 * alpha)}" if planner == "set-cover" else ""
+                    units.append(Unit(f"{s.object_id}__{planner}__s{seed}{tag}", {
+                        "source": source_dict(s), "group": group, "planner": planner, "seed": seed,
+                        "alpha": alpha, "stop": "true", "config": config, "model": ctx.model,
+                        "model_sha256": sha if planner.startswith("active-hof") else None,
+                        "device": ctx.device}))
+    return units
+
+
+def views_to(unit: Unit, result: dict, alpha: float) -> int | None:
+    """Views this episode needed to reach ``alpha`` true coverage (None: not reached)."""
+    from activehof.experiments.common import first_reach
+
+    if result.get("unreachable") or "error" in result:
+        return None
+    if unit.params["planner"] == "set-cover" and abs(unit.params["alpha"] - alpha) > 1e-9:
+        return None
+    return first_reach(result["coverage_true"], alpha)
+
+
+def episodes(units: list[Unit], results: list[dict], alpha: float, planner: str,
+             group: str | None = None) -> list[tuple[Unit, dict]]:
+    """The successful episodes of ``planner`` that measure level ``alpha`` (and ``group``)."""
+    out = []
+    for u, r in zip(units, results, strict=True):
+        p = u.params
+        if p["planner"] != planner or "error" in r:
+            continue
+        if planner == "set-cover" and abs(p["alpha"] - alpha) > 1e-9:
+            continue
+        if group is not None and p["group"] != group:
+            continue
+        out.append((u, r))
+    return out
+
+
+def summarize(units, results, cfg: CoverageConfig, group: str | None = None) -> dict:
+    """{alpha: {planner: {mean, std, n, unreached, infeasible}}}."""
+    out: dict = {}
+    for alpha in cfg.alphas:
+        out[str(alpha)] = {}
+        for planner in cfg.planners:
+            eps = episodes(units, results, alpha, planner, group)
+            feasible = [(u, r) for u, r in eps if not r.get("unreachable")]
+            stats = views_stats([views_to(u, r, alpha) for u, r in feasible], cfg.max_views)
+            stats["infeasible"] = len(eps) - len(feasible)
+            out[str(alpha)][planner] = stats
+    return out
+
+
+def _cell(stats: dict) -> str:
+    text = fmt_pair(stats["mean"], stats["std"])
+    if stats["unreached"]:
+        text += f" ({stats['unreached']}/{stats['n']} capped)"
+    if stats.get("infeasible"):
+        text += f" [{stats['infeasible']} infeasible]"
+    return text
+
+
+def make_table(summary: dict, cfg: CoverageConfig, label: str, table_id: str = "II") -> Table:
+    header = ["Coverage"]
+    for planner in cfg.planners:
+        header.append(f"{LABELS.get(planner, planner)} (ours)")
+        if planner in PAPER["II"][0.7]:
+            header.append(f"{LABELS.get(planner, planner)} (paper)")
+    rows = []
+    for alpha in cfg.alphas:
+        row = [f"{round(100 * alpha)}%"]
+        paper = PAPER["II"].get(round(alpha, 2), {})
+        for planner in cfg.planners:
+            row.append(_cell(summary[str(alpha)][planner]))
+            if planner in PAPER["II"][0.7]:
+                row.append(fmt_pair(*paper[planner]) if planner in paper else "—")
+        rows.append(row)
+    return Table(table_id, f"Views to cover a share of the true object surface ({label})",
+                 header, rows,
+                 [f"mean / std over object x first-view episodes; an episode that does not reach "
+                  f"the level within {cfg.max_views} views counts as {cfg.max_views} "
+                  "('capped'). Set-cover: the exact minimum over one fixed candidate set; "
+                  "'infeasible' = those candidates together cannot reach the level."])
+
+
+def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
+    lines = []
+
+    def compare(a: str, b: str, paper_count: int | None) -> None:
+        if a not in cfg.planners or b not in cfg.planners:
+            return
+        levels = [s for s in summary.values() if s[a]["mean"] is not None
+                  and s[b]["mean"] is not None]
+        wins = sum(s[a]["mean"] <= s[b]["mean"] for s in levels)
+        paper = f" (paper: {paper_count} of 3)" if paper_count is not None else ""
+        lines.append(f"{LABELS[a]} needs no more views than {LABELS[b]} at {wins} of "
+                     f"{len(levels)} levels{paper}.")
+
+    compare("active-hof", "info-gain", 3)
+    compare("oracle", "active-hof", 3)
+    compare("set-cover", "oracle", None)
+    compare("active-hof", "random", None)
+    return lines
+
+
+def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]:
+    """Fig. 4: histograms of views per planner at each level; mean true-coverage curves."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(cfg.alphas), figsize=(4.2 * len(cfg.alphas), 3.4),
+                             squeeze=False)
+    bins = np.arange(1, cfg.max_views + 2) - 0.5
+    for ax, alpha in zip(axes[0], cfg.alphas, strict=True):
+        data, labels = [], []
+        for planner in cfg.planners:
+            v = [views_to(u, r, alpha) for u, r in episodes(units, results, alpha, planner)
+                 if not r.get("unreachable")]
+            data.append([cfg.max_views if x is None else x for x in v])
+            labels.append(LABELS.get(planner, planner))
+        ax.hist(data, bins=bins, label=labels)
+        ax.set(title=f"{round(100 * alpha)}% true coverage", xlabel="views", ylabel="episodes")
+    axes[0][0].legend(fontsize=7)
+    save_figure(fig, figure_path(ctx, "coverage_hist.png"))
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for planner in cfg.planners:
+        curves = [r["coverage_true"] for u, r in episodes(units, results, max(cfg.alphas),
+                                                          planner)
+                  if not r.get("unreachable") and r.get("coverage_true")]
+        if not curves:
+            continue
+        # Episodes stop when they reach the level: carry their last value to the cap.
+        padded = np.array([c + [c[-1]] * (cfg.max_views - len(c)) for c in curves])
+        ax.plot(np.arange(1, cfg.max_views + 1), padded.mean(0), label=LABELS.get(planner))
+    for alpha in cfg.alphas:
+        ax.axhline(alpha, color="0.8", lw=0.8)
+    ax.set(xlabel="views", ylabel="mean true coverage", ylim=(0, 1.02))
+    ax.legend(fontsize=7)
+    save_figure(fig, figure_path(ctx, "coverage_curves.png"))
+    return ["coverage_hist.png", "coverage_curves.png"]
+
+
+def run(ctx: Context, cfg: CoverageConfig | None = None) -> dict:
+    cfg = cfg or default_config(ctx.quick)
+    dataset = require_data(ctx, "experiment coverage")
+    if cfg.size is None:
+        cfg = CoverageConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    sources = test_objects(ctx, dataset)
+    if not sources:
+        raise ValueError(f"{ctx.data} has no test objects for experiment coverage")
+    needs_model = any(p.startswith("active-hof") for p in cfg.planners)
+    sha = model_identity(ctx.model) if needs_model else None
+    units = make_units(ctx, cfg, sources, sha)
+    results = ctx.sweep(episode_unit, units, "coverage")
+    rows = []
+    for u, r in zip(units, results, strict=True):
+        p = u.params
+        row = {"object": p["source"]["object_id"], "class": p["source"]["class_name"],
+               "group": p["group"], "planner": p["planner"], "seed": p["seed"],
+               "run_alpha": p["alpha"], "views": r.get("views"),
+               "stopped_by": r.get("stopped_by"), "unreachable": r.get("unreachable"),
+               "error": r.get("error")}
+        for alpha in cfg.alphas:
+            row[f"views_to_{round(100 * alpha)}"] = views_to(u, r, alpha)
+        rows.append(row)
+    summary = {"all": summarize(units, results, cfg)}
+    tables = [make_table(summary["all"], cfg, "all test objects")]
+    groups = sorted({u.params["group"] for u in units})
+    if len(groups) > 1:
+        for i, g in enumerate(groups):
+            summary[g] = summarize(units, results, cfg, g)
+            tables.append(make_table(summary[g], cfg, f"{g} objects only", f"II-{'ab'[i]}"))
+    figures = draw_figures(ctx, units, results, cfg)
+    return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
+                                     "objects": [s.object_id for s, _ in sources]},
+                         rows, summary, tables, findings(summary["all"], cfg), figures,
+                         failures_of(units, results))

@@ -1,0 +1,234 @@
+"""Experiment 4 (Tables VI-VII): generalisation to a novel class (mugs).
+
+Two Multi-HOF models, one trained on the dataset's mugs only and one on its shoes only (with the
+same trainer, ``activehof train``, unless ``--mug-model`` / ``--shoe-model`` are given), are
+compared on the mug test set:
+
+* IoU for k = 1..7 input views (as in Experiment 3);
+* views for Active-HOF (dynamic) to cover 70 / 80 / 90 % of the *true* mug surface.
+
+Training on one class uses a class view of the dataset: ``OUT/data-<class>/`` holds a manifest
+listing only that class's train objects, whose folders link to the original dataset's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from activehof.experiments import multiview
+from activehof.experiments.common import (
+    Context,
+    failures_of,
+    figure_path,
+    first_reach,
+    model_identity,
+    pyplot,
+    require_data,
+    save_figure,
+    source_dict,
+    test_objects,
+    views_stats,
+    write_outputs,
+)
+from activehof.experiments.coverage import episode_unit
+from activehof.experiments.runner import Unit
+from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
+from activehof.io import atomic_write_json
+
+NAME = "novel-class"
+CLASSES = ("mug", "shoe")
+"""Training classes: the novel class (mug) and the paper's main class (shoe)."""
+TEST_CLASS = "mug"
+
+
+@dataclass(frozen=True)
+class NovelClassConfig:
+    mug_model: str | None = None
+    """A model trained on mugs only (None: train one)."""
+    shoe_model: str | None = None
+    """A model trained on shoes only (None: train one)."""
+    train_config: str = "default"
+    """Trainer preset of the models trained here."""
+    train_steps: int | None = None
+    """Training steps (None: the preset's)."""
+    views: tuple[int, ...] = tuple(range(1, 8))
+    points: int | None = None
+    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
+    max_views: int = 20
+    candidates: int | None = None
+    seeds: int = 3
+    size: int | None = None
+    gt_points: int = 8192
+    gt_reference: int = 512
+    resolution: int = 24
+
+
+def default_config(quick: bool) -> NovelClassConfig:
+    if quick:
+        return NovelClassConfig(train_config="tiny", train_steps=2, views=(1, 2, 3), points=512,
+                                max_views=5, candidates=10, seeds=1, gt_points=1024,
+                                gt_reference=64)
+    return NovelClassConfig()
+
+
+def class_view(dataset, class_name: str, out: Path) -> Path:
+    """A dataset folder listing only ``class_name``'s train objects (links to ``dataset``)."""
+    entries = [e for e in dataset.entries if e["class"] == class_name and e["split"] == "train"]
+    if not entries:
+        raise ValueError(f"{dataset.root} has no train objects of class {class_name!r} to train "
+                         f"the {class_name}-only model; build a dataset with --classes "
+                         f"shoe,mug or pass --{class_name}-model")
+    (out / "objects").mkdir(parents=True, exist_ok=True)
+    for e in entries:
+        link = out / "objects" / e["id"]
+        if not link.exists():
+            os.symlink(dataset.object_dir(e["id"]).resolve(), link, target_is_directory=True)
+    manifest = {**dataset.manifest, "objects": entries,
+                "counts": {"train": len(entries), "test": 0}}
+    atomic_write_json(out / "manifest.json", manifest)
+    return out
+
+
+def ensure_trained(ctx: Context, dataset, class_name: str, cfg: NovelClassConfig) -> str:
+    """The run folder of the ``class_name``-only model, trained (or resumed) when not done."""
+    from activehof.model.config import get_preset
+    from activehof.model.train import train
+
+    run = ctx.out / "models" / f"{class_name}-only"
+    steps = cfg.train_steps or get_preset(cfg.train_config).train.steps
+    state = run / "state.json"
+    done = json.loads(state.read_text())["step"] if state.exists() else 0
+    if done < steps or not (run / "model.safetensors").exists():
+        data = class_view(dataset, class_name, ctx.out / f"data-{class_name}")
+        train(data, run, cfg.train_config, steps=steps, device=ctx.device,
+              resume=state.exists(), progress=ctx.progress)
+    return str(run)
+
+
+def make_tables(iou: dict, views: dict, cfg: NovelClassConfig, n_objects: int) -> list[Table]:
+    ks = list(cfg.views)
+    rows = []
+    for cls in CLASSES:
+        paper = PAPER["VI"][cls]
+        rows.append([f"{cls.capitalize()} (ours)",
+                     *[fmt(iou[cls][str(k)]["iou"]) for k in ks]])
+        rows.append([f"{cls.capitalize()} (paper)",
+                     *[fmt(paper[k - 1]) if k <= len(paper) else MISSING for k in ks]])
+    t6 = Table("VI", "Mean IoU of Multi-HOF trained on mugs only and on shoes only, on the mug "
+                     "test set",
+               ["Class", *[f"k = {k}" for k in ks]], rows,
+               [f"ours over {n_objects} mug test objects; rows name the training class."])
+    rows = []
+    for alpha in cfg.alphas:
+        paper = PAPER["VII"].get(round(alpha, 2), {})
+        cells = []
+        for cls in CLASSES:
+            s = views[str(alpha)][cls]
+            text = fmt_pair(s["mean"], s["std"])
+            if s["unreached"]:
+                text += f" ({s['unreached']}/{s['n']} capped)"
+            cells.append(text)
+        rows.append([f"{round(100 * alpha)}%", *cells,
+                     *[fmt_pair(*paper[c]) if c in paper else MISSING for c in CLASSES]])
+    t7 = Table("VII", "Views for Active-HOF to cover a share of the true mug surface with the "
+                      "mug-trained and the shoe-trained model",
+               ["Coverage", "Mug-trained (ours)", "Shoe-trained (ours)", "Mug-trained (paper)",
+                "Shoe-trained (paper)"], rows,
+               [f"true coverage; capped at {cfg.max_views} views."])
+    return [t6, t7]
+
+
+def findings(iou: dict, views: dict, cfg: NovelClassConfig) -> list[str]:
+    ks = [str(k) for k in cfg.views]
+    pairs = [(iou["mug"][k]["iou"], iou["shoe"][k]["iou"]) for k in ks
+             if iou["mug"][k]["iou"] is not None and iou["shoe"][k]["iou"] is not None]
+    better = sum(m > s for m, s in pairs)
+    lines = [f"The mug-trained model has the higher IoU on mugs at {better} of {len(pairs)} "
+             f"values of k (paper: 7 of 7, 0.56 vs 0.17-0.18)."]
+    gaps = [(views[str(a)]["shoe"]["mean"], views[str(a)]["mug"]["mean"]) for a in cfg.alphas]
+    gaps = [s - m for s, m in gaps if s is not None and m is not None]
+    if gaps:
+        lines.append("Extra views the shoe-trained model needs on mugs: "
+                     + ", ".join(f"{g:+.2f}" for g in gaps)
+                     + " at " + ", ".join(f"{round(100 * a)}%" for a in cfg.alphas)
+                     + " (paper: +0.92, +1.18, +0.82).")
+    return lines
+
+
+def draw_figures(ctx: Context, iou: dict, views: dict, cfg: NovelClassConfig) -> list[str]:
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    ks = list(cfg.views)
+    for cls, color in zip(CLASSES, ("C0", "C1"), strict=True):
+        axes[0].plot(ks, [iou[cls][str(k)]["iou"] or np.nan for k in ks], "o-", color=color,
+                     label=f"{cls}-trained (ours)")
+        paper = PAPER["VI"][cls]
+        axes[0].plot(range(1, len(paper) + 1), paper, "s--", color=color, alpha=0.5,
+                     label=f"{cls}-trained (paper)")
+        x = [100 * a for a in cfg.alphas]
+        axes[1].plot(x, [views[str(a)][cls]["mean"] or np.nan for a in cfg.alphas], "o-",
+                     color=color, label=f"{cls}-trained (ours)")
+        axes[1].plot(x, [PAPER["VII"].get(round(a, 2), {}).get(cls, (np.nan,))[0]
+                         for a in cfg.alphas], "s--", color=color, alpha=0.5,
+                     label=f"{cls}-trained (paper)")
+    axes[0].set(xlabel="input views k", ylabel="IoU on mugs", title="Reconstruction")
+    axes[1].set(xlabel="true mug coverage (%)", ylabel="views", title="View planning")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    save_figure(fig, figure_path(ctx, "novel_class.png"))
+    return ["novel_class.png"]
+
+
+def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
+    cfg = cfg or default_config(ctx.quick)
+    dataset = require_data(ctx, "experiment novel-class")
+    if cfg.size is None:
+        cfg = NovelClassConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    mug_ids = ctx.limit(dataset.object_ids("test", (TEST_CLASS,)), quick_default=2)
+    if not mug_ids:
+        raise ValueError(f"{ctx.data} has no {TEST_CLASS} test objects; build a dataset with "
+                         "--classes shoe,mug")
+    given = {"mug": cfg.mug_model, "shoe": cfg.shoe_model}
+    models = {c: given[c] or ensure_trained(ctx, dataset, c, cfg) for c in CLASSES}
+    shas = {c: model_identity(m) for c, m in models.items()}
+
+    r_units = [u for c in CLASSES for u in multiview.recon_units(
+        ctx, dataset, mug_ids, cfg.views, cfg.points, models[c], shas[c], tag=f"__{c}-model")]
+    r_results = ctx.sweep(multiview.recon_unit, r_units, "mug IoU")
+    n = len(mug_ids)
+    iou = {c: multiview.iou_by_k(r_results[i * n:(i + 1) * n], cfg.views)
+           for i, c in enumerate(CLASSES)}
+
+    planning = {"max_views": cfg.max_views, "candidates": cfg.candidates, "size": cfg.size,
+                "gt_points": cfg.gt_points, "gt_reference": cfg.gt_reference,
+                "resolution": cfg.resolution, "ig_metric": "rear-side-entropy"}
+    p_units = [Unit(f"{s.object_id}__{c}-model__s{seed}", {
+        "source": source_dict(s), "group": group, "planner": "active-hof", "seed": seed,
+        "alpha": max(cfg.alphas), "stop": "true", "config": planning, "model": models[c],
+        "model_sha256": shas[c], "train_class": c, "device": ctx.device})
+        for s, group in test_objects(ctx, dataset, (TEST_CLASS,))
+        for seed in range(ctx.n_seeds(cfg.seeds)) for c in CLASSES]
+    p_results = ctx.sweep(episode_unit, p_units, "mug planning")
+    views = {str(a): {c: views_stats([first_reach(r.get("coverage_true"), a)
+                                      for u, r in zip(p_units, p_results, strict=True)
+                                      if u.params["train_class"] == c and "error" not in r],
+                                     cfg.max_views) for c in CLASSES} for a in cfg.alphas}
+
+    rows = [{"object": u.params["object_id"], "train_class": CLASSES[i // n], "k": row["k"],
+             "iou": row["iou"], "chamfer_l1": row["chamfer_l1"]}
+            for i, (u, r) in enumerate(zip(r_units, r_results, strict=True))
+            for row in r.get("rows", [])]
+    rows += [{"object": u.params["source"]["object_id"], "train_class": u.params["train_class"],
+              "seed": u.params["seed"], "views": r.get("views"),
+              **{f"views_to_{round(100 * a)}": first_reach(r.get("coverage_true"), a)
+                 for a in cfg.alphas}} for u, r in zip(p_units, p_results, strict=True)]
+    return write_outputs(ctx, NAME, {**asdict(cfg), "models": models,
+                                     "seeds": ctx.n_seeds(cfg.seeds), "objects": mug_ids},
+                         rows, {"iou": iou, "views": views}, make_tables(iou, views, cfg, n),
+                         findings(iou, views, cfg), draw_figures(ctx, iou, views, cfg),
+                         failures_of(r_units + p_units, r_results + p_results))

@@ -1,0 +1,169 @@
+"""Sweeps of independent units (object x planner x seed ...): cache, resume, process pool, Ray.
+
+A :class:`Unit` is a file-safe ``key`` and a dict of plain ``params``; a unit function
+``fn(params) -> dict`` is a module-level function (so worker processes and Ray can import it).
+:func:`run_units` runs every unit whose result is not cached yet and returns all results in the
+order of the units. Each result is cached as ``CACHE/<key>.json`` (atomic write) together with
+a digest of its params, so an interrupted sweep resumes where it stopped and a unit whose
+settings changed is recomputed. A unit that raises is reported (``{"error": ...}``) and not
+cached, so the next run retries it.
+
+Executors: in-process (``workers=1``), a local process pool (``workers > 1``, spawned processes,
+one torch thread each), or Ray (``ray_address``: ``"local"`` starts a local instance, anything
+else is passed to ``ray.init(address=...)``; ``pip install 'activehof[ray]'``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from activehof.io import atomic_write_json, to_jsonable
+
+UnitFn = Callable[[dict], dict]
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One independent piece of a sweep."""
+
+    key: str
+    """Unique, file-safe name of the unit within its cache folder (e.g. ``shoe-0003__oracle__s0``)."""
+    params: dict
+    """Plain JSON data: everything ``fn`` needs, and everything its result depends on."""
+
+    def __post_init__(self) -> None:
+        bad = set(self.key) - set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                  "0123456789-_.=+")
+        if not self.key or bad or self.key.startswith("."):
+            raise ValueError(f"unit key {self.key!r} must be a non-empty file name of letters, "
+                             f"digits and -_.=+ (bad characters: {sorted(bad)})")
+
+    @property
+    def digest(self) -> str:
+        """sha256 (16 hex digits) of the params as canonical JSON."""
+        text = json.dumps(to_jsonable(self.params), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _limit_threads() -> None:
+    """One torch/OpenMP thread per worker: workers already use every core between them."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _call(fn: UnitFn, params: dict) -> tuple[dict, float]:
+    """Run one unit; exceptions become ``{"error": ...}`` so one bad unit does not end a sweep."""
+    t0 = time.perf_counter()
+    try:
+        result = fn(params)
+    except Exception as exc:  # reported per unit, never cached
+        result = {"error": f"{type(exc).__name__}: {exc}",
+                  "traceback": traceback.format_exc(limit=6)}
+    return to_jsonable(result), time.perf_counter() - t0
+
+
+def _ray_call(fn: UnitFn, params: dict) -> tuple[dict, float]:
+    _limit_threads()
+    return _call(fn, params)
+
+
+def load_cached(path: Path, unit: Unit) -> dict | None:
+    """The cached result of ``unit`` at ``path``, or None if missing, unreadable or stale."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if data.get("digest") != unit.digest or "result" not in data:
+        return None
+    return data["result"]
+
+
+def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, workers: int = 1,
+              ray_address: str | None = None, resume: bool = True, progress: bool = True,
+              desc: str = "units") -> list[dict]:
+    """Results (one dict per unit, in order) of ``fn`` over ``units``; see the module docstring.
+
+    cache_dir: None disables caching. resume=False recomputes every unit (and overwrites its
+    cache). A failed unit's result is ``{"error": "Type: message", "traceback": ...}``.
+    """
+    keys = [u.key for u in units]
+    if len(set(keys)) != len(keys):
+        dup = sorted({k for k in keys if keys.count(k) > 1})
+        raise ValueError(f"unit keys must be unique within a sweep; repeated: {dup[:5]}")
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    cache = Path(cache_dir) if cache_dir is not None else None
+    results: list[dict | None] = [None] * len(units)
+    todo = []
+    for i, unit in enumerate(units):
+        cached = load_cached(cache / f"{unit.key}.json", unit) if cache and resume else None
+        if cached is not None:
+            results[i] = cached
+        else:
+            todo.append(i)
+    bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit",
+               disable=not progress)
+
+    def done(i: int, result: dict, seconds: float) -> None:
+        results[i] = result
+        if cache is not None and "error" not in result:
+            unit = units[i]
+            atomic_write_json(cache / f"{unit.key}.json",
+                              {"key": unit.key, "digest": unit.digest, "params": unit.params,
+                               "seconds": round(seconds, 3), "result": result})
+        bar.update(1)
+
+    try:
+        if ray_address:
+            _run_ray(fn, units, todo, done, ray_address, workers)
+        elif workers == 1 or len(todo) <= 1:
+            for i in todo:
+                done(i, *_call(fn, units[i].params))
+        else:
+            ctx = multiprocessing.get_context("spawn")  # torch is not fork-safe
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx,
+                                     initializer=_limit_threads) as pool:
+                futures = {pool.submit(_call, fn, units[i].params): i for i in todo}
+                for future in as_completed(futures):
+                    done(futures[future], *future.result())
+    finally:
+        bar.close()
+    return results  # type: ignore[return-value]
+
+
+def _run_ray(fn: UnitFn, units: list[Unit], todo: list[int], done, address: str,
+             workers: int) -> None:
+    try:
+        import ray
+    except ImportError as exc:
+        raise ImportError("--ray needs Ray: pip install 'activehof[ray]'") from exc
+    started = False
+    if not ray.is_initialized():
+        if address == "local":
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_ray_call)
+        pending = {remote.remote(fn, units[i].params): i for i in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                done(pending.pop(ref), *ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,212 @@
+"""Planning core: voxel coverage, set cover, log-odds maps, ground truth on a cube."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from activehof.capture.camera_sim import SimulatedCamera
+from activehof.geometry.camera import Intrinsics
+from activehof.geometry.viewspace import ViewSpace, fit_radius
+from activehof.geometry.voxels import VoxelGrid, voxelize_labels
+from activehof.objects.mesh import bounding_radius, object_center
+from activehof.planning.base import UnreachableCoverageError, check_alpha
+from activehof.planning.coverage import CoverageState, majority_visible, voxel_membership
+from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.info_gain import LogOddsConfig, LogOddsGrid, logit, march
+from activehof.planning.set_cover import greedy_order, min_partial_cover, required_count
+
+SIZE = 48
+K = Intrinsics.square(SIZE)
+
+
+def cube_mesh(side: float = 0.1) -> trimesh.Trimesh:
+    mesh = trimesh.creation.box(extents=(side, side, side))
+    mesh.apply_translation([0, 0, side / 2])
+    return mesh
+
+
+def cube_viewspace(mesh: trimesh.Trimesh) -> ViewSpace:
+    c = object_center(mesh)
+    return ViewSpace(tuple(c), fit_radius(bounding_radius(mesh, c), K))
+
+
+def view_at(vs: ViewSpace, az_deg: float, el_deg: float) -> np.ndarray:
+    return vs.poses(vs.points_from_angles(np.radians([az_deg]), np.radians([el_deg])))
+
+
+@pytest.fixture(scope="module")
+def cube_truth():
+    mesh = cube_mesh()
+    vs = cube_viewspace(mesh)
+    return GroundTruth(mesh, vs, K, n_points=3000, n_reference=128)
+
+
+# ---------------------------------------------------------------- voxel coverage
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 4))
+def test_majority_matches_voxelize_labels(seed, views):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-1, 1, (200, 3))
+    visible = rng.random((views, 200)) < 0.5
+    grid = VoxelGrid.bounding_cube(points, 4)
+    voxels, inverse = voxel_membership(points, grid)
+    batched = majority_visible(visible, inverse, len(voxels))
+    for v in range(views):
+        ids, label = voxelize_labels(points, visible[v], grid)
+        np.testing.assert_array_equal(ids, voxels)
+        np.testing.assert_array_equal(label, batched[v])
+
+
+def test_gains_count_only_new_voxels():
+    points = np.array([[0.1, 0.1, 0.1], [0.9, 0.1, 0.1], [0.1, 0.9, 0.1], [0.9, 0.9, 0.9]])
+    grid = VoxelGrid((0.0, 0.0, 0.0), 0.5, (2, 2, 2))
+    state = CoverageState.build(points, grid, past_visibility=np.array([[1, 1, 0, 0]], bool))
+    assert state.num_target == 4 and state.num_covered == 2 and state.fraction == 0.5
+    cands = np.array([[1, 1, 0, 0], [0, 1, 1, 0], [0, 0, 1, 1]], bool)
+    np.testing.assert_array_equal(state.gains(cands), [0, 1, 2])
+    state.add(cands[2])
+    assert state.fraction == 1.0
+
+
+def test_reference_views_limit_target():
+    points = np.array([[0.1, 0.1, 0.1], [0.9, 0.9, 0.9]])
+    grid = VoxelGrid((0.0, 0.0, 0.0), 0.5, (2, 2, 2))
+    state = CoverageState.build(points, grid, np.array([[1, 0]], bool),
+                                reference_visibility=np.array([[1, 0], [1, 0]], bool))
+    assert state.num_target == 1 and state.fraction == 1.0
+
+
+# ---------------------------------------------------------------- set cover
+
+
+def brute_force_min(sees: np.ndarray, alpha: float, required: tuple[int, ...]) -> int:
+    n, m = sees.shape
+    need = required_count(alpha, m)
+    others = [j for j in range(n) if j not in required]
+    for size in range(0, len(others) + 1):
+        for extra in itertools.combinations(others, size):
+            if sees[list(required) + list(extra)].any(axis=0).sum() >= need:
+                return len(required) + size
+    raise AssertionError("infeasible")
+
+
+def greedy_count(sees: np.ndarray, alpha: float, required: tuple[int, ...]) -> int:
+    need = required_count(alpha, sees.shape[1])
+    covered = sees[list(required)].any(axis=0)
+    count = len(required)
+    while covered.sum() < need:
+        covered |= sees[int(np.argmax((sees & ~covered).sum(axis=1)))]
+        count += 1
+    return count
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.sampled_from([0.5, 0.7, 0.9, 1.0]))
+def test_set_cover_is_exact_and_below_greedy(seed, alpha):
+    rng = np.random.default_rng(seed)
+    sees = rng.random((7, 12)) < 0.3
+    sees[0] |= rng.random(12) < 0.2
+    sees[:, ~sees.any(axis=0)] = True  # keep every case feasible
+    chosen = min_partial_cover(sees, alpha, required=[0])
+    assert 0 in chosen
+    assert sees[chosen].any(axis=0).sum() >= required_count(alpha, 12)
+    assert len(chosen) == brute_force_min(sees, alpha, (0,))
+    assert len(chosen) <= greedy_count(sees, alpha, (0,))
+
+
+def test_set_cover_unreachable_alpha():
+    sees = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], bool)
+    with pytest.raises(UnreachableCoverageError, match="unreachable"):
+        min_partial_cover(sees, 0.75)
+    assert min_partial_cover(sees, 0.5) == [0, 1]
+    assert min_partial_cover(sees, 0.25) in ([0], [1])
+
+
+def test_greedy_order_puts_biggest_gain_first():
+    sees = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1]], bool)
+    assert greedy_order(sees, [0, 1, 2], start=[0]) == [2, 1]
+
+
+@pytest.mark.parametrize("alpha", [0.0, -0.1, 1.01, float("nan")])
+def test_check_alpha_rejects(alpha):
+    with pytest.raises(UnreachableCoverageError):
+        check_alpha(alpha)
+
+
+# ---------------------------------------------------------------- log-odds map
+
+
+def test_log_odds_update_and_clamp():
+    grid = VoxelGrid((0.0, 0.0, 0.0), 1.0, (4, 1, 1))
+    cfg = LogOddsConfig()
+    m = LogOddsGrid(grid, cfg)
+    assert np.allclose(m.probability, 0.5) and not m.observed.any()
+    m.update(np.array([0]), np.array([0, 1, -1]))  # the hit takes precedence over the miss
+    assert m.logodds[0] == pytest.approx(logit(cfg.p_hit))
+    assert m.logodds[1] == pytest.approx(logit(cfg.p_miss))
+    assert m.observed.tolist() == [True, True, False, False]
+    for _ in range(50):
+        m.update(np.array([0]), np.array([1]))
+    assert m.probability[0] == pytest.approx(cfg.p_max)
+    assert m.probability[1] == pytest.approx(cfg.p_min)
+    # Two hits after the clamp: p moves back at the normal rate.
+    m.update(np.array([1]), np.array([], dtype=np.int64))
+    assert m.logodds[1] == pytest.approx(logit(cfg.p_min) + logit(cfg.p_hit))
+
+
+def test_march_lists_each_voxel_once_in_order():
+    grid = VoxelGrid((0.0, 0.0, 0.0), 1.0, (4, 1, 1))
+    ids = march(grid, np.array([[-1.0, 0.5, 0.5]]), np.array([[1.0, 0.0, 0.0]]),
+                np.array([np.inf]))
+    assert ids[ids >= 0].tolist() == [0, 1, 2, 3]
+    ids = march(grid, np.array([[-1.0, 0.5, 0.5]]), np.array([[1.0, 0.0, 0.0]]),
+                np.array([2.5]))
+    assert ids[ids >= 0].tolist() == [0, 1]
+
+
+def test_integrate_depth_and_rear_side_gain():
+    mesh = cube_mesh()
+    vs = cube_viewspace(mesh)
+    grid = VoxelGrid.cube(object_center(mesh), 0.16, 16)
+    m = LogOddsGrid(grid)
+    front = view_at(vs, 0, 30)[0]
+    m.integrate(SimulatedCamera(mesh, K).capture(front))
+    p = m.probability
+    face_point = np.array([[0.0499, 0.0, 0.05]])  # on the +x face, which the camera sees
+    gap = np.array([[0.075, 0.0, 0.05]])  # between the camera and that face
+    inside = np.array([[-0.02, 0.0, 0.05]])  # behind the face
+    assert p[grid.flat_index(face_point)[0]] > 0.5
+    assert p[grid.flat_index(gap)[0]] < 0.5
+    assert not m.observed[grid.flat_index(inside)[0]]
+    coarse = K.resized(16, 16)
+    back = view_at(vs, 180, 30)[0]
+    assert m.gain(front, coarse, "rear-side-voxel") < m.gain(back, coarse, "rear-side-voxel")
+    assert (m.gain(front, coarse, "unobserved-voxel")
+            < m.gain(back, coarse, "unobserved-voxel"))
+    with pytest.raises(ValueError, match="unknown information metric"):
+        m.gain(front, coarse, "entropy")
+
+
+# ---------------------------------------------------------------- ground truth on a cube
+
+
+def test_cube_ground_truth_known_fractions(cube_truth):
+    gt = cube_truth
+    # The base rests on the table: one face of six is never visible from W.
+    assert gt.external_fraction == pytest.approx(5 / 6, abs=0.03)
+    vs = gt.viewspace
+    # From a diagonal view: the top and two sides, 3 of the 5 visible faces.
+    assert gt.coverage(view_at(vs, 45, 30)) == pytest.approx(0.6, abs=0.03)
+    # Two opposite diagonal views see all five.
+    both = np.concatenate([view_at(vs, 45, 30), view_at(vs, 225, 30)])
+    assert gt.coverage(both) > 0.99
+    curve = gt.coverage_curve(both)
+    assert curve[0] == pytest.approx(0.6, abs=0.03) and curve[1] > 0.99

@@ -1,0 +1,251 @@
+"""Episodes: every planner in the runner, stopping rules, determinism, errors, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from activehof.capture.sensor import EmptyMaskError, Observation
+from activehof.cli import main
+from activehof.geometry.camera import Intrinsics
+from activehof.geometry.viewspace import ViewSpace
+from activehof.objects.mesh import sample_surface
+from activehof.planning import (
+    PLANNERS,
+    ActiveHOFConfig,
+    ActiveHOFPlanner,
+    FixedCandidates,
+    OraclePlanner,
+    RandomPlanner,
+    ResampledCandidates,
+    SetCoverPlanner,
+    UnreachableCoverageError,
+    first_view,
+    make_planner,
+    run_episode,
+)
+from activehof.planning.coverage import CoverageState
+from activehof.planning.scene import PlanningScene, plan
+
+SIZE = 48
+
+
+class SurfacePredictor:
+    """A perfect stand-in for activehof.model.Predictor: samples the true surface, shrunk
+    towards the centre until it has seen a few views (so that P changes with every view)."""
+
+    def __init__(self, mesh: trimesh.Trimesh):
+        self.mesh, self.num_views = mesh, 0
+
+    def reset(self) -> None:
+        self.num_views = 0
+
+    def add(self, observation: Observation) -> None:
+        self.num_views += 1
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        points = sample_surface(self.mesh, n, seed=seed)[0]
+        center = self.mesh.bounds.mean(axis=0)
+        return center + (points - center) * min(1.0, 0.7 + 0.1 * self.num_views)
+
+
+@pytest.fixture(scope="module")
+def scene() -> PlanningScene:
+    mesh = trimesh.creation.box(extents=(0.12, 0.08, 0.06))
+    mesh.apply_translation([0, 0, 0.03])
+    return PlanningScene.from_mesh(mesh, size=SIZE, gt_points=1500, gt_reference=96)
+
+
+def small_plan(scene, name, **kw):
+    kw.setdefault("candidates", 16)
+    return plan(scene, name, predictor=SurfacePredictor(scene.mesh), **kw)
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+def test_every_planner_reaches_true_coverage(scene, name):
+    record, _ = small_plan(scene, name, alpha=0.8, max_views=8, stop="true")
+    assert record.stopped_by == "true"
+    assert record.coverage_true[-1] >= 0.8 > max(record.coverage_true[:-1], default=0)
+    assert record.steps[0].index == -1
+    assert all(0 <= s.index < 16 for s in record.steps[1:])
+    json.dumps(record.to_dict())
+
+
+def test_own_rule_stops_at_predicted_alpha(scene):
+    record, planner = small_plan(scene, "active-hof", alpha=0.85, max_views=10)
+    assert record.stopped_by == "own"
+    pred = record.coverage_pred
+    assert pred[-1] >= 0.85 and all(p < 0.85 for p in pred[:-1])
+    assert planner.predictor.num_views == record.views
+
+
+def test_cap_fires_when_alpha_is_not_reached(scene):
+    record, _ = small_plan(scene, "random", alpha=1.0, max_views=2, stop="true")
+    assert record.stopped_by == "cap" and record.views == 2
+
+
+def test_set_cover_never_needs_more_views_than_oracle(scene):
+    for alpha in (0.7, 0.9):
+        greedy, _ = small_plan(scene, "oracle", alpha=alpha, fixed_candidates=True)
+        exact, _ = small_plan(scene, "set-cover", alpha=alpha)
+        assert exact.stopped_by == greedy.stopped_by == "own"
+        assert exact.views <= greedy.views
+
+
+def test_episodes_replay_by_seed(scene):
+    a, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=4)
+    b, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=4)
+    c, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=5)
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert [s.index for s in a.steps] == [s.index for s in b.steps]
+    assert not np.allclose(a.poses[0], c.poses[0])
+    np.testing.assert_array_equal(first_view(scene.viewspace, 4), a.poses[0])
+    cands = ResampledCandidates(scene.viewspace, 5, seed=4)
+    np.testing.assert_array_equal(cands(2), cands(2))
+    assert not np.allclose(cands(1), cands(2))
+
+
+def test_dynamic_prediction_recomputes_past_coverage(scene):
+    planner = ActiveHOFPlanner(SurfacePredictor(scene.mesh), scene.viewspace,
+                               ActiveHOFConfig(n_points=800, reference_views=0))
+    vs = scene.viewspace
+    poses = vs.poses(vs.sample_uniform(3, 1))
+    planner.reset(scene.sensor.capture(poses[0]))
+    for pose in poses[1:]:
+        planner.update(scene.sensor.capture(pose))
+    fresh = CoverageState.build(planner.points, planner.state.grid,
+                                planner._visibility(planner.points, poses))
+    np.testing.assert_array_equal(planner.state.covered, fresh.covered)
+    np.testing.assert_allclose(planner.points, planner.predictor.sample(800))
+
+
+def test_static_keeps_first_prediction_and_reconstructs_from_all(scene):
+    predictor = SurfacePredictor(scene.mesh)
+    planner = ActiveHOFPlanner(predictor, scene.viewspace,
+                               ActiveHOFConfig(dynamic=False, n_points=500))
+    vs = scene.viewspace
+    poses = vs.poses(vs.sample_uniform(3, 2))
+    planner.reset(scene.sensor.capture(poses[0]))
+    first = planner.points.copy()
+    for pose in poses[1:]:
+        planner.update(scene.sensor.capture(pose))
+    np.testing.assert_array_equal(planner.points, first)
+    assert predictor.num_views == 1
+    planner.reconstruction(100)
+    assert predictor.num_views == 3
+
+
+def test_real_predictor_drives_active_hof(scene):
+    from activehof.model.config import ModelConfig
+    from activehof.model.network import MultiHOF
+    from activehof.model.predictor import Predictor
+
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    config = ModelConfig(image_size=32, fov_x_deg=42.6, fov_y_deg=42.6, f_hidden=(32,),
+                         g2_hidden=(32,))
+    record, planner = plan(scene, "active-hof", alpha=0.99, max_views=2, candidates=8,
+                           predictor=Predictor(MultiHOF(config), device="cpu"))
+    assert record.views == 2 and planner.reconstruction(50).shape == (50, 3)
+
+
+def test_errors(scene, tmp_path):
+    sensor, vs = scene.sensor, scene.viewspace
+    cands = ResampledCandidates(vs, 4)
+    with pytest.raises(UnreachableCoverageError):
+        run_episode(RandomPlanner(), sensor, first_view(vs, 0), cands, alpha=1.5)
+    with pytest.raises(ValueError, match="ground truth"):
+        run_episode(RandomPlanner(), sensor, first_view(vs, 0), cands, 0.5, stop="true")
+    # Two top-down-ish candidates can never see the whole visible surface.
+    few = FixedCandidates(vs.poses(vs.points_from_angles(np.zeros(2), np.radians([80, 85]))))
+    with pytest.raises(UnreachableCoverageError, match="unreachable"):
+        run_episode(RandomPlanner(), sensor, few.poses[0], few, 1.0, stop="true",
+                    ground_truth=scene.ground_truth)
+    planner = SetCoverPlanner(scene.ground_truth, alpha=1.0)
+    planner.reset(sensor.capture(few.poses[0]))
+    with pytest.raises(UnreachableCoverageError):
+        planner.next_view(few.poses)
+    planner = SetCoverPlanner(scene.ground_truth, alpha=0.5)
+    planner.reset(sensor.capture(first_view(vs, 0)))
+    planner.next_view(cands(1))
+    with pytest.raises(ValueError, match="fixed candidate set"):
+        planner.next_view(cands(2))
+    away = ViewSpace((5.0, 0.0, 0.0), vs.radius)  # looks at empty space
+    with pytest.raises(EmptyMaskError):
+        run_episode(OraclePlanner(scene.ground_truth), sensor, first_view(away, 0), cands, 0.5)
+    with pytest.raises(ValueError, match="does not fit the view space"):
+        PlanningScene.from_mesh(scene.mesh, size=SIZE, radius=0.05)
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("greedy", vs)
+    with pytest.raises(ValueError, match="needs a predictor"):
+        make_planner("active-hof", vs)
+    with pytest.raises(ValueError, match="candidates must be"):
+        RandomPlanner().next_view(np.zeros((0, 4, 4)))
+
+
+def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
+    mesh_path = tmp_path / "box.obj"
+    scene.mesh.export(mesh_path)
+    out = tmp_path / "out"
+    code = main(["plan", str(mesh_path), "--planner", "uniform", "--coverage", "0.8",
+                 "--candidates", "12", "--size", "32", "--stop", "true", "--seed", "3",
+                 "--out", str(out), "--json"])
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["planner"] == "uniform" and result["stopped_by"] in ("true", "cap")
+    assert len(result["coverage_true"]) == result["views"] and result["coverage_pred"] is None
+    poses = json.loads((out / "poses.json").read_text())["poses"]
+    assert len(poses) == result["views"]
+    assert len(list((out / "images").glob("view_*.png"))) == result["views"]
+    rows = (out / "coverage.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("view,index,coverage_pred,coverage_true")
+    assert len(rows) == result["views"] + 1
+    assert (out / "coverage.png").stat().st_size > 0
+    code = main(["plan", str(mesh_path), "--coverage", "0", "--out", str(out)])
+    assert code == 2 and "(0, 1]" in capsys.readouterr().err
+
+
+def test_plan_cli_active_hof_writes_reconstruction(tmp_path, capsys):
+    from activehof.model.checkpoint import save_weights
+    from activehof.model.config import ModelConfig
+    from activehof.model.network import MultiHOF
+
+    weights = tmp_path / "tiny.safetensors"
+    save_weights(weights, MultiHOF(ModelConfig(image_size=32, fov_x_deg=42.6, fov_y_deg=42.6,
+                                               f_hidden=(32,), g2_hidden=(32,))))
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    mesh.apply_translation([0, 0, 0.05])
+    mesh_path = tmp_path / "ball.ply"
+    mesh.export(mesh_path)
+    out = tmp_path / "out"
+    code = main(["plan", str(mesh_path), "--model", str(weights), "--candidates", "6",
+                 "--size", "32", "--max-views", "2", "--recon-points", "300", "--out",
+                 str(out), "--json"])
+    assert code == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["planner"] == "active-hof" and len(result["coverage_pred"]) == result["views"]
+    cloud = trimesh.load(out / "reconstruction.ply")
+    assert len(cloud.vertices) == 300
+
+
+def test_planner_protocol_is_met(scene):
+    from activehof.planning.base import Planner
+
+    for name in PLANNERS:
+        planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
+                               ground_truth=scene.ground_truth)
+        assert isinstance(planner, Planner), name
+
+
+def test_empty_mask_rejected_by_planners(scene):
+    k = Intrinsics.square(8)
+    empty = Observation(np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8), bool),
+                        np.zeros((8, 8), np.float32), k, np.eye(4))
+    for name in PLANNERS:
+        planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
+                               ground_truth=scene.ground_truth)
+        with pytest.raises(EmptyMaskError):
+            planner.reset(empty)

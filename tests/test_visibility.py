@@ -1,0 +1,154 @@
+"""Visibility: exact ray casting against analytic answers, HPR and fast splatting against exact."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from activehof.geometry.camera import Intrinsics, look_at
+from activehof.geometry.raycast import MeshRaycaster
+from activehof.geometry.viewspace import ViewSpace, fit_radius
+from activehof.geometry.visibility import (
+    exact_visibility,
+    fast_visibility,
+    hpr_visibility,
+    point_visibility,
+)
+from activehof.objects.mesh import bounding_radius, load_mesh, object_center, sample_surface
+
+REAL = Path(__file__).resolve().parents[2] / "shared/data/real-dev"
+K = Intrinsics.realsense_d435()
+
+SPHERE = trimesh.creation.icosphere(subdivisions=5, radius=0.1)
+SPHERE_PTS, _ = sample_surface(SPHERE, 3000, seed=1)
+BOX = trimesh.creation.box(extents=(0.2, 0.1, 0.06))
+BOX_PTS, BOX_NRM = sample_surface(BOX, 2000, seed=2)
+HALF = np.array([0.1, 0.05, 0.03])
+
+
+@pytest.fixture(scope="module")
+def sphere_rc():
+    return MeshRaycaster(SPHERE)
+
+
+@pytest.fixture(scope="module")
+def box_rc():
+    return MeshRaycaster(BOX)
+
+
+def f1(pred, true):
+    tp = np.sum(pred & true)
+    precision, recall = tp / max(pred.sum(), 1), tp / max(true.sum(), 1)
+    return precision, recall, 2 * precision * recall / max(precision + recall, 1e-12)
+
+
+def direction(theta, phi):
+    return np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+
+
+def test_exact_sphere_front_cap_visible(sphere_rc):
+    eye = np.array([0.0, 0.0, 1.0])
+    vis = exact_visibility(sphere_rc, SPHERE_PTS, look_at(eye, np.zeros(3)))
+    assert vis.shape == (1, len(SPHERE_PTS))
+    # a point p of a sphere of radius r is seen from C iff p . C > r^2 (inside the tangent cone)
+    margin = SPHERE_PTS @ eye - 0.1**2
+    assert vis[0, margin > 2e-3].all()
+    assert not vis[0, margin < -2e-3].any()
+
+
+def test_exact_box_sees_only_faces_turned_to_it(box_rc):
+    vis = exact_visibility(box_rc, BOX_PTS, look_at(np.array([1.0, 0.0, 0.0]), np.zeros(3)))
+    on_plus_x = BOX_NRM[:, 0] > 0.5
+    clear = on_plus_x | (BOX_PTS[:, 0] < 0.1 - 1e-3)  # tol lets side points at the edge through
+    assert np.array_equal(vis[0, clear], on_plus_x[clear])
+
+
+def test_exact_respects_the_image(box_rc):
+    away = look_at(np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0]))  # looks away
+    assert not exact_visibility(box_rc, BOX_PTS, away, K).any()
+    tele = Intrinsics(64, 64, 2000.0, 2000.0, 32.0, 32.0)  # about 1.8 degrees of field
+    seen = exact_visibility(box_rc, BOX_PTS, look_at(np.array([1.0, 0, 0]), np.zeros(3)), tele)
+    assert seen.any()
+    assert np.all(np.abs(BOX_PTS[seen[0], 1:]) < 0.9 * 32 / 2000 + 1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.05, np.pi - 0.05), st.floats(-np.pi, np.pi), st.floats(0.3, 2.0))
+def test_exact_box_matches_face_orientation(box_rc, theta, phi, dist):
+    """On a convex box a surface point is visible iff the camera is outside its face's plane."""
+    eye = dist * direction(theta, phi)
+    vis = exact_visibility(box_rc, BOX_PTS, look_at(eye, np.zeros(3)))[0]
+    side = np.sum((eye - BOX_PTS) * BOX_NRM, axis=1) / np.linalg.norm(eye - BOX_PTS, axis=1)
+    # the 1e-3 relative tol lets points within a fraction of a mm of an edge through
+    near_edge = np.sum(np.abs(np.abs(BOX_PTS) - HALF) < 1e-3, axis=1) >= 2
+    clear = (np.abs(side) > 1e-3) & ~near_edge
+    assert np.array_equal(vis[clear], side[clear] > 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.0, np.pi), st.floats(-np.pi, np.pi), st.floats(0.25, 2.0))
+def test_exact_sphere_matches_tangent_cone(sphere_rc, theta, phi, dist):
+    eye = dist * direction(theta, phi)
+    vis = exact_visibility(sphere_rc, SPHERE_PTS, look_at(eye, np.zeros(3)))[0]
+    margin = SPHERE_PTS @ eye - 0.1**2
+    band = 0.01 * dist  # the facets of the icosphere blur the tangent circle slightly
+    assert vis[margin > band].all() and not vis[margin < -band].any()
+
+
+def test_bad_input_is_refused(box_rc):
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        exact_visibility(box_rc, np.zeros((5, 2)), np.eye(4))
+    with pytest.raises(ValueError, match="poses"):
+        fast_visibility(BOX_PTS, np.eye(3), K)
+    with pytest.raises(ValueError, match="unknown visibility method"):
+        point_visibility(BOX_PTS, np.eye(4), K, method="magic")
+
+
+def test_point_visibility_dispatches_and_limits_to_image():
+    poses = look_at(np.array([[1.0, 0, 0], [0, 1.0, 0]]), np.zeros(3))
+    fast = point_visibility(BOX_PTS, poses, K, method="fast")
+    assert np.array_equal(fast, fast_visibility(BOX_PTS, poses, K))
+    hpr = point_visibility(BOX_PTS, poses, K, method="hpr", gamma=2.0)
+    assert np.array_equal(hpr, hpr_visibility(BOX_PTS, poses[:, :3, 3], gamma=2.0))
+    away = look_at(np.array([1.0, 0, 0]), np.array([2.0, 0, 0]))
+    assert not point_visibility(BOX_PTS, away, K, method="hpr").any()
+    assert not point_visibility(BOX_PTS, away, K, method="fast").any()
+
+
+def test_fast_on_a_box_matches_exact(box_rc):
+    eyes = ViewSpace(radius=0.6, min_elevation_deg=-80).fibonacci(32)
+    poses = ViewSpace(radius=0.6).poses(eyes)
+    exact = exact_visibility(box_rc, BOX_PTS, poses, K)
+    assert f1(fast_visibility(BOX_PTS, poses, K), exact)[2] > 0.9
+
+
+def real_case(name: str, n_points: int, n_views: int):
+    path = REAL / name / "mesh.obj"
+    if not path.exists():
+        pytest.skip(f"real-dev mesh {path} is missing")
+    mesh = load_mesh(path)
+    points, _ = sample_surface(mesh, n_points, seed=0)
+    center = object_center(mesh)
+    space = ViewSpace(tuple(center), fit_radius(bounding_radius(mesh, center), K))
+    poses = space.poses(space.fibonacci(n_views))
+    return points, poses, exact_visibility(MeshRaycaster(mesh), points, poses, K)
+
+
+@pytest.mark.parametrize("name", ["bottle-ycb-mustard-bottle", "box-ycb-cracker-box",
+                                  "fruit-ycb-banana", "other-pybullet-duck"])
+def test_fast_f1_against_exact_on_real_meshes(name):
+    points, poses, exact = real_case(name, 8192, 48)
+    precision, recall, score = f1(fast_visibility(points, poses, K), exact)
+    assert score >= 0.9, (precision, recall)
+
+
+def test_hpr_against_exact_on_a_real_mesh():
+    points, poses, exact = real_case("box-ycb-cracker-box", 2048, 12)
+    scores = {g: f1(hpr_visibility(points, poses[:, :3, 3], gamma=g), exact)
+              for g in (1.0, 3.0)}
+    # a larger radius keeps more points: recall rises, precision falls (benchmarks/visibility.py)
+    assert scores[1.0][0] > 0.85 and scores[3.0][1] > 0.9
+    assert scores[3.0][1] > scores[1.0][1] and scores[3.0][0] < scores[1.0][0]
