@@ -294,6 +294,14 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
         assert {"iou", "iou_std", "chamfer_l1", "chamfer_l2", "fscore"} <= set(stats)
         assert 0 <= stats["iou"] <= 1 and stats["chamfer_l1"] > 0
     assert (tmp_path / "ev" / "summary.md").read_text().startswith("| k |")
+    figure = tmp_path / "recon.png"
+    assert main(["eval", "figure", "--model", str(run), "--data", str(dataset_dir),
+                 "--objects", "2", "--views", "2", "--out", str(figure)]) == 0
+    from PIL import Image
+
+    assert Image.open(figure).size[0] > 400  # 2 inputs + predicted + true, per row
+    with pytest.raises(SystemExit):
+        main(["eval", "figure", "--data", str(dataset_dir)])  # --out is required
 
     info = export_model(run, "unit", weights_dir=tmp_path / "weights", card_dir=tmp_path)
     shipped = tmp_path / "weights" / "unit.safetensors"

@@ -31,6 +31,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     r.set_defaults(func=run_recon)
 
+    f = ev.add_parser(
+        "figure", help="input images beside predicted and true point sets",
+        description="Reconstruct some objects of a dataset from k views and draw, per object, "
+                    "the k masked input images, the predicted and the true point set.")
+    f.add_argument("--model", default="default", help="shipped model name, run folder or file")
+    f.add_argument("--data", type=Path, required=True, help="dataset folder")
+    f.add_argument("--split", default="test", help="dataset split")
+    f.add_argument("--objects", default="6",
+                   help="how many objects (spread over the classes), or comma-separated ids")
+    f.add_argument("--views", type=int, default=3, help="input views k")
+    f.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
+    f.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    f.set_defaults(func=run_figure)
+
 
 def run_recon(args: argparse.Namespace) -> int:
     from activehof.data.store import Dataset
@@ -51,4 +65,49 @@ def run_recon(args: argparse.Namespace) -> int:
                     "per_k": {str(k): v for k, v in result["per_k"].items()}})
     else:
         print(markdown_table(result), end="")
+    return 0
+
+
+def _pick_objects(dataset, split: str, spec: str) -> list[str]:
+    ids = dataset.object_ids(split)
+    if not spec.isdigit():
+        wanted = [s.strip() for s in spec.split(",") if s.strip()]
+        missing = [w for w in wanted if w not in ids]
+        if missing:
+            raise ValueError(f"objects not in split {split!r}: {', '.join(missing)}")
+        return wanted
+    by_class: dict[str, list[str]] = {}
+    for oid in ids:
+        by_class.setdefault(dataset.meta(oid)["class"], []).append(oid)
+    picks, round_ = [], 0
+    while len(picks) < min(int(spec), len(ids)):  # round-robin over the classes
+        for members in by_class.values():
+            if round_ < len(members) and len(picks) < int(spec):
+                picks.append(members[round_])
+        round_ += 1
+    return picks
+
+
+def run_figure(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from activehof.data.store import Dataset
+    from activehof.geometry.voxels import occupancy_iou
+    from activehof.model.evaluate import reconstruct_object
+    from activehof.model.predictor import Predictor, load_model
+    from activehof.viz.recon import ReconstructionRow, reconstruction_figure
+
+    dataset = Dataset(args.data)
+    predictor = Predictor(load_model(args.model)[0])
+    rows = []
+    for oid in _pick_objects(dataset, args.split, args.objects):
+        preds, true, order = reconstruct_object(predictor, dataset, oid, [args.views],
+                                                seed=args.seed)
+        views = dataset.views(oid)
+        images = [np.where(views.mask[v][..., None], views.rgb[v], 0) for v in order]
+        pred = preds[args.views]
+        rows.append(ReconstructionRow(oid, images, pred, true,
+                                      f"k={args.views}, IoU {occupancy_iou(pred, true, 32):.2f}"))
+    reconstruction_figure(rows, args.out)
+    print(f"wrote {args.out} ({len(rows)} objects)")
     return 0

@@ -10,9 +10,7 @@ from __future__ import annotations
 import csv
 import functools
 import io
-import shlex
-import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -50,8 +48,9 @@ class Context:
     resume: bool = True
     """Reuse cached unit results."""
     progress: bool = True
-    command: str = field(default_factory=lambda: shlex.join(["activehof", *sys.argv[1:]]))
-    """The exact command line that produced the results (written into results.json)."""
+    command: str = ""
+    """The command line that produced the results (written into results.json; the CLI sets
+    it)."""
 
     def sweep(self, fn: UnitFn, units: list[Unit], desc: str, cache: str = "units"
               ) -> list[dict]:

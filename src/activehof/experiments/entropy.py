@@ -15,6 +15,8 @@ Mean and std of H are pooled over the voxels of every object and start.
 
 from __future__ import annotations
 
+import functools
+import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -35,6 +37,7 @@ from activehof.experiments.common import (
 )
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt, fmt_pair
+from activehof.geometry.voxels import VoxelGrid, binary_entropy, voting_probability, voxelize_labels
 
 NAME = "entropy"
 
@@ -76,8 +79,15 @@ def reconstruct_views(source: dict, cfg: dict, model: str, device: str, start_de
     """Render k_max consecutive views of one object and reconstruct each on its own.
 
     Returns {"poses" (K, 4, 4), "images" (K, S, S, 3) masked RGB, "points" [K x (N, 3)],
-    "visible" [K x (N,) bool from its own view], "center" (3,)}.
+    "visible" [K x (N,) bool from its own view], "center" (3,)}. The last call is remembered
+    per process, so the figure of a unit just computed costs nothing.
     """
+    return _reconstruct(json.dumps([source, cfg, model, device, start_deg], sort_keys=True))
+
+
+@functools.lru_cache(maxsize=1)
+def _reconstruct(key: str) -> dict:
+    source, cfg, model, device, start_deg = json.loads(key)
     from activehof.capture.camera_sim import SimulatedCamera
     from activehof.data.render import object_viewspace
     from activehof.geometry.camera import Intrinsics
@@ -112,9 +122,6 @@ def entropy_maps(recon: dict, k: int, resolution: int, side: float
     Returns (flat ids (M,) of the occupied voxels, their entropy (M,) in bits, visible (M,) bool,
     entropy (D, D, D) of the whole grid).
     """
-    from activehof.geometry.voxels import VoxelGrid, binary_entropy, voting_probability, \
-        voxelize_labels
-
     grid = VoxelGrid.cube(recon["center"], side, resolution)
     prob = voting_probability(recon["points"][:k], grid)
     h = binary_entropy(prob)
@@ -215,8 +222,6 @@ def draw_figures(ctx: Context, recon: dict, cfg: EntropyConfig, label: str) -> l
     names.append("entropy_views.png")
     k = max(cfg.views)
     for res in cfg.resolutions:
-        from activehof.geometry.voxels import VoxelGrid
-
         ids, h, vis, _ = entropy_maps(recon, k, res, cfg.side_m)
         centers = VoxelGrid.cube(recon["center"], cfg.side_m, res).centers(ids)
         fig = plt.figure(figsize=(9, 4.2))

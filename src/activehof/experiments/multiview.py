@@ -70,29 +70,17 @@ def default_config(quick: bool) -> MultiviewConfig:
 
 def recon_unit(params: dict) -> dict:
     """IoU / Chamfer / F-score of one dataset object for every k in ``params["views"]``."""
-    from activehof.capture.sensor import Observation
     from activehof.data.store import Dataset
-    from activehof.geometry.voxels import occupancy_iou
-    from activehof.model.evaluate import view_order
-    from activehof.model.metrics import point_metrics
+    from activehof.model.evaluate import evaluate_object
 
     dataset = Dataset(params["data"])
-    oid, seed = params["object_id"], params["seed"]
-    views = dataset.views(oid)
-    ks = [k for k in params["views"] if k <= len(views)]
-    true, _ = dataset.points(oid)
+    oid = params["object_id"]
+    n_views = int(dataset.meta(oid)["views"])
+    ks = [k for k in params["views"] if k <= n_views]
     net = predictor(params["model"], params["device"])
-    net.reset()
-    rows = []
-    for i, v in enumerate(view_order(oid, len(views), seed)[:max(ks)]):
-        net.add(Observation(views.rgb[v], views.mask[v], views.depth[v], dataset.intrinsics,
-                            views.camera_to_world[v]))
-        if i + 1 in ks:
-            pred = net.sample(params["points"] or len(true), seed=seed)
-            m = point_metrics(pred, true)
-            rows.append({"k": i + 1, "iou": occupancy_iou(pred, true, 32),
-                         "chamfer_l1": m.chamfer_l1, "fscore": m.fscore})
-    return {"rows": rows, "views_available": len(views)}
+    rows = [{key: row[key] for key in ("k", "iou", "chamfer_l1", "fscore")}
+            for row in evaluate_object(net, dataset, oid, ks, params["points"], params["seed"])]
+    return {"rows": rows, "views_available": n_views}
 
 
 def recon_units(ctx: Context, dataset, ids: list[str], ks, points, model: str, sha: str,

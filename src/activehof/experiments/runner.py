@@ -19,6 +19,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -38,7 +39,7 @@ class Unit:
     """One independent piece of a sweep."""
 
     key: str
-    """Unique, file-safe name of the unit within its cache folder (e.g. ``shoe-0003__oracle__s0``)."""
+    """Unique file-safe name within its cache folder, e.g. ``shoe-0003__oracle__s0``."""
     params: dict
     """Plain JSON data: everything ``fn`` needs, and everything its result depends on."""
 
@@ -57,11 +58,16 @@ class Unit:
 
 
 def _limit_threads() -> None:
-    """One torch/OpenMP thread per worker: workers already use every core between them."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
+    """One torch/OpenMP thread per worker: workers already use every core between them.
 
-    torch.set_num_threads(1)
+    Set through the environment, read when torch is first imported (a fresh worker process has
+    not imported it yet); a process that already has torch is set directly.
+    """
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 def _call(fn: UnitFn, params: dict) -> tuple[dict, float]:

@@ -14,14 +14,15 @@ centres), N points (N, 3) in the world frame (docs/conventions.md).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
-import torch
 from scipy.spatial import ConvexHull, cKDTree
 
-from activehof.geometry.camera import Intrinsics, world_to_camera
+from activehof.geometry.camera import Intrinsics, look_at, world_to_camera
 from activehof.geometry.raycast import MeshRaycaster
 
 # Rays per raycaster call: 4M rays are 96 MB of float32 origins and directions.
@@ -141,26 +142,163 @@ def point_spacing(points: np.ndarray, k: int = 4, sample: int = 2048, seed: int 
     """
     p = _as_points(points)
     if len(p) <= k:
-        return float(np.max(np.ptp(p, axis=0))) or 1.0
+        return _extent(p)
     rng = np.random.default_rng(seed)
     query = p if len(p) <= sample else p[rng.choice(len(p), sample, replace=False)]
     dist, _ = cKDTree(p).query(query, k=k + 1)
     return float(np.median(dist[:, k]))
 
 
+def _extent(p: np.ndarray) -> float:
+    return float(np.max(np.ptp(p, axis=0))) or 1.0
+
+
 def estimate_normals(points: np.ndarray, k: int = 10) -> np.ndarray:
     """Unit normals (N, 3) of a point set from the plane through each point's k neighbours.
 
-    The sign of each normal is arbitrary. PCA over a cKDTree neighbourhood, batched with
-    numpy's ``eigh`` (what Open3D's ``estimate_normals`` does, without its system libraries).
+    The sign of each normal is arbitrary. PCA over a cKDTree neighbourhood (the point itself
+    and its k - 1 nearest neighbours, what Open3D's ``estimate_normals`` does): the normal is
+    the eigenvector of the smallest eigenvalue of the neighbourhood's 3x3 covariance.
     """
     p = _as_points(points)
     k = max(3, min(k, len(p)))
-    _, idx = cKDTree(p).query(p, k=k)
-    nbrs = p[idx] - p[idx].mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nbrs, nbrs)
-    _, vecs = np.linalg.eigh(cov)
-    return vecs[:, :, 0]
+    _, idx = cKDTree(p).query(p, k=k, workers=-1)
+    return _pca_normals(p, idx.astype(np.int64))
+
+
+@numba.njit(parallel=True, cache=True)
+def _pca_normals(p: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Smallest-eigenvalue eigenvectors (N, 3) of the covariances of p[idx] (idx (N, k))."""
+    out = np.empty((len(idx), 3))
+    k = idx.shape[1]
+    for i in numba.prange(len(idx)):
+        mean = np.zeros(3)
+        for j in range(k):
+            mean += p[idx[i, j]]
+        mean /= k
+        c = np.zeros((3, 3))
+        for j in range(k):
+            d = p[idx[i, j]] - mean
+            for a in range(3):
+                for b in range(3):
+                    c[a, b] += d[a] * d[b]
+        out[i] = _smallest_eigenvector(c)
+    return out
+
+
+@numba.njit(cache=True)
+def _smallest_eigenvector(c: np.ndarray) -> np.ndarray:
+    """Unit eigenvector of the smallest eigenvalue of a symmetric 3x3 matrix.
+
+    The eigenvalue in closed form (Smith 1961, trigonometric), then the vector orthogonal to
+    the rows of c - lambda I as their largest cross product (Kopp 2008). A degenerate
+    neighbourhood (all points on a line, or all equal) gets some unit vector orthogonal to
+    its main direction.
+    """
+    q = (c[0, 0] + c[1, 1] + c[2, 2]) / 3.0
+    off = c[0, 1] ** 2 + c[0, 2] ** 2 + c[1, 2] ** 2
+    scale = np.sqrt(((c[0, 0] - q) ** 2 + (c[1, 1] - q) ** 2 + (c[2, 2] - q) ** 2
+                     + 2.0 * off) / 6.0)
+    m = c.copy()
+    if scale > 0:
+        b = (c - q * np.eye(3)) / scale
+        half_det = 0.5 * np.linalg.det(b)
+        phi = np.arccos(min(max(half_det, -1.0), 1.0)) / 3.0
+        lam = q + 2.0 * scale * np.cos(phi + 2.0 * np.pi / 3.0)
+        for a in range(3):
+            m[a, a] -= lam
+    best, best_norm = np.array([0.0, 0.0, 1.0]), 0.0
+    for a, b_ in ((0, 1), (0, 2), (1, 2)):
+        v = np.cross(m[a], m[b_])
+        norm = np.sqrt(v @ v)
+        if norm > best_norm:
+            best, best_norm = v, norm
+    if best_norm > 1e-12 * max(np.sum(m * m), 1e-300):
+        return best / best_norm
+    # rank <= 1: any vector orthogonal to the largest row (the line's direction)
+    row = m[np.argmax(np.sum(m * m, axis=1))]
+    if row @ row == 0.0:
+        return best
+    axis = np.zeros(3)
+    axis[np.argmin(np.abs(row))] = 1.0
+    v = np.cross(row, axis)
+    return v / np.sqrt(v @ v)
+
+
+# fast_visibility reuses the geometry of the last point set it saw: the planner scores past,
+# reference and candidate views of one prediction in separate calls.
+_GEOMETRY_CACHE: dict[tuple, tuple[float, np.ndarray]] = {}
+_ORIENT_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+# Views of the orientation vote: a Fibonacci sphere this many bounding radii from the points.
+_ORIENT_VIEWS, _ORIENT_DISTANCE = 64, 3.0
+
+
+def _digest(*arrays: np.ndarray) -> tuple:
+    return tuple((a.shape, hashlib.blake2b(a.tobytes(), digest_size=16).digest())
+                 for a in arrays)
+
+
+def _remember(cache: dict, key: tuple, value):
+    cache.clear()
+    cache[key] = value
+    return value
+
+
+def _surface_geometry(p: np.ndarray, k_normals: int = 10, k_spacing: int = 4
+                      ) -> tuple[float, np.ndarray]:
+    """(spacing, normals (N, 3), any sign) of points (N, 3) from one k-nearest-neighbour
+    query, cached for the last point set by content."""
+    key = _digest(p)
+    if key in _GEOMETRY_CACHE:
+        return _GEOMETRY_CACHE[key]
+    if len(p) <= k_spacing:
+        return _remember(_GEOMETRY_CACHE, key, (_extent(p), estimate_normals(p, k_normals)))
+    k = min(len(p), max(k_normals, k_spacing + 1))
+    dist, idx = cKDTree(p).query(p, k=k, workers=-1)
+    normals = _pca_normals(p, np.ascontiguousarray(idx[:, :max(3, k_normals)]))
+    return _remember(_GEOMETRY_CACHE, key, (float(np.median(dist[:, k_spacing])), normals))
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """(n, 3) near-uniform unit vectors (a Fibonacci lattice over the whole sphere)."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    az = np.pi * (3.0 - np.sqrt(5.0)) * np.arange(n)
+    rho = np.sqrt(1.0 - z * z)
+    return np.stack([rho * np.cos(az), rho * np.sin(az), z], axis=1)
+
+
+def orient_normals(points: np.ndarray, normals: np.ndarray, spacing: float,
+                   config: FastVisibilityConfig | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Sign unoriented normals (N, 3) outwards by a vote of views all around the points.
+
+    64 cameras on a Fibonacci sphere 3 bounding radii from the points' centre splat the points
+    (as :func:`fast_visibility`, without an image border). Each normal gets the sign of the
+    |cos|-weighted vote of the views that keep its point: views that see a point really see it
+    head-on, while the views that wrongly keep a back face (just behind a silhouette) graze it.
+    Returns (oriented normals (N, 3), sure (N,) bool: the vote is at least
+    ``orient_confidence`` one-sided; a thin sheet seen from both sides is not). Points that no
+    view keeps are not sure. The result does not depend on which views are scored later, so a
+    single view is culled as well as a batch.
+    """
+    cfg = config or FastVisibilityConfig()
+    p, n = _as_points(points), _as_points(normals)
+    key = _digest(p, n, np.array([spacing, cfg.pixel, cfg.radius, cfg.depth_tol, cfg.slope,
+                                  cfg.max_tol, cfg.max_resolution, cfg.orient_confidence]))
+    if key in _ORIENT_CACHE:
+        return _ORIENT_CACHE[key]
+    centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
+    radius = max(float(np.linalg.norm(p - centre, axis=1).max()), spacing)
+    eyes = centre + _ORIENT_DISTANCE * radius * fibonacci_sphere(_ORIENT_VIEWS)
+    poses = look_at(eyes, centre)
+    unbounded = np.array([-np.inf, np.inf, -np.inf, np.inf])
+    visible, cos = _splat(p, n, poses, unbounded, spacing, cfg, np.zeros(len(p), np.bool_))
+    w = visible.astype(np.float32)
+    vote = (w * cos).sum(0) / np.maximum((w * np.abs(cos)).sum(0), 1e-12)
+    sure = np.abs(vote) >= cfg.orient_confidence
+    oriented = np.where((vote < 0)[:, None], -n, n)
+    return _remember(_ORIENT_CACHE, key, (oriented, sure))
 
 
 @dataclass(frozen=True)
@@ -184,7 +322,7 @@ class FastVisibilityConfig:
     orient_confidence: float = 0.5
     """Cull only points whose vote is at least this one-sided (|mean sign| in [0, 1])."""
     max_resolution: int = 256
-    """Largest buffer side in pixels (caps memory: V * side^2 float32)."""
+    """Largest buffer side in pixels (caps memory: side^2 float32 per view and thread)."""
 
 
 def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
@@ -192,18 +330,19 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
                     normals: np.ndarray | None = None, **overrides) -> np.ndarray:
     """(V, N) bool visibility of a point set from all V cameras in one batched z-buffer pass.
 
-    points: (N, 3) world; camera_to_world: (V, 4, 4). Every point is projected into every
-    camera at once (torch, float32, in blocks of views that fit the CPU cache). Per view, a
-    square depth buffer over the points' projected extent, with pixels ``pixel * spacing`` wide
-    at the view's mean depth, takes the nearest depth per pixel (scatter-min) and is eroded by
-    a (2 radius + 1)^2 min filter, which is the same as splatting every point as a square of
-    that size. A point is visible when it projects inside the image and its depth is within the
+    points: (N, 3) world; camera_to_world: (V, 4, 4). A compiled kernel (numba, parallel over
+    the views) projects every point into every camera. Per view, a square depth buffer over the
+    points' projected extent inside the image, with pixels ``pixel * spacing`` wide at the
+    view's mean depth, takes the nearest depth per pixel (scatter-min) and is eroded by a
+    (2 radius + 1)^2 min filter, which is the same as splatting every point as a square of that
+    size. A point is visible when it projects inside the image and its depth is within the
     tolerance of the buffer at its pixel; the tolerance grows at grazing angles (``slope``).
     With ``orient`` the unoriented normals are signed by a vote of the views that see each
     point and back-facing points are culled.
 
-    spacing: the point spacing s in metres (default :func:`point_spacing`); normals: (N, 3),
-    any sign (default :func:`estimate_normals`). ``overrides`` replace fields of ``config``.
+    spacing: the point spacing s in metres; normals: (N, 3), any sign. By default both come
+    from one 10-nearest-neighbour query (median 4th-neighbour distance; PCA normals), cached
+    for the last point set seen. ``overrides`` replace fields of ``config``.
     """
     cfg = dataclasses.replace(config or FastVisibilityConfig(), **overrides)
     if cfg.pixel <= 0 or cfg.radius < 0 or cfg.max_resolution < 2:
@@ -211,105 +350,131 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
                          f"got {cfg.pixel}, {cfg.radius}, {cfg.max_resolution}")
     p = _as_points(points)
     poses = _as_poses(camera_to_world)
-    s = point_spacing(p) if spacing is None else float(spacing)
-    n = estimate_normals(p) if normals is None else _as_points(normals)
+    if spacing is None or normals is None:
+        s, n = _surface_geometry(p)
+    s = s if spacing is None else float(spacing)
+    n = n if normals is None else _as_points(normals)
     if n.shape != p.shape:
         raise ValueError(f"normals must match points {p.shape}, got {n.shape}")
-    w2c = torch.from_numpy(world_to_camera(poses)).float()
-    p_t, n_t = torch.from_numpy(p).float().T, torch.from_numpy(n).float().T
-    visible = torch.empty((len(poses), len(p)), dtype=torch.bool)
-    cos = torch.empty((len(poses), len(p)))
-    block = max(1, _BLOCK_ELEMENTS // len(p))
-    for i in range(0, len(poses), block):
-        visible[i:i + block], cos[i:i + block] = _splat_views(
-            p_t, n_t, w2c[i:i + block], intrinsics, s, cfg)
-    if cfg.orient:
-        visible &= ~_back_facing(visible, cos, cfg.orient_confidence)
-    return visible.numpy()
-
-
-_FAR = float(torch.finfo(torch.float32).max)
-# Views per block in fast_visibility: about 2^18 point-views keep each (V, N) array in cache.
-_BLOCK_ELEMENTS = 1 << 18
-
-
-def _splat_views(p_t: torch.Tensor, n_t: torch.Tensor, w2c: torch.Tensor,
-                 intrinsics: Intrinsics, spacing: float, cfg: FastVisibilityConfig
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Visibility (V, N) bool before back-face culling, and cos(normal, ray) (V, N)."""
-    rot = w2c[:, :3, :3]
-    cam = rot @ p_t + w2c[:, :3, 3:]                                  # (V, 3, N)
-    x, y, z = cam[:, 0], cam[:, 1], cam[:, 2]
-    front = z > 1e-9
-    # Points behind a camera get the depth 1 in the division and are masked out after.
-    zs = torch.where(front, z, torch.ones_like(z))
-    xn, yn = x / zs, y / zs
-    depth = torch.where(front, z, torch.full_like(z, _FAR))
-    depth_buffer, pix = _depth_buffer(xn, yn, depth, front, spacing, cfg)
-    nc = rot @ n_t
-    cos = -(nc[:, 0] * x + nc[:, 1] * y + nc[:, 2] * z) / torch.sqrt(x * x + y * y + z * z)
-    c = cos.abs().clamp_(1e-3, 1.0)
-    tan = torch.sqrt(1.0 - c * c).div_(c)
-    # A surface at angle theta recedes by half_width * tan(theta) across one splat.
-    half_width = (cfg.radius + 0.5) * cfg.pixel
-    tol = tan.mul_(cfg.slope * half_width).add_(cfg.depth_tol).clamp_(max=cfg.max_tol)
-    visible = depth <= depth_buffer[pix] + tol.mul_(spacing)
-    return visible & _in_image(xn, yn, front, intrinsics), cos
-
-
-def _in_image(xn: torch.Tensor, yn: torch.Tensor, front: torch.Tensor,
-              intrinsics: Intrinsics) -> torch.Tensor:
-    """(V, N) bool from normalised image coordinates (x/z, y/z)."""
+    if not s > 0:
+        raise ValueError(f"the point spacing must be positive, got {s}")
     k = intrinsics
-    return (front & (xn >= -k.cx / k.fx) & (xn < (k.width - k.cx) / k.fx)
-            & (yn >= -k.cy / k.fy) & (yn < (k.height - k.cy) / k.fy))
+    window = np.array([-k.cx / k.fx, (k.width - k.cx) / k.fx,
+                       -k.cy / k.fy, (k.height - k.cy) / k.fy])
+    if cfg.orient:
+        n, cull = orient_normals(p, n, s, cfg)
+    else:
+        cull = np.zeros(len(p), np.bool_)
+    return _splat(p, n, poses, window, s, cfg, cull)[0]
 
 
-def _depth_buffer(xn: torch.Tensor, yn: torch.Tensor, depth: torch.Tensor, front: torch.Tensor,
-                  spacing: float, cfg: FastVisibilityConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """The eroded depth buffers, flat (V * side^2,), and each point's flat pixel (V, N)."""
-    n_views = depth.shape[0]
-    # Window bounds over the points in front of each camera (the others sit at xn = yn = 0).
-    xmin, xmax = torch.aminmax(torch.where(front, xn, 0.0), dim=1, keepdim=True)
-    ymin, ymax = torch.aminmax(torch.where(front, yn, 0.0), dim=1, keepdim=True)
-    extent = torch.maximum(xmax - xmin, ymax - ymin).clamp_min(1e-9)
-    # Pixels per unit of normalised image coordinate: `pixel` spacings wide at the mean depth.
-    count = front.sum(1, keepdim=True).clamp_min(1)
-    mean_depth = torch.where(front, depth, 0.0).sum(1, keepdim=True) / count
-    scale = mean_depth.clamp_min(1e-9) / (cfg.pixel * spacing)
-    side = int(min(float((extent * scale).max()) + 1, cfg.max_resolution))
-    scale = torch.minimum(scale, (side - 1e-3) / extent)
-    # A border of `radius` pixels lets the min filter run on plain slices.
-    r, padded = cfg.radius, side + 2 * cfg.radius
-    u = (xn - xmin).mul_(scale).long().clamp_(0, side - 1)
-    v = (yn - ymin).mul_(scale).long().clamp_(0, side - 1)
-    pix = (v + r).mul_(padded).add_(u + r).add_(torch.arange(n_views)[:, None] * padded**2)
-    buffer = torch.full((n_views * padded * padded,), _FAR)
-    buffer.scatter_reduce_(0, pix.reshape(-1), depth.reshape(-1), reduce="amin")
-    if r > 0:  # separable min filter over a (2r + 1)^2 window
-        grid = buffer.view(n_views, padded, padded)
-        rows = grid.clone()
-        for d in range(1, r + 1):
-            torch.minimum(rows[:, :, d:], grid[:, :, :-d], out=rows[:, :, d:])
-            torch.minimum(rows[:, :, :-d], grid[:, :, d:], out=rows[:, :, :-d])
-        out = rows.clone()
-        for d in range(1, r + 1):
-            torch.minimum(out[:, d:], rows[:, :-d], out=out[:, d:])
-            torch.minimum(out[:, :-d], rows[:, d:], out=out[:, :-d])
-        buffer = out.reshape(-1)
-    return buffer, pix
+def _splat(p: np.ndarray, n: np.ndarray, poses: np.ndarray, window: np.ndarray, spacing: float,
+           cfg: FastVisibilityConfig, cull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's (visible (V, N) bool, cos(normal, ray) (V, N) float32, 0 where hidden)."""
+    visible = np.empty((len(poses), len(p)), dtype=np.bool_)
+    cos = np.empty((len(poses), len(p)), dtype=np.float32)
+    f32 = np.float32
+    _splat_kernel(np.ascontiguousarray(p.T, f32), np.ascontiguousarray(n.T, f32), cull,
+                  np.ascontiguousarray(world_to_camera(poses)[:, :3], f32),
+                  np.ascontiguousarray(poses[:, :3, 3], f32), window, spacing, cfg.pixel,
+                  cfg.radius, cfg.depth_tol, cfg.slope, cfg.max_tol, cfg.max_resolution,
+                  visible, cos)
+    return visible, cos
 
 
-def _back_facing(visible: torch.Tensor, cos: torch.Tensor, confidence: float) -> torch.Tensor:
-    """(V, N) bool: the point faces away from the view, by its normal signed by a vote.
+_FAR = np.float32(np.finfo(np.float32).max)
+# The kernels see only finite inputs, but they compare with +-inf, so no "nnan"/"ninf".
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-    Each point's normal sign is the |cos|-weighted vote of the views that see it: front faces
-    see it head-on, while the views that wrongly keep a back face graze it. Points whose vote is
-    split (a thin sheet seen from both sides) are never culled.
+
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+def _splat_kernel(p, n, cull, w2c, centres, window, spacing, pixel, radius, depth_tol, slope,
+                  max_tol, max_resolution, visible, cos):
+    """Fill visible (V, N) and cos(normal, ray) (V, N; 0 where not visible), one view per task.
+
+    p, n: (3, N) float32; cull: (N,) bool, hide the point when its normal faces away from the
+    camera; w2c: (V, 3, 4) float32; centres: (V, 3) float32; window: normalised image bounds
+    (x0, x1, y0, y1).
+
+    The loops are kept simple and branch-free where they can be, so that LLVM vectorises them;
+    only the scatter-min and the gather are scalar.
     """
-    w = visible.float()
-    vote = (w * cos).sum(0) / (w * cos.abs()).sum(0).clamp_min(1e-12)
-    return (vote.abs() >= confidence) & (vote * cos < 0)
+    f32 = np.float32
+    n_points = p.shape[1]
+    px, py, pz, nx, ny, nz = p[0], p[1], p[2], n[0], n[1], n[2]
+    slope_width = f32(slope * (radius + 0.5) * pixel)
+    d_tol, m_tol, s = f32(depth_tol), f32(max_tol), f32(spacing)
+    x0, x1, y0, y1 = f32(window[0]), f32(window[1]), f32(window[2]), f32(window[3])
+    eps, inf, one = f32(1e-9), f32(np.inf), f32(1.0)
+    for v in numba.prange(len(w2c)):
+        r00, r01, r02, r03 = w2c[v, 0, 0], w2c[v, 0, 1], w2c[v, 0, 2], w2c[v, 0, 3]
+        r10, r11, r12, r13 = w2c[v, 1, 0], w2c[v, 1, 1], w2c[v, 1, 2], w2c[v, 1, 3]
+        r20, r21, r22, r23 = w2c[v, 2, 0], w2c[v, 2, 1], w2c[v, 2, 2], w2c[v, 2, 3]
+        xs = np.empty(n_points, np.float32)
+        ys = np.empty(n_points, np.float32)
+        depth = np.empty(n_points, np.float32)
+        # 1. project
+        for i in range(n_points):
+            z = r20 * px[i] + r21 * py[i] + r22 * pz[i] + r23
+            inv = one / max(z, eps)
+            xs[i] = (r00 * px[i] + r01 * py[i] + r02 * pz[i] + r03) * inv
+            ys[i] = (r10 * px[i] + r11 * py[i] + r12 * pz[i] + r13) * inv
+            depth[i] = z
+        # 2. points behind the camera or outside the image get depth inf: they neither see
+        # nor occlude, and the buffer covers only the points' extent inside the image
+        x_lo, x_hi, y_lo, y_hi = inf, -inf, inf, -inf
+        depth_sum, count = f32(0.0), f32(0.0)
+        for i in range(n_points):
+            xn, yn, z = xs[i], ys[i], depth[i]
+            ok = (z > eps) & (xn >= x0) & (xn < x1) & (yn >= y0) & (yn < y1)
+            depth[i] = z if ok else inf
+            x_lo = xn if ok & (xn < x_lo) else x_lo
+            x_hi = xn if ok & (xn > x_hi) else x_hi
+            y_lo = yn if ok & (yn < y_lo) else y_lo
+            y_hi = yn if ok & (yn > y_hi) else y_hi
+            depth_sum += z if ok else f32(0.0)
+            count += one if ok else f32(0.0)
+        if count == 0:
+            visible[v] = False
+            cos[v] = 0.0
+            continue
+        # 3. `pixel` spacings per pixel at the mean depth, at most max_resolution pixels
+        # across, and a border of `radius` pixels for the min filter; scatter-min the depths
+        extent = max(x_hi - x_lo, y_hi - y_lo, 1e-9)
+        scale = max(depth_sum / count, 1e-9) / (pixel * spacing)
+        side = int(min(extent * scale + 1.0, max_resolution))
+        scale = f32(min(scale, (side - 1e-3) / extent))
+        padded = side + 2 * radius
+        buffer = np.full(padded * padded, _FAR, np.float32)
+        pix = np.empty(n_points, np.int32)
+        for i in range(n_points):
+            u = min(max(np.int32((xs[i] - x_lo) * scale), 0), side - 1)
+            w = min(max(np.int32((ys[i] - y_lo) * scale), 0), side - 1)
+            pix[i] = (w + radius) * padded + u + radius
+        for i in range(n_points):
+            buffer[pix[i]] = min(buffer[pix[i]], depth[i])
+        # 4. a 3x3 min filter `radius` times = splatting each point as a (2 radius + 1)^2
+        # square; whole-row array expressions, which numba vectorises
+        grid = buffer.reshape(padded, padded)
+        for _ in range(radius):
+            rows = grid.copy()
+            rows[:, 1:-1] = np.minimum(np.minimum(grid[:, :-2], grid[:, 1:-1]), grid[:, 2:])
+            grid[1:-1] = np.minimum(np.minimum(rows[:-2], rows[1:-1]), rows[2:])
+        front = xs
+        for i in range(n_points):
+            front[i] = buffer[pix[i]]
+        # 5. depth test with a tolerance that grows with tan(angle between normal and ray):
+        # a surface seen at a grazing angle recedes by half the splat * tan across one splat
+        c0, c1, c2 = centres[v, 0], centres[v, 1], centres[v, 2]
+        vis_v, cos_v = visible[v], cos[v]
+        for i in range(n_points):
+            dx, dy, dz = px[i] - c0, py[i] - c1, pz[i] - c2
+            c = -(nx[i] * dx + ny[i] * dy + nz[i] * dz) / np.sqrt(dx * dx + dy * dy + dz * dz)
+            a = min(max(abs(c), f32(1e-3)), one)
+            tol = min(d_tol + slope_width * np.sqrt(one - a * a) / a, m_tol)
+            seen = (depth[i] <= front[i] + tol * s) & ~(cull[i] & (c < 0))
+            vis_v[i] = seen
+            cos_v[i] = c if seen else f32(0.0)
 
 
 def point_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,

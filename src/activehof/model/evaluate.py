@@ -50,6 +50,45 @@ def view_order(object_id: str, n_views: int, seed: int) -> np.ndarray:
     return np.random.default_rng([seed, zlib.crc32(object_id.encode())]).permutation(n_views)
 
 
+def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
+                       n_points: int | None = None, seed: int = 0
+                       ) -> tuple[dict[int, np.ndarray], np.ndarray, list[int]]:
+    """Reconstruct one object from its first k views (in :func:`view_order`) for every k.
+
+    Returns ({k: predicted points (N, 3)}, true points (M, 3), the view indices fed in order).
+    N defaults to M. Raises ValueError if the object has fewer views than max(ks).
+    """
+    views = dataset.views(object_id)
+    if max(ks) > len(views):
+        raise ValueError(f"object {object_id} has {len(views)} views, fewer than k = {max(ks)}")
+    true, _ = dataset.points(object_id)
+    order = [int(v) for v in view_order(object_id, len(views), seed)[:max(ks)]]
+    predictor.reset()
+    preds = {}
+    for i, v in enumerate(order):
+        predictor.add(Observation(views.rgb[v], views.mask[v], views.depth[v],
+                                  dataset.intrinsics, views.camera_to_world[v]))
+        if i + 1 in ks:
+            preds[i + 1] = predictor.sample(n_points or len(true), seed=seed)
+    return preds, true, order
+
+
+def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
+                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32
+                    ) -> list[dict]:
+    """Metric rows (object, k, IoU, Chamfer-L1/L2, F-score, precision, recall, tau) per k."""
+    preds, true, _ = reconstruct_object(predictor, dataset, object_id, ks, n_points, seed)
+    rows = []
+    for k, pred in preds.items():
+        m = point_metrics(pred, true)
+        rows.append({"object": object_id, "k": k,
+                     "iou": occupancy_iou(pred, true, iou_resolution),
+                     "chamfer_l1": m.chamfer_l1, "chamfer_l2": m.chamfer_l2,
+                     "fscore": m.fscore, "precision": m.precision, "recall": m.recall,
+                     "tau": m.tau})
+    return rows
+
+
 def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str = "test",
                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
                    progress: bool = True) -> dict:
@@ -63,25 +102,9 @@ def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str 
     if not ids:
         raise ValueError(f"{dataset.root} has no objects in split {split!r}")
     predictor = Predictor(model)
-    intr = dataset.intrinsics
     rows = []
     for oid in tqdm(ids, desc=f"eval {split}", disable=not progress, leave=False):
-        views = dataset.views(oid)
-        if max(ks) > len(views):
-            raise ValueError(f"object {oid} has {len(views)} views, fewer than k = {max(ks)}")
-        true, _ = dataset.points(oid)
-        predictor.reset()
-        for i, v in enumerate(view_order(oid, len(views), seed)[:max(ks)]):
-            predictor.add(Observation(views.rgb[v], views.mask[v], views.depth[v], intr,
-                                      views.camera_to_world[v]))
-            if i + 1 in ks:
-                pred = predictor.sample(n_points or len(true), seed=seed)
-                m = point_metrics(pred, true)
-                rows.append({"object": oid, "k": i + 1,
-                             "iou": occupancy_iou(pred, true, iou_resolution),
-                             "chamfer_l1": m.chamfer_l1, "chamfer_l2": m.chamfer_l2,
-                             "fscore": m.fscore, "precision": m.precision, "recall": m.recall,
-                             "tau": m.tau})
+        rows += evaluate_object(predictor, dataset, oid, ks, n_points, seed, iou_resolution)
     per_k = {}
     for k in ks:
         sel = [r for r in rows if r["k"] == k]

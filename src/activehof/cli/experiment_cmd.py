@@ -1,0 +1,191 @@
+"""``activehof experiment NAME --out DIR``: the paper's experiments, and the report.
+
+NAME is entropy (Exp. 1), coverage (Exp. 2), multiview (Exp. 3), novel-class (Exp. 4), robot
+(Exp. 5) or report. Every experiment writes results.csv, results.json, tables.md and figures/
+into --out, caches one JSON per unit under --out/units and resumes from it (docs/experiments.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from activehof.cli.common import print_json
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}"
+                                         ) from exc
+    return values
+
+
+def _fractions(text: str) -> tuple[float, ...]:
+    values = _floats(text)
+    if not all(0 < v <= 1 for v in values):
+        raise argparse.ArgumentTypeError(f"coverage levels are fractions in (0, 1] (for 90% "
+                                         f"pass 0.9), got {text!r}")
+    return values
+
+
+def _ks(text: str) -> tuple[int, ...]:
+    from activehof.model.evaluate import parse_views
+
+    try:
+        return tuple(parse_views(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+# Per experiment: (flag, config field, type, help); None values keep the config's default.
+PLANNING = [("--max-views", "max_views", int, "hard limit of views per episode (20)"),
+            ("--candidates", "candidates", int, "candidate views per step (default: ε-net, 60)"),
+            ("--size", "size", int, "image size in pixels (default: the dataset's)")]
+OPTIONS = {
+    "entropy": [("--views", "views", _ks, "numbers of consecutive views k, e.g. 5,8,11"),
+                ("--step-deg", "step_deg", float, "azimuth between consecutive views (5)"),
+                ("--elevation-deg", "elevation_deg", float, "elevation of the views (30)"),
+                ("--points", "points", int, "points per single-view reconstruction"),
+                ("--size", "size", int, "image size in pixels (default: the dataset's)")],
+    "coverage": [("--planners", "planners", _names, "planners, comma-separated"),
+                 ("--alphas", "alphas", _fractions, "true-coverage levels (0.7,0.8,0.9)"),
+                 *PLANNING],
+    "multiview": [("--views", "views", _ks, "k values for the IoU tables (1..11)"),
+                  ("--alphas", "alphas", _fractions, "predicted-coverage levels"),
+                  ("--points", "points", int, "predicted points (default: as many as true)"),
+                  *PLANNING],
+    "novel-class": [("--mug-model", "mug_model", str, "model trained on mugs only "
+                                                     "(default: train one into OUT/models)"),
+                    ("--shoe-model", "shoe_model", str, "model trained on shoes only"),
+                    ("--train-config", "train_config", str, "trainer preset for those models"),
+                    ("--train-steps", "train_steps", int, "training steps of those models"),
+                    ("--views", "views", _ks, "k values for Table VI (1..7)"),
+                    ("--alphas", "alphas", _fractions, "true mug coverage levels"),
+                    *PLANNING],
+    "robot": [("--alpha", "alpha", float, "predicted coverage to reach (0.8)"),
+              ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
+              *PLANNING],
+}
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="output folder of this experiment")
+    p.add_argument("--data", type=Path, default=None,
+                   help="dataset folder (activehof data build): its test split is evaluated")
+    p.add_argument("--model", default="default", help="shipped model name, run folder or file")
+    p.add_argument("--meshes", type=Path, default=None,
+                   help="extra mesh folder evaluated too (e.g. shared/data/real-dev)")
+    p.add_argument("--quick", action="store_true",
+                   help="CI-size run: 1-2 objects, few views and candidates")
+    p.add_argument("--objects", type=int, default=None, help="at most N objects per source")
+    p.add_argument("--seeds", type=int, default=None,
+                   help="first views / trials per object (default: the experiment's)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: 1 with --quick, else all cores)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run units on Ray: a cluster address, or 'local' to start one")
+    p.add_argument("--device", default="auto", help="predictor device: auto, cpu or cuda")
+    p.add_argument("--no-resume", action="store_true", help="recompute cached units")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from activehof.experiments import EXPERIMENTS
+    from activehof.experiments.report import TITLES
+
+    p = sub.add_parser("experiment", help="run one of the paper's experiments, or the report",
+                       description=__doc__.split("\n\n")[1])
+    ex = p.add_subparsers(dest="experiment", metavar="NAME", required=True)
+    for name in EXPERIMENTS:
+        q = ex.add_parser(name, help=TITLES[name], description=f"{TITLES[name]}; see "
+                          "docs/experiments.md.")
+        _add_common(q)
+        for flag, fld, kind, text in OPTIONS[name]:
+            q.add_argument(flag, dest=f"cfg_{fld}", type=kind, default=None, help=text,
+                           metavar=flag[2:].upper().replace("-", "_"))
+        if name == "robot":
+            q.add_argument("--no-noise", dest="cfg_noise", action="store_false", default=None,
+                           help="exact depth instead of RealSense-like noise")
+        q.set_defaults(func=run)
+    r = ex.add_parser("report", help="gather every experiment into results.md / results.html")
+    r.add_argument("--results", type=Path, required=True,
+                   help="folder holding the experiments' --out folders")
+    r.add_argument("--out", type=Path, default=Path("docs"), help="where to write (docs)")
+    r.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    r.set_defaults(func=run_report)
+
+
+COMMON_FLAGS = ("--data", "--model", "--meshes", "--objects", "--seeds", "--workers", "--ray",
+                "--device")
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The canonical command line of a parsed experiment invocation (recorded in results.json):
+    the experiment, --out and every option that was given."""
+    words = ["activehof", "experiment", args.experiment, "--out", str(args.out)]
+    for flag in COMMON_FLAGS:
+        value = getattr(args, flag[2:].replace("-", "_"))
+        if value is not None and not (flag == "--device" and value == "auto") and not (
+                flag == "--model" and value == "default"):
+            words += [flag, str(value)]
+    words += [flag for flag in ("--quick", "--no-resume") if getattr(args, flag[2:].replace(
+        "-", "_"))]
+    for flag, fld, _, _ in OPTIONS[args.experiment]:
+        value = getattr(args, f"cfg_{fld}")
+        if value is not None:
+            text = ",".join(str(v) for v in value) if isinstance(value, tuple) else str(value)
+            words += [flag, text]
+    if getattr(args, "cfg_noise", None) is False:
+        words.append("--no-noise")
+    return shlex.join(words)
+
+
+def run(args: argparse.Namespace) -> int:
+    from activehof.experiments import EXPERIMENTS
+    from activehof.experiments.common import Context
+
+    module = importlib.import_module(EXPERIMENTS[args.experiment])
+    workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
+    ctx = Context(out=args.out, data=args.data, model=args.model, meshes=args.meshes,
+                  quick=args.quick, objects=args.objects, seeds=args.seeds, workers=workers,
+                  ray=args.ray, device=args.device, resume=not args.no_resume,
+                  progress=not (args.no_progress or args.json), command=command_line(args))
+    overrides = {k[4:]: v for k, v in vars(args).items() if k.startswith("cfg_") and v is not None}
+    cfg = dataclasses.replace(module.default_config(args.quick), **overrides)
+    data = module.run(ctx, cfg)
+    if args.json:
+        print_json({"experiment": args.experiment, "out": str(args.out),
+                    "tables": [{"id": t["id"], "rows": len(t["rows"]),
+                                "columns": len(t["header"])} for t in data["tables"]],
+                    "figures": data["figures"], "failures": data["failures"]})
+    else:
+        print((args.out / "tables.md").read_text(), end="")
+        print(f"results in {args.out} (results.csv, results.json, tables.md, figures/)")
+    for failure in data["failures"]:
+        print(f"failed unit {failure['key']}: {failure['error']}", file=sys.stderr)
+    return 1 if data["failures"] else 0
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from activehof.experiments.report import build_report
+
+    summary = build_report(args.results, args.out)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"wrote {summary['md']} and {summary['html']} "
+              f"({len(summary['experiments'])} experiments; not run: "
+              f"{', '.join(summary['missing']) or 'none'})")
+    return 0

@@ -1,0 +1,283 @@
+"""Experiment 5 (Table VIII): Active-HOF in the simulated Jaco2 cell, six shoe types.
+
+Heel, sneaker and derby shoes from the dataset's train split and boot, runner and kid shoes
+from its test split (a procedural shoe of that type, generated from a fixed seed, where the
+dataset has none) are placed in front of the simulated Jaco2 (activehof.robot.RobotCell: IK,
+reachability, RealSense-like depth noise, table-plane segmentation). For several object yaws
+and first views, Active-HOF plans among the *reachable* candidates until its predicted coverage
+reaches 80 % (the paper's rule) or 20 views. Beside the views: unreachable candidates, the
+joint-space motion cost (L1, radians), the segmentation IoU against the rendered mask and the
+true coverage at the stop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from activehof.experiments.common import (
+    Context,
+    dataset_sources,
+    failures_of,
+    figure_path,
+    mean_std,
+    model_identity,
+    predictor,
+    pyplot,
+    require_data,
+    save_figure,
+    source_dict,
+    source_from_dict,
+    write_outputs,
+)
+from activehof.experiments.runner import Unit
+from activehof.experiments.tables import PAPER, Table, fmt
+
+NAME = "robot"
+SHOE_TYPES = {"heel": "train", "sneaker": "train", "derby": "train", "boot": "test",
+              "runner": "test", "kid": "test"}
+"""The paper's six shoes and the split each came from."""
+GENERATED_SEED = 1000
+"""Seed of the procedural shoe of a type the dataset's split lacks."""
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    alpha: float = 0.8
+    """Predicted coverage to reach (the paper's 80 % of the reconstruction)."""
+    yaws_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
+    """Object yaws on the table (relative to the robot base)."""
+    seeds: int = 2
+    """First views / candidate sets per yaw."""
+    max_views: int = 20
+    candidates: int | None = None
+    """Candidate views per step before the reachability filter (None: ε-net count, 60)."""
+    size: int | None = None
+    noise: bool = True
+    """RealSense-like depth noise (segmentation works on noisy depth)."""
+    gt_points: int = 4096
+    gt_reference: int = 256
+    resolution: int = 24
+
+
+def default_config(quick: bool) -> RobotConfig:
+    if quick:
+        return RobotConfig(yaws_deg=(30.0,), seeds=1, max_views=3, candidates=8, gt_points=512,
+                           gt_reference=32)
+    return RobotConfig()
+
+
+def pick_shoes(dataset) -> list[dict]:
+    """One shoe per type: the first dataset shoe of that type in its split, else generated."""
+    found = {}
+    for oid in dataset.object_ids(classes=("shoe",)):
+        meta = dataset.meta(oid)
+        kind = meta.get("labels", {}).get("type")
+        if kind in SHOE_TYPES and SHOE_TYPES[kind] == meta["split"] and kind not in found:
+            found[kind] = oid
+    shoes = []
+    for kind, split in SHOE_TYPES.items():
+        if kind in found:
+            src = next(s for s in dataset_sources(dataset, split, ("shoe",))
+                       if s.object_id == found[kind])
+            shoes.append({"type": kind, "split": split, "object_id": found[kind],
+                          "source": source_dict(src), "generated_seed": None})
+        else:
+            shoes.append({"type": kind, "split": split, "object_id": f"{kind}-generated",
+                          "source": None, "generated_seed": GENERATED_SEED})
+    return shoes
+
+
+def shoe_mesh(shoe: dict):
+    """The shoe's mesh: its dataset mesh, or the procedural shoe of its type."""
+    if shoe["source"] is not None:
+        return source_from_dict(shoe["source"]).make_mesh()
+    from activehof.objects.mesh import normalize_mesh
+    from activehof.objects.procedural import generate
+
+    return normalize_mesh(generate("shoe", shoe["generated_seed"], type=shoe["type"]))
+
+
+class SegmentationAudit:
+    """A Sensor wrapping the cell that records each view's segmentation IoU (vs the render)."""
+
+    def __init__(self, cell):
+        self.cell, self.intrinsics = cell, cell.intrinsics
+        self.ious: list[float] = []
+
+    def capture(self, camera_to_world: np.ndarray):
+        from activehof.robot import mask_iou
+
+        obs = self.cell.capture(camera_to_world)
+        self.ious.append(mask_iou(obs.mask, self.cell.last_true_mask))
+        return obs
+
+
+def robot_unit(params: dict) -> dict:
+    """One episode: a shoe at one yaw, one first view / candidate seed."""
+    from activehof.data.render import object_viewspace
+    from activehof.geometry.camera import Intrinsics
+    from activehof.objects.mesh import sample_surface
+    from activehof.planning import (
+        GroundTruth,
+        ResampledCandidates,
+        candidate_count,
+        make_planner,
+        run_episode,
+    )
+    from activehof.robot import CellConfig, ReachableCandidates, RobotCell, first_reachable_pose
+    from activehof.robot.cell import REALSENSE_NOISE
+
+    cfg, seed = params["config"], params["seed"]
+    mesh = shoe_mesh(params["shoe"])
+    intr = Intrinsics.square(cfg["size"])
+    space = object_viewspace(mesh, intr)
+    cell = RobotCell(mesh, CellConfig(object_yaw_deg=params["yaw_deg"]), intrinsics=intr,
+                     depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
+    sensor = SegmentationAudit(cell)
+    candidates = ReachableCandidates(
+        ResampledCandidates(space, candidate_count(space, cfg["candidates"]), seed), cell)
+    first = first_reachable_pose(space, cell, seed)
+    planner = make_planner("active-hof", space, seed=seed, resolution=cfg["resolution"],
+                           predictor=predictor(params["model"], params["device"]))
+    truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
+    cell.reset_motion()
+    record = run_episode(planner, sensor, first, candidates, cfg["alpha"], cfg["max_views"],
+                         "own", truth)
+    offered = sum(e.candidates for e in candidates.log)
+    return {"views": record.views, "stopped_by": record.stopped_by,
+            "reached": record.stopped_by == "own", "coverage_pred": record.coverage_pred,
+            "coverage_true": record.coverage_true, "unreachable": candidates.unreachable,
+            "offered": offered, "steps": len(candidates.log),
+            "motion_cost": cell.motion_cost(), "step_costs": cell.step_costs().tolist(),
+            "seg_iou": sensor.ious, "joints": [q.tolist() for q in cell.view_joints],
+            "poses": record.poses.tolist(), "seconds": record.seconds,
+            "surface": sample_surface(mesh, 400, seed=0)[0].tolist()}
+
+
+def summarize(units: list[Unit], results: list[dict]) -> dict:
+    out = {}
+    for kind in SHOE_TYPES:
+        rs = [r for u, r in zip(units, results, strict=True)
+              if u.params["shoe"]["type"] == kind and "error" not in r]
+        # An episode capped before 80 % counts with its views (the cap), as in Table II.
+        views = mean_std(r["views"] for r in rs)
+        out[kind] = {
+            "n": len(rs), "mean": views[0], "std": views[1],
+            "reached": sum(r["reached"] for r in rs),
+            "unreachable_per_step": mean_std(r["unreachable"] / max(1, r["steps"])
+                                             for r in rs)[0],
+            "unreachable_fraction": mean_std(r["unreachable"] / max(1, r["offered"])
+                                             for r in rs)[0],
+            "motion_cost": mean_std(r["motion_cost"] for r in rs)[0],
+            "motion_cost_per_move": mean_std(r["motion_cost"] / max(1, r["views"] - 1)
+                                             for r in rs)[0],
+            "seg_iou": mean_std(v for r in rs for v in r["seg_iou"])[0],
+            "true_coverage": mean_std(r["coverage_true"][-1] for r in rs
+                                      if r.get("coverage_true"))[0]}
+    return out
+
+
+def make_table(summary: dict, shoes: list[dict], cfg: RobotConfig) -> Table:
+    kinds = list(SHOE_TYPES)
+    s = [summary[k] for k in kinds]
+
+    def row(label: str, values) -> list[str]:
+        return [label, *values]
+
+    rows = [row("Mean (ours)", [fmt(x["mean"], 2) for x in s]),
+            row("σ (ours)", [fmt(x["std"], 2) for x in s]),
+            row("Mean (paper)", [fmt(PAPER["VIII"][k][0], 2) for k in kinds]),
+            row("σ (paper)", [fmt(PAPER["VIII"][k][1], 2) for k in kinds]),
+            row("reached 80 %", [f"{x['reached']}/{x['n']}" for x in s]),
+            row("unreachable cand. / step", [fmt(x["unreachable_per_step"], 1) for x in s]),
+            row("motion cost (rad, L1)", [fmt(x["motion_cost"], 2) for x in s]),
+            row("segmentation IoU", [fmt(x["seg_iou"]) for x in s]),
+            row("true cov. at stop", [fmt(x["true_coverage"]) for x in s])]
+    origin = ", ".join(f"{sh['type']}: {sh['object_id']}" for sh in shoes)
+    return Table("VIII", "Views to cover 80 % of the reconstruction for each type of shoe "
+                         "(first three: train split, last three: test split)",
+                 ["", *[k.capitalize() for k in kinds]], rows,
+                 [f"ours over {len(cfg.yaws_deg)} yaws x the first views per yaw, "
+                  f"{cfg.max_views}-view cap; shoes: {origin}."])
+
+
+def findings(summary: dict) -> list[str]:
+    train = [summary[k]["mean"] for k, s in SHOE_TYPES.items() if s == "train"
+             and summary[k]["mean"] is not None]
+    test = [summary[k]["mean"] for k, s in SHOE_TYPES.items() if s == "test"
+            and summary[k]["mean"] is not None]
+    lines = []
+    if train and test:
+        lines.append(f"Mean views: train-split shoes {np.mean(train):.2f}, test-split shoes "
+                     f"{np.mean(test):.2f} (paper: 4.74 and 5.07, 'comparable').")
+    reached = sum(s["reached"] for s in summary.values())
+    total = sum(s["n"] for s in summary.values())
+    lines.append(f"{reached} of {total} episodes reached 80 % predicted coverage within the cap.")
+    return lines
+
+
+def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[str]:
+    """The arm's camera poses around each shoe (first episode per type), world frame."""
+    from activehof.robot import ArmModel, CellConfig
+
+    plt = pyplot()
+    fig = plt.figure(figsize=(13, 8))
+    for i, kind in enumerate(SHOE_TYPES):
+        ax = fig.add_subplot(2, 3, i + 1, projection="3d")
+        ax.set_title(kind, fontsize=9)
+        hit = next(((u, r) for u, r in zip(units, results, strict=True)
+                    if u.params["shoe"]["type"] == kind and "error" not in r), None)
+        if hit is None:
+            ax.set_axis_off()
+            continue
+        u, r = hit
+        cell = CellConfig(object_yaw_deg=u.params["yaw_deg"])
+        arm, base_to_world = ArmModel.jaco2(cell.hand_eye()), cell.base_to_world()
+        surface = np.asarray(r["surface"])
+        ax.scatter(*surface.T, s=1, c="0.5")
+        drawn = [surface, base_to_world[None, :3, 3]]
+        for j, q in enumerate(r["joints"]):
+            chain = arm.chain_points(np.asarray(q)) @ base_to_world[:3, :3].T + base_to_world[:3, 3]
+            color = plt.cm.viridis(j / max(1, len(r["joints"]) - 1))
+            ax.plot(*chain.T, color=color, lw=1, alpha=0.7)
+            pose = base_to_world @ arm.fk(np.asarray(q))
+            c, z = pose[:3, 3], pose[:3, 2]  # camera centre and optical axis
+            ax.quiver(*c, *(0.12 * z), color=color)
+            ax.text(*c, str(j + 1), fontsize=7)
+            drawn.append(chain)
+        ax.scatter(*base_to_world[:3, 3], marker="s", s=30, c="k")
+        ax.set_box_aspect(np.ptp(np.concatenate(drawn), axis=0))  # metric: equal axis scales
+        ax.tick_params(labelsize=6)
+    fig.suptitle("Jaco2 camera poses (numbered in order) and arm chains; black square: base")
+    save_figure(fig, figure_path(ctx, "robot_poses.png"))
+    return ["robot_poses.png"]
+
+
+def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
+    cfg = cfg or default_config(ctx.quick)
+    dataset = require_data(ctx, "experiment robot")
+    if cfg.size is None:
+        cfg = RobotConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    shoes = pick_shoes(dataset)
+    sha = model_identity(ctx.model)
+    config = asdict(cfg)
+    units = [Unit(f"{sh['type']}__{sh['object_id']}__y{int(yaw) % 360:03d}__s{seed}", {
+        "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "model": ctx.model,
+        "model_sha256": sha, "device": ctx.device})
+        for sh in shoes for yaw in cfg.yaws_deg for seed in range(ctx.n_seeds(cfg.seeds))]
+    results = ctx.sweep(robot_unit, units, "robot")
+    rows = [{"type": u.params["shoe"]["type"], "object": u.params["shoe"]["object_id"],
+             "split": u.params["shoe"]["split"], "yaw_deg": u.params["yaw_deg"],
+             "seed": u.params["seed"], "views": r.get("views"), "reached": r.get("reached"),
+             "unreachable": r.get("unreachable"), "offered": r.get("offered"),
+             "motion_cost": r.get("motion_cost"),
+             "seg_iou": mean_std(r.get("seg_iou", []))[0],
+             "coverage_true": (r.get("coverage_true") or [None])[-1], "error": r.get("error")}
+            for u, r in zip(units, results, strict=True)]
+    summary = summarize(units, results)
+    return write_outputs(ctx, NAME, {**config, "seeds": ctx.n_seeds(cfg.seeds),
+                                     "shoes": shoes},
+                         rows, summary, [make_table(summary, shoes, cfg)], findings(summary),
+                         draw_figure(ctx, units, results), failures_of(units, results))

@@ -1,0 +1,253 @@
+"""The experiments: runner (cache, resume, pool, Ray), tables, metrics, and every --quick run."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from activehof.cli import main
+from activehof.data.build import BuildConfig, build_dataset
+from activehof.data.render import RenderConfig
+from activehof.data.sources import procedural_sources
+from activehof.experiments import EXPERIMENTS, multiview
+from activehof.experiments.common import first_reach, views_stats
+from activehof.experiments.entropy import entropy_maps
+from activehof.experiments.runner import Unit, run_units
+from activehof.experiments.tables import Table
+
+REAL_DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-dev"
+
+
+@pytest.fixture(scope="module")
+def exp_data(tmp_path_factory) -> Path:
+    """Two mugs and two shoes (one of each per split), 12 views of 32 px."""
+    out = tmp_path_factory.mktemp("expdata") / "ds"
+    build_dataset(out, procedural_sources({"mug": 2, "shoe": 2}, 0.5, 0),
+                  BuildConfig(RenderConfig(views=12, size=32, supersample=1), points=400),
+                  progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny_model(exp_data, tmp_path_factory) -> Path:
+    from activehof.model.train import train
+
+    run = tmp_path_factory.mktemp("exprun") / "run"
+    train(exp_data, run, "tiny", steps=2, device="cpu", progress=False)
+    return run
+
+
+# --- tables and small pure functions --------------------------------------------------------
+
+def test_table_renders_round_trips_and_checks_its_shape():
+    t = Table("II", "views", ["Coverage", "ours", "paper"], [["70%", "2.00 / 0.10", "2.44 / 0.53"]],
+              ["a note"])
+    md = t.to_markdown().splitlines()
+    assert md[2] == "| Coverage | ours | paper |" and md[3] == "|---|---|---|"
+    assert md[4] == "| 70% | 2.00 / 0.10 | 2.44 / 0.53 |" and md[-1] == "- a note"
+    assert "<td>2.44 / 0.53</td>" in t.to_html() and Table.from_dict(t.to_dict()) == t
+    assert t.shape == (1, 3)
+    with pytest.raises(ValueError, match="2 cells for 3 columns"):
+        Table("X", "bad", ["a", "b", "c"], [["1", "2"]])
+
+
+def test_views_to_coverage_counts_unreached_at_the_cap():
+    assert first_reach([0.3, 0.69999999999999, 0.9], 0.7) == 2
+    assert first_reach([0.3, 0.5], 0.7) is None and first_reach(None, 0.5) is None
+    stats = views_stats([2, None, 4], cap=20)
+    assert stats["unreached"] == 1 and stats["n"] == 3
+    assert stats["mean"] == pytest.approx(26 / 3) and stats["std"] == pytest.approx(
+        np.std([2, 20, 4]))
+
+
+def test_entropy_maps_vote_and_visibility_by_hand():
+    # Two single-view reconstructions on a 4^3 grid of 0.1 m voxels around the origin.
+    a = np.array([[-0.15, -0.15, -0.15], [0.05, 0.05, 0.05], [0.05, 0.06, 0.05]])
+    b = np.array([[-0.15, -0.15, -0.15], [0.15, 0.15, 0.15]])
+    recon = {"center": np.zeros(3), "points": [a, b],
+             "visible": [np.array([False, True, False]), np.array([False, True])]}
+    ids, h, vis, whole = entropy_maps(recon, 2, 4, 0.4)
+    # voxel 0 (both vote): p = 1, H = 0; voxel (2,2,2) and (3,3,3) (one vote each): H = 1 bit.
+    assert list(ids) == [0, 42, 63] and list(h) == [0.0, 1.0, 1.0]
+    # a's voxel 42 has 1 of 2 points visible: a tie counts as seen; b's voxel 63 is seen.
+    assert list(vis) == [False, True, True]
+    assert whole.shape == (4, 4, 4) and whole.sum() == pytest.approx(2.0)
+    ids1, h1, _, _ = entropy_maps(recon, 1, 4, 0.4)
+    assert list(ids1) == [0, 42] and np.all(h1 == 0)  # one reconstruction: no disagreement
+
+
+def _square(params: dict) -> dict:
+    if params["x"] < 0:
+        raise ValueError("negative")
+    return {"y": params["x"] ** 2, "t": time.perf_counter()}
+
+
+def test_runner_caches_resumes_recomputes_stale_units_and_reports_errors(tmp_path):
+    units = [Unit(f"u{i}", {"x": i}) for i in range(3)]
+    first = run_units(_square, units, tmp_path, progress=False)
+    assert [r["y"] for r in first] == [0, 1, 4]
+    assert sorted(p.name for p in tmp_path.glob("*.json")) == ["u0.json", "u1.json", "u2.json"]
+    again = run_units(_square, units, tmp_path, progress=False)
+    assert again == first  # every unit came from the cache (same timestamps)
+    changed = [units[0], Unit("u1", {"x": 5}), units[2]]
+    mixed = run_units(_square, changed, tmp_path, progress=False)
+    assert mixed[0] == first[0] and mixed[1]["y"] == 25 and mixed[2] == first[2]
+    fresh = run_units(_square, units, tmp_path, resume=False, progress=False)
+    assert fresh[0]["t"] != first[0]["t"]
+    bad = run_units(_square, [Unit("neg", {"x": -1})], tmp_path, progress=False)
+    assert bad[0]["error"] == "ValueError: negative" and not (tmp_path / "neg.json").exists()
+    with pytest.raises(ValueError, match="unique"):
+        run_units(_square, [units[0], units[0]], None, progress=False)
+    with pytest.raises(ValueError, match="file name"):
+        Unit("a/b", {})
+
+
+def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):
+    from activehof.data.store import Dataset
+    from activehof.experiments.common import Context
+    from activehof.model.evaluate import evaluate_recon
+    from activehof.model.predictor import load_model
+
+    ds = Dataset(exp_data)
+    ref = evaluate_recon(load_model(tiny_model, "cpu")[0], ds, [1, 3], n_points=200,
+                         progress=False)
+    ctx = Context(out=exp_data, device="cpu")
+    units = multiview.recon_units(ctx, ds, ds.object_ids("test"), (1, 3), 200, str(tiny_model),
+                                  "sha")
+    per_k = multiview.iou_by_k(run_units(multiview.recon_unit, units, None, progress=False),
+                               (1, 3))
+    for k in (1, 3):
+        assert per_k[str(k)]["iou"] == pytest.approx(ref["per_k"][k]["iou"])
+        assert per_k[str(k)]["iou_std"] == pytest.approx(ref["per_k"][k]["iou_std"])
+
+
+def _values(results: list[dict]) -> np.ndarray:
+    return np.array([[row[k] for k in ("k", "iou", "chamfer_l1", "fscore")]
+                     for r in results for row in r["rows"]])
+
+
+def test_process_pool_gives_the_in_process_results_and_caches_them(tmp_path):
+    units = [Unit(f"u{i}", {"x": i}) for i in range(4)]
+    pooled = run_units(_square, units, tmp_path, workers=2, progress=False)
+    assert [r["y"] for r in pooled] == [0, 1, 4, 9]
+    assert run_units(_square, units, tmp_path, progress=False) == pooled  # all from the cache
+
+
+def test_ray_gives_the_in_process_results(exp_data, tiny_model, tmp_path):
+    pytest.importorskip("ray")
+    from activehof.data.store import Dataset
+    from activehof.experiments.common import Context
+
+    ds = Dataset(exp_data)
+    units = multiview.recon_units(Context(out=tmp_path, device="cpu"), ds,
+                                  ds.object_ids("test"), (1, 2), 100, str(tiny_model), "sha")
+    inline = run_units(multiview.recon_unit, units, None, progress=False)
+    on_ray = run_units(multiview.recon_unit, units, None, workers=2, ray_address="local",
+                       progress=False)
+    np.testing.assert_allclose(_values(on_ray), _values(inline), rtol=1e-6)
+
+
+# --- every experiment's --quick run and the report --------------------------------------------
+
+TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick runs below
+    "entropy": {"I": (6, 6)},
+    "coverage": {"II": (3, 9), "II-a": (3, 9), "II-b": (3, 9)},
+    "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
+    "novel-class": {"VI": (4, 4), "VII": (3, 5)},
+    "robot": {"VIII": (9, 7)},
+}
+
+
+@pytest.fixture(scope="module")
+def quick_runs(exp_data, tiny_model, tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("quick")
+    outs, seconds = {}, {}
+    for name in EXPERIMENTS:
+        out = root / name
+        argv = ["experiment", name, "--out", str(out), "--data", str(exp_data), "--model",
+                str(tiny_model), "--quick", "--device", "cpu", "--json"]
+        if name == "coverage" and REAL_DEV.exists():
+            argv += ["--meshes", str(REAL_DEV)]
+        t0 = time.perf_counter()
+        assert main(argv) == 0, name
+        seconds[name] = time.perf_counter() - t0
+        outs[name] = out
+    print("quick run seconds:", {k: round(v, 1) for k, v in seconds.items()})
+    return outs
+
+
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
+    out = quick_runs[name]
+    data = json.loads((out / "results.json").read_text())
+    assert data["experiment"] == name and data["failures"] == []
+    assert data["command"].startswith(f"activehof experiment {name} --out ")
+    assert "--quick" in data["command"]
+    shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
+    expected = dict(TABLE_SHAPES[name])
+    if name == "coverage" and not REAL_DEV.exists():
+        expected = {"II": (3, 9)}
+    assert shapes == expected
+    assert (out / "results.csv").read_text().count("\n") >= 2
+    md = (out / "tables.md").read_text()
+    assert all(f"**Table {tid}.**" in md for tid in expected)
+    assert data["figures"] and all((out / "figures" / f).stat().st_size > 1000
+                                   for f in data["figures"])
+    assert data["findings"]
+    assert list((out / "units").glob("*.json"))
+
+
+def test_quick_numbers_are_consistent(quick_runs):
+    cov = json.loads((quick_runs["coverage"] / "results.json").read_text())["summary"]["all"]
+    for level in ("0.7", "0.8", "0.9"):
+        for stats in cov[level].values():
+            assert stats["mean"] is None or 1 <= stats["mean"] <= 6  # quick cap: 6 views
+    # More coverage never needs fewer views (same episodes, read at a higher level).
+    oracle = [cov[a]["oracle"]["mean"] for a in ("0.7", "0.8", "0.9")]
+    assert oracle == sorted(oracle)
+    robot = json.loads((quick_runs["robot"] / "results.json").read_text())["summary"]
+    for stats in robot.values():
+        assert stats["n"] == 1 and 0.5 <= stats["seg_iou"] <= 1 and stats["motion_cost"] > 0
+    novel = json.loads((quick_runs["novel-class"] / "results.json").read_text())
+    assert {Path(m).name for m in novel["settings"]["models"].values()} == {"mug-only",
+                                                                          "shoe-only"}
+
+
+def test_rerun_resumes_from_the_cache(quick_runs, exp_data, tiny_model, capsys):
+    out = quick_runs["multiview"]
+    before = (out / "results.json").read_text()
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / "units").glob("*.json")}
+    assert main(["experiment", "multiview", "--out", str(out), "--data", str(exp_data),
+                 "--model", str(tiny_model), "--quick", "--device", "cpu", "--json"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in (out / "units").glob("*.json")} == mtimes
+    assert json.loads((out / "results.json").read_text())["summary"] == json.loads(
+        before)["summary"]
+    capsys.readouterr()
+
+
+def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
+    assert main(["experiment", "report", "--results", str(next(iter(quick_runs.values())).parent),
+                 "--out", str(tmp_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["missing"] == [] and len(summary["experiments"]) == 5
+    md = (tmp_path / "results.md").read_text()
+    for shapes in TABLE_SHAPES.values():
+        assert f"**Table {next(iter(shapes))}.**" in md
+    assert md.count("Command: `activehof experiment ") == 5 and "Why ours differs" in md
+    page = (tmp_path / "results.html").read_text()
+    assert page.count("<table>") >= 8 and "<img src='figures/results/robot/robot_poses.png'" in page
+    assert (tmp_path / "figures/results/entropy/entropy_map_40.png").is_file()
+
+
+def test_clear_errors(tmp_path, capsys):
+    assert main(["experiment", "coverage", "--out", str(tmp_path)]) == 2
+    assert "needs --data DIR" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["experiment", "coverage", "--out", str(tmp_path), "--alphas", "70,80"])
+    assert "fractions in (0, 1]" in capsys.readouterr().err
+    assert main(["experiment", "report", "--results", str(tmp_path / "none"),
+                 "--out", str(tmp_path)]) == 2
