@@ -20,8 +20,8 @@ all candidate x point pairs, and over the voxels the planner scores), and the vi
 coverage of the greedy planner on the true points with each visibility (the paper's oracle,
 ``stop="true"``).
 
-    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py          # full grid
-    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py --quick  # N=8192, n=256
+    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py  # full grid
+    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py --quick
 
 The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
 """
@@ -49,7 +49,7 @@ from activehof.model.predictor import WEIGHTS_DIR  # noqa: E402
 from activehof.objects.mesh import load_mesh, sample_surface  # noqa: E402
 from activehof.planning.active_hof import ActiveHOFConfig, ActiveHOFPlanner  # noqa: E402
 from activehof.planning.base import ResampledCandidates, first_view  # noqa: E402
-from activehof.planning.coverage import make_visibility, majority_visible  # noqa: E402
+from activehof.planning.coverage import majority_visible, make_visibility  # noqa: E402
 from activehof.planning.episode import run_episode  # noqa: E402
 from activehof.planning.oracle import OraclePlanner  # noqa: E402
 from activehof.planning.scene import PlanningScene  # noqa: E402

@@ -61,7 +61,8 @@ def compare(name: str, n_points: int, n_views: int) -> dict:
     raycaster = MeshRaycaster(mesh)
     exact, t_exact = timed(lambda: exact_visibility(raycaster, points, poses, K))
     hpr, t_hpr = timed(lambda: point_visibility(points, poses, K, method="hpr", gamma=2.0))
-    fast, t_fast = timed(lambda: point_visibility(points, poses, K, method="fast"), repeat=3)
+    # one call: later calls on the same points reuse the cached spacing, normals, orientation
+    fast, t_fast = timed(lambda: point_visibility(points, poses, K, method="fast"))
     return {"mesh": name, "N": n_points, "V": n_views, "exact_ms": round(t_exact, 1),
             "hpr_ms": round(t_hpr, 1), "fast_ms": round(t_fast, 1),
             "hpr": scores(hpr, exact), "fast": scores(fast, exact)}
@@ -88,6 +89,7 @@ def main() -> None:
           f"load {os.getloadavg()[0]:.2f}")
     print(f"{'mesh':26s} {'N':>6s} {'V':>4s} | {'exact ms':>9s} {'hpr ms':>8s} {'fast ms':>8s} | "
           f"{'HPR P/R/F1':>20s} | {'fast P/R/F1':>20s}")
+    point_visibility(np.random.default_rng(0).random((64, 3)), np.eye(4), K)  # load the kernels
     rows = []
     for n_points, n_views in sizes:
         for name in MESHES:

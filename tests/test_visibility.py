@@ -7,14 +7,19 @@ import pytest
 import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
 from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.raycast import MeshRaycaster
 from activehof.geometry.viewspace import ViewSpace, fit_radius
 from activehof.geometry.visibility import (
+    estimate_normals,
     exact_visibility,
     fast_visibility,
+    fibonacci_sphere,
     hpr_visibility,
+    orient_normals,
+    point_spacing,
     point_visibility,
 )
 from activehof.objects.mesh import bounding_radius, load_mesh, object_center, sample_surface
@@ -125,6 +130,55 @@ def test_fast_on_a_box_matches_exact(box_rc):
     assert f1(fast_visibility(BOX_PTS, poses, K), exact)[2] > 0.9
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 0.3))
+def test_normals_match_numpy_eigh(seed, noise):
+    """The closed-form 3x3 eigenvector equals LAPACK's on random neighbourhoods, up to sign."""
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(64, 3)) * np.array([1.0, 0.5, noise]) @ _random_rotation(rng)
+    normals = estimate_normals(pts, k=10)
+    _, idx = cKDTree(pts).query(pts, k=10)
+    nbrs = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
+    vals, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nbrs, nbrs))
+    clear = vals[:, 1] > 1.01 * vals[:, 0] + 1e-12  # a well-separated smallest eigenvalue
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.all(np.abs(np.sum(normals * vecs[:, :, 0], axis=1))[clear] > 1 - 1e-6)
+
+
+def _random_rotation(rng):
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+def test_degenerate_neighbourhoods_get_unit_normals():
+    line = np.outer(np.linspace(0, 1, 20), [1.0, 2.0, 3.0])
+    for pts in (line, np.zeros((12, 3))):
+        normals = estimate_normals(pts)
+        assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.allclose(estimate_normals(line) @ np.array([1.0, 2.0, 3.0]), 0.0, atol=1e-6)
+
+
+def test_orientation_points_out_of_a_sphere():
+    normals = estimate_normals(SPHERE_PTS)
+    oriented, sure = orient_normals(SPHERE_PTS, normals, point_spacing(SPHERE_PTS))
+    outward = np.sum(oriented * SPHERE_PTS, axis=1) > 0
+    # at this coarse sampling (14 spacings per radius) back faces behind the rim blur the votes
+    assert sure.mean() > 0.6 and outward[sure].all() and outward.mean() > 0.99
+    assert np.allclose(np.linalg.norm(fibonacci_sphere(50), axis=1), 1.0)
+
+
+def test_fast_is_the_same_for_one_view_or_a_batch():
+    """Orientation is by fixed views, so a view's answer does not depend on the batch."""
+    poses = ViewSpace(radius=0.6, min_elevation_deg=-80).poses(
+        ViewSpace(radius=0.6, min_elevation_deg=-80).fibonacci(8))
+    batch = fast_visibility(BOX_PTS, poses, K)
+    single = np.concatenate([fast_visibility(BOX_PTS, pose[None], K) for pose in poses])
+    assert np.array_equal(batch, single)
+    spacing, normals = point_spacing(BOX_PTS), estimate_normals(BOX_PTS)
+    given = fast_visibility(BOX_PTS, poses, K, spacing=spacing, normals=-normals)
+    assert np.array_equal(given, batch)  # the normals' sign does not matter
+
+
 def real_case(name: str, n_points: int, n_views: int):
     path = REAL / name / "mesh.obj"
     if not path.exists():
@@ -138,11 +192,19 @@ def real_case(name: str, n_points: int, n_views: int):
 
 
 @pytest.mark.parametrize("name", ["bottle-ycb-mustard-bottle", "box-ycb-cracker-box",
-                                  "fruit-ycb-banana", "other-pybullet-duck"])
+                                  "fruit-ycb-banana", "other-pybullet-duck", "mug-pybullet-mug",
+                                  "tool-ycb-power-drill"])
 def test_fast_f1_against_exact_on_real_meshes(name):
     points, poses, exact = real_case(name, 8192, 48)
     precision, recall, score = f1(fast_visibility(points, poses, K), exact)
     assert score >= 0.9, (precision, recall)
+
+
+def test_fast_single_views_against_exact_on_a_real_mesh():
+    """What the planner asks after each capture: one view at a time (no batch to vote in)."""
+    points, poses, exact = real_case("tool-ycb-power-drill", 8192, 16)
+    single = np.concatenate([fast_visibility(points, pose[None], K) for pose in poses])
+    assert f1(single, exact)[2] >= 0.9
 
 
 def test_hpr_against_exact_on_a_real_mesh():

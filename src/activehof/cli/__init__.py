@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Busy-waiting OpenMP threads made 2-thread torch 20x slower on a loaded 2-core machine
+# (benchmarks/planning_step.py); passive waiting costs nothing when the machine is idle.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 COMMAND_MODULES = (
     "activehof.cli.capture_cmd",

@@ -5,7 +5,8 @@
 * :func:`hpr_visibility` is Katz, Tal & Basri 2007, "Direct visibility of point sets" (the
   paper's choice): points only, one convex hull per view.
 * :func:`fast_visibility` splats all points into a small depth buffer of every candidate view
-  at once and keeps the points near the front depth: points only, one vectorised computation.
+  at once and keeps the points near the front depth: points only, one compiled (numba) kernel
+  parallel over the views.
 
 Every function returns a (V, N) boolean mask: V cameras (4x4 ``camera_to_world`` poses or
 centres), N points (N, 3) in the world frame (docs/conventions.md).
@@ -225,6 +226,30 @@ def _smallest_eigenvector(c: np.ndarray) -> np.ndarray:
     return v / np.sqrt(v @ v)
 
 
+@dataclass(frozen=True)
+class FastVisibilityConfig:
+    """Settings of :func:`fast_visibility`; lengths are in units of the point spacing s."""
+
+    pixel: float = 0.6
+    """Depth-buffer pixel size at the view's mean depth, in units of s (sets the resolution)."""
+    radius: int = 1
+    """Splat radius in pixels: each point covers a (2 radius + 1)^2 square of the buffer."""
+    depth_tol: float = 1.0
+    """Depth tolerance behind the front surface, in units of s."""
+    slope: float = 1.0
+    """Extra tolerance per unit tan(angle between normal and ray) times the splat half-width:
+    a surface seen at a grazing angle recedes across one splat, so its own points lie deeper
+    than the splat's minimum depth."""
+    max_tol: float = 8.0
+    """Upper bound on the total depth tolerance, in units of s."""
+    orient: bool = True
+    """Cull back faces, with normals oriented by :func:`orient_normals`."""
+    orient_confidence: float = 0.5
+    """Cull only points whose vote is at least this one-sided (|mean sign| in [0, 1])."""
+    max_resolution: int = 256
+    """Largest buffer side in pixels (caps memory: side^2 float32 per view and thread)."""
+
+
 # fast_visibility reuses the geometry of the last point set it saw: the planner scores past,
 # reference and candidate views of one prediction in separate calls.
 _GEOMETRY_CACHE: dict[tuple, tuple[float, np.ndarray]] = {}
@@ -301,30 +326,6 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, spacing: float,
     return _remember(_ORIENT_CACHE, key, (oriented, sure))
 
 
-@dataclass(frozen=True)
-class FastVisibilityConfig:
-    """Settings of :func:`fast_visibility`; lengths are in units of the point spacing s."""
-
-    pixel: float = 0.6
-    """Depth-buffer pixel size at the view's mean depth, in units of s (sets the resolution)."""
-    radius: int = 1
-    """Splat radius in pixels: each point covers a (2 radius + 1)^2 square of the buffer."""
-    depth_tol: float = 1.0
-    """Depth tolerance behind the front surface, in units of s."""
-    slope: float = 1.0
-    """Extra tolerance per unit tan(angle between normal and ray) times the splat half-width:
-    a surface seen at a grazing angle recedes across one splat, so its own points lie deeper
-    than the splat's minimum depth."""
-    max_tol: float = 8.0
-    """Upper bound on the total depth tolerance, in units of s."""
-    orient: bool = True
-    """Cull back faces: orient each normal by a vote of the views that see the point."""
-    orient_confidence: float = 0.5
-    """Cull only points whose vote is at least this one-sided (|mean sign| in [0, 1])."""
-    max_resolution: int = 256
-    """Largest buffer side in pixels (caps memory: side^2 float32 per view and thread)."""
-
-
 def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                     config: FastVisibilityConfig | None = None, spacing: float | None = None,
                     normals: np.ndarray | None = None, **overrides) -> np.ndarray:
@@ -337,12 +338,15 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
     (2 radius + 1)^2 min filter, which is the same as splatting every point as a square of that
     size. A point is visible when it projects inside the image and its depth is within the
     tolerance of the buffer at its pixel; the tolerance grows at grazing angles (``slope``).
-    With ``orient`` the unoriented normals are signed by a vote of the views that see each
-    point and back-facing points are culled.
+    With ``orient`` the normals are signed by :func:`orient_normals` (a vote of 64 views all
+    around the points, so the answer for one view does not depend on the other views of the
+    call) and the points whose normal faces away from the camera are hidden.
 
     spacing: the point spacing s in metres; normals: (N, 3), any sign. By default both come
-    from one 10-nearest-neighbour query (median 4th-neighbour distance; PCA normals), cached
-    for the last point set seen. ``overrides`` replace fields of ``config``.
+    from one 10-nearest-neighbour query (median 4th-neighbour distance; PCA normals). The
+    geometry and the orientation of the last point set seen are cached by content, so scoring
+    several batches of views on one point set computes them once. ``overrides`` replace
+    fields of ``config``.
     """
     cfg = dataclasses.replace(config or FastVisibilityConfig(), **overrides)
     if cfg.pixel <= 0 or cfg.radius < 0 or cfg.max_resolution < 2:

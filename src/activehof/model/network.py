@@ -129,8 +129,15 @@ class MultiHOF(nn.Module):
         """g2: (B, C) -> (B, |theta|)."""
         return self.theta0 + self.g2(pooled)
 
-    def apply_f(self, theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        """f_theta batched with bmm: theta (B, |theta|), x (B, N, 3) -> (B, N, 3) output units."""
+    def apply_f(self, theta: torch.Tensor, x: torch.Tensor, chunk: int = 2048) -> torch.Tensor:
+        """f_theta batched with bmm: theta (B, |theta|), x (B, N, 3) -> (B, N, 3) output units.
+
+        Points go through in chunks of ``chunk``: the (B, chunk, hidden) activations stay in
+        cache (8192 points: 17-30 ms instead of 31-43 ms on 2 CPU cores).
+        """
+        if x.shape[1] > chunk:
+            return torch.cat([self.apply_f(theta, x[:, i:i + chunk], chunk)
+                              for i in range(0, x.shape[1], chunk)], dim=1)
         h, offset = x, 0
         for li, (fan_in, fan_out) in enumerate(self.f_shapes):
             w = theta[:, offset:offset + fan_in * fan_out].view(-1, fan_in, fan_out)

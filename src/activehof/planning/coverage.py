@@ -68,10 +68,12 @@ def majority_visible(visible: np.ndarray, inverse: np.ndarray, n_voxels: int) ->
     """
     visible = np.atleast_2d(np.asarray(visible, dtype=bool))
     inside = inverse >= 0
-    rows = np.nonzero(inside)[0]
-    member = sparse.csr_matrix((np.ones(len(rows), np.float32), (rows, inverse[inside])),
-                               shape=(len(inverse), n_voxels))
-    seen = np.asarray((sparse.csr_matrix(visible.astype(np.float32)) @ member).todense())
+    cols = np.nonzero(inside)[0]
+    # (M, N) membership times the dense (N, V) visibility: converting the dense (V, N) mask to a
+    # sparse matrix instead cost 10x more and grew faster than linearly (benchmarks/planning_step).
+    member = sparse.csr_matrix((np.ones(len(cols), np.float32), (inverse[inside], cols)),
+                               shape=(n_voxels, len(inverse)))
+    seen = np.asarray(member @ visible.T.astype(np.float32)).T
     total = np.bincount(inverse[inside], minlength=n_voxels)
     return 2 * seen >= total[None, :]
 
