@@ -1,10 +1,11 @@
 """``activehof demo``: Active-HOF against two baselines on a built-in shoe, in about a minute.
 
 Generates procedural shoe ``--seed`` (a sneaker) and runs Active-HOF, the oracle (greedy on
-the true surface) and the information-gain baseline until each reaches ``--coverage`` by its own
-rule (info-gain, which has no estimate, by the true coverage) or 20 views. Prints a table
-(views, true coverage, time) and writes each planner's images and poses, the coverage plot and
-Active-HOF's reconstruction under ``--out``.
+the true surface) and the information-gain baseline until the true coverage reaches
+``--coverage`` or 20 views: views to alpha of the true surface, the paper's Table II measure.
+The table also gives the view at which each planner's own stopping rule (its predicted
+coverage >= alpha) fired, so over- or under-confidence shows. Writes each planner's images and
+poses, the coverage plot and Active-HOF's reconstruction under ``--out``.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     records, rows = {}, []
     for name in DEMO_PLANNERS:
         t0 = time.perf_counter()
-        record, planner = plan(scene, name, args.coverage, seed=args.seed,
+        record, planner = plan(scene, name, args.coverage, seed=args.seed, stop="true",
                                predictor=predictor, progress=True)
         wall = time.perf_counter() - t0
         write_episode(record, planner, args.out / name, seed=args.seed)
@@ -51,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         rows.append({"planner": name, "views": record.views,
                      "coverage_true": record.coverage_true[-1],
                      "coverage_pred": record.coverage_pred and record.coverage_pred[-1],
+                     "own_rule_view": own_rule_view(record.coverage_pred, args.coverage),
                      "stopped_by": record.stopped_by, "seconds": wall})
     plot_coverage(records, args.coverage, args.out / "coverage.png")
     if args.json:
@@ -59,9 +61,20 @@ def run(args: argparse.Namespace) -> int:
         print_json({"alpha": args.coverage, "out": str(args.out), "planners": rows})
         return 0
     print(f"shoe seed {args.seed}, target coverage {args.coverage:.0%}, max 20 views")
-    print(f"{'planner':<12} {'views':>5} {'true cov.':>9} {'stopped by':>10} {'time (s)':>8}")
+    print(f"{'planner':<12} {'views':>5} {'true cov.':>9} {'own rule at':>11} {'time (s)':>8}")
     for row in rows:
-        print(f"{row['planner']:<12} {row['views']:>5} {row['coverage_true']:>9.3f} "
-              f"{row['stopped_by']:>10} {row['seconds']:>8.1f}")
+        own = "-" if row["own_rule_view"] is None else f"view {row['own_rule_view']}"
+        views = f"{row['views']}" if row["stopped_by"] == "true" else f">{row['views']}"
+        print(f"{row['planner']:<12} {views:>5} {row['coverage_true']:>9.3f} {own:>11} "
+              f"{row['seconds']:>8.1f}")
+    print("views: to the true coverage target (> = not reached in 20); own rule at: the view "
+          "where the planner's own estimate first reached it")
     print(f"images, coverage.png and active-hof/reconstruction.ply in {args.out}")
     return 0
+
+
+def own_rule_view(coverage_pred: list[float] | None, alpha: float) -> int | None:
+    """1-based view at which a planner's own estimate first reached alpha (None: never/none)."""
+    if not coverage_pred:
+        return None
+    return next((i + 1 for i, c in enumerate(coverage_pred) if c >= alpha), None)
