@@ -97,3 +97,12 @@ def test_reader_errors(tmp_path):
     (tmp_path / "manifest.json").write_text(json.dumps({"format": "other", "version": 9}))
     with pytest.raises(DatasetError, match="format"):
         Dataset(tmp_path)
+
+
+def test_round_robin_spans_the_classes():
+    from activehof.data.sources import round_robin
+
+    ids = ["mug-0", "mug-1", "mug-2", "shoe-0", "box-0", "box-1"]
+    assert round_robin(ids, lambda s: s.split("-")[0]) == [
+        "mug-0", "shoe-0", "box-0", "mug-1", "box-1", "mug-2"]
+    assert round_robin([], len) == []

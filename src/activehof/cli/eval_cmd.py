@@ -76,16 +76,9 @@ def _pick_objects(dataset, split: str, spec: str) -> list[str]:
         if missing:
             raise ValueError(f"objects not in split {split!r}: {', '.join(missing)}")
         return wanted
-    by_class: dict[str, list[str]] = {}
-    for oid in ids:
-        by_class.setdefault(dataset.meta(oid)["class"], []).append(oid)
-    picks, round_ = [], 0
-    while len(picks) < min(int(spec), len(ids)):  # round-robin over the classes
-        for members in by_class.values():
-            if round_ < len(members) and len(picks) < int(spec):
-                picks.append(members[round_])
-        round_ += 1
-    return picks
+    from activehof.data.sources import round_robin
+
+    return round_robin(ids, lambda oid: dataset.meta(oid)["class"])[: int(spec)]
 
 
 def run_figure(args: argparse.Namespace) -> int:

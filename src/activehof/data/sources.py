@@ -126,3 +126,16 @@ def _read_categories(path: Path) -> dict[str, str]:
     with path.open() as fh:
         return {row["id"]: row["category"] for row in csv.DictReader(fh)
                 if "id" in row and "category" in row}
+
+
+def round_robin(items: list, key) -> list:
+    """Items reordered to take one of each group in turn (groups by ``key(item)``, in order of
+    first appearance; order kept inside a group), so that the first N span the classes."""
+    groups: dict = {}
+    for item in items:
+        groups.setdefault(key(item), []).append(item)
+    out, depth = [], 0
+    while len(out) < len(items):
+        out += [members[depth] for members in groups.values() if depth < len(members)]
+        depth += 1
+    return out
