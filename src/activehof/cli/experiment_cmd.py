@@ -75,6 +75,8 @@ OPTIONS = {
                     *PLANNING],
     "robot": [("--alpha", "alpha", float, "predicted coverage to reach (0.8)"),
               ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
+              ("--motion-weight", "motion_weight", float,
+               "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
               *PLANNING],
 }
 

@@ -59,6 +59,8 @@ class RobotConfig:
     gt_points: int = 4096
     gt_reference: int = 256
     resolution: int = 24
+    motion_weight: float = 0.0
+    """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
 
 
 def default_config(quick: bool) -> RobotConfig:
@@ -141,6 +143,10 @@ def robot_unit(params: dict) -> dict:
     first = first_reachable_pose(space, cell, seed)
     planner = make_planner("active-hof", space, seed=seed, resolution=cfg["resolution"],
                            predictor=predictor(params["model"], params["device"]))
+    if cfg.get("motion_weight"):
+        from activehof.robot.motion_planner import MotionAwarePlanner
+
+        planner = MotionAwarePlanner(planner, cell, cfg["motion_weight"])
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
     cell.reset_motion()
     record = run_episode(planner, sensor, first, candidates, cfg["alpha"], cfg["max_views"],

@@ -1,0 +1,48 @@
+"""A planner wrapper that trades coverage gain against arm motion: utility = gain - w * cost.
+
+As in ig_active_reconstruction (its weighted linear utility) and MA-SCVP: the wrapped planner
+scores the candidates (its ``last_gains`` after ``next_view``: newly covered voxels for
+Active-HOF and the oracle), gains are normalised to a fraction of the target voxels |X|, the
+sensor prices each candidate's move (joint-space path length, radians), and the candidate of
+highest utility is taken. Weight 0 gives the wrapped planner's own choice back.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from activehof.capture.sensor import Observation
+from activehof.robot.motion import utility
+
+
+class MotionAwarePlanner:
+    """Wrap a greedy coverage planner (one exposing ``last_gains`` and ``state``)."""
+
+    def __init__(self, planner, sensor, weight: float):
+        if weight < 0:
+            raise ValueError(f"the motion weight must be >= 0, got {weight}")
+        self.planner, self.sensor, self.weight = planner, sensor, float(weight)
+        self.name = f"{planner.name}+motion"
+        self.last_utility: np.ndarray | None = None
+
+    def reset(self, observation: Observation) -> None:
+        self.planner.reset(observation)
+
+    def update(self, observation: Observation) -> None:
+        self.planner.update(observation)
+
+    def next_view(self, candidates: np.ndarray) -> int:
+        """Index of the candidate (n, 4, 4) maximising gain / |X| - weight * motion cost."""
+        choice = self.planner.next_view(candidates)
+        if self.weight == 0:
+            return choice
+        gains = np.asarray(self.planner.last_gains, float)
+        target = max(int(self.planner.state.target.sum()), 1)
+        costs = self.sensor.candidate_costs(candidates)
+        self.last_utility = utility(gains / target, costs, self.weight)
+        if not np.isfinite(self.last_utility).any():  # nothing reachable: keep the planner's
+            return choice
+        return int(np.argmax(self.last_utility))
+
+    def predicted_coverage(self) -> float | None:
+        return self.planner.predicted_coverage()
