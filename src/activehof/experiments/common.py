@@ -108,8 +108,11 @@ def test_objects(ctx: Context, dataset, classes: tuple[str, ...] | None = None
                  ) -> list[tuple[ObjectSource, str]]:
     """The held-out objects of an experiment, each with its group: the dataset's test split
     ("dataset") and, with ``--meshes``, the mesh folder's objects ("mesh folder"); each source
-    limited by ``ctx.limit``."""
-    found = [(s, "dataset") for s in ctx.limit(dataset_sources(dataset, "test", classes))]
+    limited by ``ctx.limit`` after interleaving the classes, so that a limit spans them."""
+    from activehof.data.sources import round_robin
+
+    spread = round_robin(dataset_sources(dataset, "test", classes), lambda s: s.class_name)
+    found = [(s, "dataset") for s in ctx.limit(spread)]
     extra = [s for s in mesh_sources(ctx.meshes) if classes is None or s.class_name in classes]
     return found + [(s, "mesh folder") for s in ctx.limit(extra)]
 
