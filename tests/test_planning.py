@@ -210,3 +210,46 @@ def test_cube_ground_truth_known_fractions(cube_truth):
     assert gt.coverage(both) > 0.99
     curve = gt.coverage_curve(both)
     assert curve[0] == pytest.approx(0.6, abs=0.03) and curve[1] > 0.99
+
+
+# ---------------------------------------------------------------- greedy tie-breaking
+
+
+def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float):
+    """A greedy planner whose visibility makes candidate c see exactly gains[c] new voxels."""
+    from activehof.planning.active_hof import GreedyCoveragePlanner
+
+    planner = GreedyCoveragePlanner(resolution=4, tie_tolerance=tolerance, explore_after=0.0)
+    n_voxels = 20
+    points = np.random.default_rng(0).uniform(0, 1, (n_voxels, 3))
+    grid = VoxelGrid((0.0, 0.0, 0.0), 0.05, (20, 20, 20))
+    planner.points = points
+    planner.state = CoverageState.build(points, grid, np.zeros((1, n_voxels), bool))
+    planner.poses = [taken]
+
+    def visibility(pts, poses):
+        seen = np.zeros((len(poses), len(pts)), bool)
+        for c, g in enumerate(gains[: len(poses)]):
+            seen[c, : int(g)] = True
+        return seen
+
+    planner._visibility = visibility
+    return planner
+
+
+def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
+    vs = ViewSpace(radius=0.5, min_elevation_deg=0)
+    taken = view_at(vs, 0, 10)[0]
+    near, far, other = view_at(vs, 20, 10)[0], view_at(vs, 180, 10)[0], view_at(vs, 90, 10)[0]
+    candidates = np.stack([near, far, other])
+    # exact ties between 0 and 1: the far one wins; a smaller gain never does
+    assert _greedy_with_gains(np.array([5, 5, 4]), taken, 0.0).next_view(candidates) == 1
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0).next_view(candidates) == 0
+    # within 5 % of |X| = 20 voxels (one voxel): 6 and 5 tie, and the far view is taken
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05).next_view(candidates) == 1
+    # ... but only once the own estimate reached explore_after (Algorithm 1 until then)
+    before = _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05)
+    before.explore_after = 0.5
+    assert before.next_view(candidates) == 0
+    with pytest.raises(ValueError, match="tie_tolerance"):
+        _greedy_with_gains(np.array([1]), taken, 1.5)

@@ -43,7 +43,10 @@ class GreedyCoveragePlanner:
     name = "greedy-coverage"
 
     def __init__(self, resolution: int, reference_views: int = 0,
-                 viewspace: ViewSpace | None = None):
+                 viewspace: ViewSpace | None = None, tie_tolerance: float = 0.0,
+                 explore_after: float = 1.0):
+        if not 0.0 <= tie_tolerance < 1.0:
+            raise ValueError(f"tie_tolerance is a fraction of |X| in [0, 1), got {tie_tolerance}")
         if resolution < 2:
             raise ValueError(f"voxel resolution must be >= 2 per edge, got {resolution}")
         if reference_views and viewspace is None:
@@ -55,6 +58,8 @@ class GreedyCoveragePlanner:
         self.points: np.ndarray | None = None
         self.state: CoverageState | None = None
         self.last_gains: np.ndarray | None = None
+        self.tie_tolerance = float(tie_tolerance)
+        self.explore_after = float(explore_after)
         self._visibility: Visibility | None = None
 
     def _set_points(self, points: np.ndarray) -> None:
@@ -74,19 +79,23 @@ class GreedyCoveragePlanner:
         self.state.add(self._visibility(self.points, pose[None]))
 
     def next_view(self, candidates: np.ndarray) -> int:
-        """argmax over candidates (n, 4, 4) of newly covered voxels.
+        """argmax over candidates (n, 4, 4) of newly covered voxels, ties broken by spread.
 
-        Ties go to the tied candidate farthest in angle from every view taken so far. Algorithm 1
-        leaves ties open; they matter once P is fully covered (every gain 0) and the episode goes
-        on (`--stop true`): the first tied index then re-picks near-duplicate views, while the
-        farthest one keeps exploring W (the sneaker of `activehof demo`: 0.724 true coverage after
-        20 views with the first index, 0.770 with this rule).
+        Ties go to the tied candidate farthest in angle from every view taken so far. Once the
+        own coverage estimate has reached ``explore_after`` (the planner believes it is done,
+        yet the episode goes on: `--stop true`), gains within ``tie_tolerance`` x |X| of the
+        best count as ties too. Algorithm 1 is unchanged up to its own stopping point; past
+        it, chasing the last few predicted voxels re-picks near-duplicate views of an object
+        whose prediction is wrong, while spreading keeps exploring W (measured: docs/planning.md).
         """
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before next_view")
         candidates = check_candidates(candidates)
         self.last_gains = self.state.gains(self._visibility(self.points, candidates))
-        tied = np.flatnonzero(self.last_gains == self.last_gains.max())
+        tolerance = 0.0
+        if self.tie_tolerance and self.state.fraction >= self.explore_after:
+            tolerance = self.tie_tolerance * max(int(self.state.target.sum()), 1)
+        tied = np.flatnonzero(self.last_gains >= self.last_gains.max() - tolerance)
         if len(tied) == 1 or not self.poses:
             return int(tied[0])
         # Every camera looks at W's centre, so the angle between optical axes (+z columns) is the
@@ -118,6 +127,11 @@ class ActiveHOFConfig:
     coverage estimate can reach 1. 0 = X is every voxel of P, Algorithm 1 to the letter."""
     seed: int = 0
     """Seed of the predictor's point samples (same seed = same P for the same images)."""
+    tie_tolerance: float = 0.05
+    """Past ``explore_after``, gains within this fraction of |X| of the best are ties, broken
+    by spread over W (0 = exact ties only)."""
+    explore_after: float = 1.0
+    """Own coverage estimate from which near-ties count (make_planner sets the target α)."""
 
 
 class ActiveHOFPlanner(GreedyCoveragePlanner):
@@ -126,7 +140,8 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
     def __init__(self, predictor: PredictorLike, viewspace: ViewSpace,
                  config: ActiveHOFConfig | None = None):
         self.config = config or ActiveHOFConfig()
-        super().__init__(self.config.resolution, self.config.reference_views, viewspace)
+        super().__init__(self.config.resolution, self.config.reference_views, viewspace,
+                         self.config.tie_tolerance, self.config.explore_after)
         if self.config.visibility not in ("fast", "hpr"):
             raise ValueError(f"Active-HOF visibility must be 'fast' or 'hpr', got "
                              f"{self.config.visibility!r} (exact needs the true mesh)")

@@ -33,7 +33,7 @@ def make_planner(name: str, viewspace: ViewSpace, *, alpha: float = 0.9, seed: i
         if predictor is None:
             raise ValueError(f"planner {name!r} needs a predictor (activehof.model)")
         config = ActiveHOFConfig(dynamic=name == "active-hof", resolution=resolution,
-                                 visibility=visibility, seed=seed)
+                                 visibility=visibility, seed=seed, explore_after=alpha)
         return ActiveHOFPlanner(predictor, viewspace, config)
     if name in NEEDS_GROUND_TRUTH:
         if ground_truth is None:
