@@ -233,7 +233,10 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     if cfg.size is None:
         cfg = MultiviewConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
     sha = model_identity(ctx.model)
-    ids = ctx.limit(dataset.object_ids("test"), quick_default=2)
+    from activehof.data.sources import round_robin
+
+    ids = ctx.limit(round_robin(dataset.object_ids("test"), lambda oid: dataset.meta(oid)["class"]),
+                    quick_default=2)
     if not ids:
         raise ValueError(f"{ctx.data} has no test objects for experiment multiview")
     r_units = recon_units(ctx, dataset, ids, cfg.views, cfg.points, ctx.model, sha)
