@@ -66,6 +66,42 @@ class Context:
         return items if n is None else items[:n]
 
 
+# --- episode settings ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """Settings of the planning episodes an experiment runs (coverage, multiview, novel-class)."""
+
+    max_views: int = 20
+    """Hard limit of views per episode (the paper's 20)."""
+    candidates: int | None = None
+    """Candidate views per step (None: the ε-net count, 60)."""
+    seeds: int = 3
+    """First views (and candidate sets) per object."""
+    size: int | None = None
+    """Image size in pixels (None: the dataset's)."""
+    gt_points: int = 8192
+    """Surface points of the ground truth."""
+    gt_reference: int = 512
+    """Reference views deciding which surface points are externally visible."""
+    resolution: int = 24
+    """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
+
+    def planning(self, ig_metric: str = "rear-side-entropy") -> dict:
+        """The settings the shared episode unit (experiments.coverage) reads."""
+        return {"max_views": self.max_views, "candidates": self.candidates, "size": self.size,
+                "gt_points": self.gt_points, "gt_reference": self.gt_reference,
+                "resolution": self.resolution, "ig_metric": ig_metric}
+
+
+def with_dataset_size(cfg, dataset):
+    """``cfg`` with its image ``size`` taken from the dataset's images when it is None."""
+    import dataclasses
+
+    return cfg if cfg.size is not None else dataclasses.replace(cfg,
+                                                                size=dataset.intrinsics.width)
+
+
 # --- objects ---------------------------------------------------------------------------------
 
 def source_dict(source: ObjectSource) -> dict:

@@ -18,6 +18,7 @@ import numpy as np
 
 from activehof.experiments.common import (
     Context,
+    EpisodeSettings,
     failures_of,
     figure_path,
     model_identity,
@@ -29,6 +30,7 @@ from activehof.experiments.common import (
     source_from_dict,
     test_objects,
     views_stats,
+    with_dataset_size,
     write_outputs,
 )
 from activehof.experiments.runner import Unit
@@ -42,23 +44,9 @@ LABELS = {"oracle": "Vis. max. (GT points)", "info-gain": "Info. max. (depth)",
 
 
 @dataclass(frozen=True)
-class CoverageConfig:
+class CoverageConfig(EpisodeSettings):
     planners: tuple[str, ...] = PLANNERS
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
-    max_views: int = 20
-    """Hard limit of views per episode (the paper's 20)."""
-    candidates: int | None = None
-    """Candidate views per step (None: the ε-net count, 60)."""
-    seeds: int = 3
-    """First views (and candidate sets) per object."""
-    size: int | None = None
-    """Image size in pixels (None: the dataset's)."""
-    gt_points: int = 8192
-    """Surface points of the ground truth."""
-    gt_reference: int = 512
-    """Reference views deciding which surface points are externally visible."""
-    resolution: int = 24
-    """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
     ig_metric: str = "rear-side-entropy"
 
     def __post_init__(self) -> None:
@@ -268,8 +256,7 @@ def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]
 def run(ctx: Context, cfg: CoverageConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment coverage")
-    if cfg.size is None:
-        cfg = CoverageConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    cfg = with_dataset_size(cfg, dataset)
     sources = test_objects(ctx, dataset)
     if not sources:
         raise ValueError(f"{ctx.data} has no test objects for experiment coverage")

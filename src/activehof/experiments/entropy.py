@@ -33,6 +33,7 @@ from activehof.experiments.common import (
     source_dict,
     source_from_dict,
     test_objects,
+    with_dataset_size,
     write_outputs,
 )
 from activehof.experiments.runner import Unit
@@ -245,8 +246,7 @@ def run(ctx: Context, cfg: EntropyConfig | None = None) -> dict:
     """Run Experiment 1 into ``ctx.out``; returns the results.json data."""
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment entropy")
-    if cfg.size is None:
-        cfg = EntropyConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    cfg = with_dataset_size(cfg, dataset)
     sources = [s for s, _ in test_objects(ctx, dataset)]
     if not sources:
         raise ValueError(f"{ctx.data} has no test objects for experiment entropy")

@@ -17,6 +17,7 @@ import numpy as np
 from activehof.experiments import coverage
 from activehof.experiments.common import (
     Context,
+    EpisodeSettings,
     failures_of,
     figure_path,
     first_reach,
@@ -29,6 +30,7 @@ from activehof.experiments.common import (
     source_dict,
     test_objects,
     views_stats,
+    with_dataset_size,
     write_outputs,
 )
 from activehof.experiments.runner import Unit
@@ -39,26 +41,13 @@ MODES = {"active-hof-static": "static", "active-hof": "dynamic"}
 
 
 @dataclass(frozen=True)
-class MultiviewConfig:
+class MultiviewConfig(EpisodeSettings):
     views: tuple[int, ...] = tuple(range(1, 12))
     """Numbers of input views k for the IoU tables (1..4: Table III, 5..11: Table IV)."""
     points: int | None = None
     """Predicted points per reconstruction (None: as many as the true points)."""
     alphas: tuple[float, ...] = (0.8, 0.85, 0.9, 0.95)
     """Predicted-coverage levels of Table V."""
-    max_views: int = 20
-    candidates: int | None = None
-    seeds: int = 3
-    size: int | None = None
-    gt_points: int = 8192
-    gt_reference: int = 512
-    resolution: int = 24
-
-    def planning(self) -> dict:
-        """The settings the shared episode unit (experiments.coverage) reads."""
-        return {"max_views": self.max_views, "candidates": self.candidates, "size": self.size,
-                "gt_points": self.gt_points, "gt_reference": self.gt_reference,
-                "resolution": self.resolution, "ig_metric": "rear-side-entropy"}
 
 
 def default_config(quick: bool) -> MultiviewConfig:
@@ -230,8 +219,7 @@ def draw_figures(ctx: Context, per_k: dict, sd: dict, cfg: MultiviewConfig) -> l
 def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment multiview")
-    if cfg.size is None:
-        cfg = MultiviewConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    cfg = with_dataset_size(cfg, dataset)
     sha = model_identity(ctx.model)
     from activehof.data.sources import round_robin
 

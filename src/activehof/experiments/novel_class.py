@@ -23,6 +23,7 @@ import numpy as np
 from activehof.experiments import multiview
 from activehof.experiments.common import (
     Context,
+    EpisodeSettings,
     failures_of,
     figure_path,
     first_reach,
@@ -33,6 +34,7 @@ from activehof.experiments.common import (
     source_dict,
     test_objects,
     views_stats,
+    with_dataset_size,
     write_outputs,
 )
 from activehof.experiments.coverage import episode_unit
@@ -47,7 +49,7 @@ TEST_CLASS = "mug"
 
 
 @dataclass(frozen=True)
-class NovelClassConfig:
+class NovelClassConfig(EpisodeSettings):
     mug_model: str | None = None
     """A model trained on mugs only (None: train one)."""
     shoe_model: str | None = None
@@ -59,13 +61,6 @@ class NovelClassConfig:
     views: tuple[int, ...] = tuple(range(1, 8))
     points: int | None = None
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
-    max_views: int = 20
-    candidates: int | None = None
-    seeds: int = 3
-    size: int | None = None
-    gt_points: int = 8192
-    gt_reference: int = 512
-    resolution: int = 24
 
 
 def default_config(quick: bool) -> NovelClassConfig:
@@ -187,8 +182,7 @@ def draw_figures(ctx: Context, iou: dict, views: dict, cfg: NovelClassConfig) ->
 def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment novel-class")
-    if cfg.size is None:
-        cfg = NovelClassConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    cfg = with_dataset_size(cfg, dataset)
     mug_ids = ctx.limit(dataset.object_ids("test", (TEST_CLASS,)), quick_default=2)
     if not mug_ids:
         raise ValueError(f"{ctx.data} has no {TEST_CLASS} test objects; build a dataset with "
@@ -204,9 +198,7 @@ def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
     iou = {c: multiview.iou_by_k(r_results[i * n:(i + 1) * n], cfg.views)
            for i, c in enumerate(CLASSES)}
 
-    planning = {"max_views": cfg.max_views, "candidates": cfg.candidates, "size": cfg.size,
-                "gt_points": cfg.gt_points, "gt_reference": cfg.gt_reference,
-                "resolution": cfg.resolution, "ig_metric": "rear-side-entropy"}
+    planning = cfg.planning()
     p_units = [Unit(f"{s.object_id}__{c}-model__s{seed}", {
         "source": source_dict(s), "group": group, "planner": "active-hof", "seed": seed,
         "alpha": max(cfg.alphas), "stop": "true", "config": planning, "model": models[c],

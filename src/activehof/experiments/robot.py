@@ -29,6 +29,7 @@ from activehof.experiments.common import (
     save_figure,
     source_dict,
     source_from_dict,
+    with_dataset_size,
     write_outputs,
 )
 from activehof.experiments.runner import Unit
@@ -264,8 +265,7 @@ def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[st
 def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment robot")
-    if cfg.size is None:
-        cfg = RobotConfig(**{**asdict(cfg), "size": dataset.intrinsics.width})
+    cfg = with_dataset_size(cfg, dataset)
     shoes = pick_shoes(dataset)
     sha = model_identity(ctx.model)
     config = asdict(cfg)
