@@ -78,7 +78,7 @@ def _pick_objects(dataset, split: str, spec: str) -> list[str]:
         return wanted
     from activehof.data.sources import round_robin
 
-    return round_robin(ids, lambda oid: dataset.meta(oid)["class"])[: int(spec)]
+    return round_robin(ids, dataset.object_class)[: int(spec)]
 
 
 def run_figure(args: argparse.Namespace) -> int:

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from activehof.io import atomic_write_bytes, atomic_write_json
+from activehof.io import atomic_save_png, atomic_write_bytes, atomic_write_json
+from activehof.viz.figures import pyplot, save_figure
 
 DEFAULT_RECON_POINTS = 20000
 
@@ -109,17 +110,13 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
 
     Returns the PLY path, or None for planners without a predictor.
     """
-    from PIL import Image
-
     out = Path(out)
     atomic_write_json(out / "poses.json", {
         "planner": record.planner, "convention": "camera_to_world, OpenCV camera, world z up",
         "poses": [{"view": k, "index": s.index, "camera_to_world": s.pose}
                   for k, s in enumerate(record.steps)]})
     for k, obs in enumerate(record.observations):
-        buf = io.BytesIO()
-        Image.fromarray(obs.rgb).save(buf, format="PNG")
-        atomic_write_bytes(out / "images" / f"view_{k:02d}.png", buf.getvalue())
+        atomic_save_png(out / "images" / f"view_{k:02d}.png", obs.rgb)
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(["view", "index", "coverage_pred", "coverage_true", "seconds",
@@ -141,12 +138,7 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
 
 def plot_coverage(records: dict, alpha: float, path: Path) -> None:
     """Coverage-vs-views plot (true solid, predicted dashed) of several episodes, as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    fig, ax = pyplot().subplots(figsize=(5.5, 3.6), dpi=120)
     for k, (name, record) in enumerate(records.items()):
         color = f"C{k}"
         views = np.arange(1, record.views + 1)
@@ -160,7 +152,4 @@ def plot_coverage(records: dict, alpha: float, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    save_figure(fig, path, dpi=120)

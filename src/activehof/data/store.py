@@ -80,6 +80,12 @@ class Dataset:
                 if (split is None or e["split"] == split)
                 and (classes is None or e["class"] in classes)]
 
+    def object_class(self, object_id: str) -> str:
+        """Class name of an object, from the manifest (no file read)."""
+        if object_id not in self._by_id:
+            raise DatasetError(f"object {object_id!r} is not in {self.root}")
+        return self._by_id[object_id]["class"]
+
     def meta(self, object_id: str) -> dict:
         if object_id not in self._by_id:
             raise DatasetError(f"object {object_id!r} is not in {self.root}")

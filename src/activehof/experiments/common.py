@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import functools
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ from activehof.data.sources import ObjectSource, mesh_folder_sources
 from activehof.experiments.runner import Unit, UnitFn, run_units
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes, atomic_write_json
+from activehof.viz.figures import pyplot, save_figure  # noqa: F401  (the experiments import them from here)
 
 
 @dataclass
@@ -96,10 +97,7 @@ class EpisodeSettings:
 
 def with_dataset_size(cfg, dataset):
     """``cfg`` with its image ``size`` taken from the dataset's images when it is None."""
-    import dataclasses
-
-    return cfg if cfg.size is not None else dataclasses.replace(cfg,
-                                                                size=dataset.intrinsics.width)
+    return cfg if cfg.size is not None else replace(cfg, size=dataset.intrinsics.width)
 
 
 # --- objects ---------------------------------------------------------------------------------
@@ -256,21 +254,3 @@ def figure_path(ctx: Context, name: str) -> Path:
     return path
 
 
-def save_figure(fig, path: Path) -> None:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def pyplot():
-    """matplotlib.pyplot with the non-interactive Agg backend."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt

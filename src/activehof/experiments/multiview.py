@@ -223,7 +223,7 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     sha = model_identity(ctx.model)
     from activehof.data.sources import round_robin
 
-    ids = ctx.limit(round_robin(dataset.object_ids("test"), lambda oid: dataset.meta(oid)["class"]),
+    ids = ctx.limit(round_robin(dataset.object_ids("test"), dataset.object_class),
                     quick_default=2)
     if not ids:
         raise ValueError(f"{ctx.data} has no test objects for experiment multiview")

@@ -131,11 +131,9 @@ def _validate(model: MultiHOF, sampler: KViewSampler | None, max_views: int,
 
 def plot_log(run: Path) -> None:
     """RUN/log.jsonl -> RUN/loss.png (training loss and validation Chamfer per step)."""
-    import matplotlib
+    from activehof.viz.figures import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines() if line]
     train = [(r["step"], r["loss"]) for r in rows if "loss" in r]
     val = [(r["step"], r["val_chamfer_l2"]) for r in rows if r.get("val_chamfer_l2") is not None]
@@ -151,8 +149,7 @@ def plot_log(run: Path) -> None:
     ax.set(xlabel="step", ylabel="Chamfer (squared, m$^2$)", yscale="log", title=run.name)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(run / "loss.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, run / "loss.png", dpi=100)
 
 
 def _truncate_log(path: Path, start: int) -> None:

@@ -18,7 +18,7 @@ import numpy as np
 from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.voxels import VoxelGrid
-from activehof.planning.base import check_candidates
+from activehof.planning.base import check_candidates, least_crowded
 from activehof.planning.coverage import CoverageState, Visibility, make_visibility
 
 
@@ -100,9 +100,8 @@ class GreedyCoveragePlanner:
             return int(tied[0])
         # Every camera looks at W's centre, so the angle between optical axes (+z columns) is the
         # angle between the views' directions from the centre.
-        taken = np.stack([p[:3, 2] for p in self.poses])
-        nearest = (candidates[tied, :3, 2] @ taken.T).max(axis=1)
-        return int(tied[np.argmin(nearest)])
+        return int(tied[least_crowded(candidates[tied, :3, 2],
+                                      np.stack([p[:3, 2] for p in self.poses]))])
 
     def predicted_coverage(self) -> float | None:
         """|X_V^{1:k}| / |X| on the current P."""

@@ -153,3 +153,12 @@ def check_object_in_view_space(mesh_bounds_radius: float, viewspace: ViewSpace,
             f"centre) does not fit the view space: from radius {viewspace.radius:.3f} m the "
             f"camera cannot see all of it. Use a radius above {need:.3f} m (the default rule "
             f"fit_radius gives {1.25 * need:.3f} m)")
+
+
+def least_crowded(candidate_directions: np.ndarray, taken_directions: np.ndarray) -> int:
+    """Index of the candidate whose nearest taken view is farthest away in angle.
+
+    Both arguments are unit view directions, (n, 3) and (k, 3): farthest-point sampling on the
+    view sphere, the largest angle to the nearest taken view being the smallest maximum cosine.
+    """
+    return int(np.argmin((candidate_directions @ taken_directions.T).max(axis=1)))

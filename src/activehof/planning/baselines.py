@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from activehof.capture.sensor import Observation, require_object_in_view
-from activehof.planning.base import check_candidates
+from activehof.planning.base import check_candidates, least_crowded
 
 
 class RandomPlanner:
@@ -61,10 +61,8 @@ class UniformSpreadPlanner:
     def next_view(self, candidates: np.ndarray) -> int:
         if not self.directions:
             raise RuntimeError("uniform: call reset(first_observation) before next_view")
-        cand = self._direction(check_candidates(candidates))
-        cosines = cand @ np.stack(self.directions).T
-        # Largest angle to the nearest taken view = smallest maximum cosine.
-        return int(np.argmin(cosines.max(axis=1)))
+        return least_crowded(self._direction(check_candidates(candidates)),
+                             np.stack(self.directions))
 
     def predicted_coverage(self) -> float | None:
         return None

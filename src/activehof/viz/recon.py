@@ -41,11 +41,9 @@ def _scatter(ax, points: np.ndarray, limits: tuple[np.ndarray, float], color: st
 
 def reconstruction_figure(rows: list[ReconstructionRow], path: str | Path) -> None:
     """Write a PNG: one row per object — inputs, prediction, truth (shared axes per row)."""
-    import matplotlib
+    from activehof.viz.figures import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     n_images = max(len(r.images) for r in rows)
     cols = n_images + 2
     fig = plt.figure(figsize=(1.9 * cols, 2.1 * len(rows)))
@@ -65,9 +63,4 @@ def reconstruction_figure(rows: list[ReconstructionRow], path: str | Path) -> No
             _scatter(ax, points, limits, cmap)
             ax.set_title(label, fontsize=7)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
