@@ -8,11 +8,12 @@ def test_demo_runs_with_the_shipped_model(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--coverage", "0.6", "--json"]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     rows = {r["planner"]: r for r in result["planners"]}
-    assert set(rows) == {"active-hof", "oracle", "info-gain"}
+    assert set(rows) == {"active-hof", "active-hof-depth", "oracle", "info-gain"}
     for row in rows.values():
         assert row["stopped_by"] in ("true", "cap")
         assert row["stopped_by"] == "cap" or row["coverage_true"] >= 0.6
     assert rows["active-hof"]["own_rule_view"] is not None  # it predicts its coverage
+    assert rows["active-hof-depth"]["own_rule_view"] is not None
     assert rows["info-gain"]["own_rule_view"] is None  # it has no estimate
     assert (tmp_path / "coverage.png").is_file()
     assert (tmp_path / "active-hof" / "reconstruction.ply").is_file()

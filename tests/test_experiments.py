@@ -155,7 +155,7 @@ def test_ray_gives_the_in_process_results(exp_data, tiny_model, tmp_path):
 
 TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick runs below
     "entropy": {"I": (6, 6)},
-    "coverage": {"II": (3, 9), "II-a": (3, 9), "II-b": (3, 9)},
+    "coverage": {"II": (3, 10), "II-a": (3, 10), "II-b": (3, 10)},
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
     "robot": {"VIII": (9, 7)},
@@ -190,7 +190,7 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
     shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
     expected = dict(TABLE_SHAPES[name])
     if name == "coverage" and not REAL_DEV.exists():
-        expected = {"II": (3, 9)}
+        expected = {"II": (3, 10)}
     assert shapes == expected
     assert (out / "results.csv").read_text().count("\n") >= 2
     md = (out / "tables.md").read_text()

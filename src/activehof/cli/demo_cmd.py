@@ -1,7 +1,8 @@
 """``activehof demo``: Active-HOF against two baselines on a built-in shoe, in about a minute.
 
-Generates procedural shoe ``--seed`` (a sneaker) and runs Active-HOF, the oracle (greedy on
-the true surface) and the information-gain baseline until the true coverage reaches
+Generates procedural shoe ``--seed`` (a sneaker) and runs Active-HOF (Algorithm 1), Active-HOF
+with depth (the prediction corrected by the measured depth), the oracle (greedy on the true
+surface) and the information-gain baseline until the true coverage reaches
 ``--coverage`` or 20 views: views to alpha of the true surface, the paper's Table II measure.
 The table also gives the view at which each planner's own stopping rule (its predicted
 coverage >= alpha) fired, so over- or under-confidence shows. Writes each planner's images and
@@ -14,15 +15,15 @@ import argparse
 import time
 from pathlib import Path
 
-DEMO_PLANNERS = ("active-hof", "oracle", "info-gain")
+DEMO_PLANNERS = ("active-hof", "active-hof-depth", "oracle", "info-gain")
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "demo", help="Active-HOF vs oracle vs info-gain on a built-in shoe",
-        description="Plan views of a built-in procedural shoe with Active-HOF and two "
-                    "baselines; print views / true coverage / time and write images, a "
-                    "coverage plot and the reconstruction.")
+        "demo", help="Active-HOF (with and without depth) vs oracle vs info-gain on a shoe",
+        description="Plan views of a built-in procedural shoe with Active-HOF, Active-HOF "
+                    "with depth and two baselines; print views / true coverage / time and "
+                    "write images, a coverage plot and the reconstruction.")
     p.add_argument("--out", type=Path, default=Path("activehof-demo"), help="output folder")
     p.add_argument("--model", default="default", help="shipped model name or weights path")
     p.add_argument("--coverage", type=float, default=0.8, help="target coverage alpha")
@@ -61,11 +62,11 @@ def run(args: argparse.Namespace) -> int:
         print_json({"alpha": args.coverage, "out": str(args.out), "planners": rows})
         return 0
     print(f"shoe seed {args.seed}, target coverage {args.coverage:.0%}, max 20 views")
-    print(f"{'planner':<12} {'views':>5} {'true cov.':>9} {'own rule at':>11} {'time (s)':>8}")
+    print(f"{'planner':<16} {'views':>5} {'true cov.':>9} {'own rule at':>11} {'time (s)':>8}")
     for row in rows:
         own = "-" if row["own_rule_view"] is None else f"view {row['own_rule_view']}"
         views = f"{row['views']}" if row["stopped_by"] == "true" else f">{row['views']}"
-        print(f"{row['planner']:<12} {views:>5} {row['coverage_true']:>9.3f} {own:>11} "
+        print(f"{row['planner']:<16} {views:>5} {row['coverage_true']:>9.3f} {own:>11} "
               f"{row['seconds']:>8.1f}")
     print("views: to the true coverage target (> = not reached in 20); own rule at: the view "
           "where the planner's own estimate first reached it")

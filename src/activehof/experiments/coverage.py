@@ -37,10 +37,11 @@ from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt_pair
 
 NAME = "coverage"
-PLANNERS = ("oracle", "info-gain", "active-hof", "set-cover", "random")
+PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-depth", "set-cover", "random")
 LABELS = {"oracle": "Vis. max. (GT points)", "info-gain": "Info. max. (depth)",
           "active-hof": "Active-HOF (pred. points)", "set-cover": "Set cover (optimal, GT)",
-          "random": "Random", "uniform": "Uniform spread", "active-hof-static": "Active-HOF static"}
+          "random": "Random", "uniform": "Uniform spread", "active-hof-static": "Active-HOF static",
+          "active-hof-depth": "Active-HOF + depth"}
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,9 @@ def episode_unit(params: dict) -> dict:
 def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str | None
                ) -> list[Unit]:
     """Units object x seed x planner (x level for set-cover); sources: (ObjectSource, group)."""
-    config = asdict(cfg)
+    # Only what changes an episode's result goes into its digest (not the other planners or
+    # the seed count), so adding a planner or a seed reuses every cached episode.
+    config = cfg.planning(cfg.ig_metric)
     units = []
     for s, group in sources:
         for seed in range(ctx.n_seeds(cfg.seeds)):
@@ -210,10 +213,26 @@ def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
         lines.append(f"{LABELS[a]} needs no more views than {LABELS[b]} at {wins} of "
                      f"{len(levels)} levels{paper}.")
 
+    def ratio(a: str, b: str, levels: list[str]) -> None:
+        """Mean views of ``a`` over those of ``b`` at each level (the issue's acceptance)."""
+        if a not in cfg.planners or b not in cfg.planners:
+            return
+        means = [(summary[k][a]["mean"], summary[k][b]["mean"]) for k in levels]
+        if any(x is None or y is None or y == 0 for x, y in means):
+            return
+        text = " / ".join(f"{x / y:.2f}" for x, y in means)
+        at = " / ".join(f"{round(100 * float(k))}%" for k in levels)
+        lines.append(f"{LABELS[a]} needs {text}x the views of {LABELS[b]} at {at}.")
+
     compare("active-hof", "info-gain", 3)
     compare("oracle", "active-hof", 3)
     compare("set-cover", "oracle", None)
     compare("active-hof", "random", None)
+    compare("active-hof-depth", "active-hof", None)
+    levels = list(summary)
+    for planner in ("active-hof", "active-hof-depth"):
+        ratio(planner, "oracle", levels)
+        ratio("info-gain", planner, levels[-1:])
     return lines
 
 

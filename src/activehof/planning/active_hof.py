@@ -16,10 +16,13 @@ from typing import Protocol
 import numpy as np
 
 from activehof.capture.sensor import Observation, require_object_in_view
+from activehof.geometry.raycast import MeshRaycaster
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.voxels import VoxelGrid
+from activehof.objects.mesh import sample_surface
 from activehof.planning.base import check_candidates, least_crowded
 from activehof.planning.coverage import CoverageState, Visibility, make_visibility
+from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth
 
 
 class PredictorLike(Protocol):
@@ -115,7 +118,8 @@ class ActiveHOFConfig:
     dynamic: bool = True
     """Re-predict P from all images after every view (True) or keep the first prediction."""
     n_points: int = 4096
-    """Points sampled from the predictor for P at every prediction."""
+    """Points of P at every prediction: sampled from the predictor (with ``depth_fusion``:
+    from the depth-corrected surface)."""
     resolution: int = 24
     """Voxels per edge of P's bounding cube."""
     visibility: str = "fast"
@@ -131,6 +135,9 @@ class ActiveHOFConfig:
     by spread over W (0 = exact ties only)."""
     explore_after: float = 1.0
     """Own coverage estimate from which near-ties count (make_planner sets the target α)."""
+    depth_fusion: DepthFusionConfig | None = None
+    """Correct P with the measured depth of every image so far (planning/depth_fusion.py);
+    None = Algorithm 1, which uses the masked RGB images only."""
 
 
 class ActiveHOFPlanner(GreedyCoveragePlanner):
@@ -148,32 +155,56 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
             raise ValueError(f"n_points must be >= 16, got {self.config.n_points}")
         self.predictor = predictor
         self.name = "active-hof" if self.config.dynamic else "active-hof-static"
+        if self.config.depth_fusion is not None:
+            self.name += "-depth"
         # Static mode plans on the first prediction; later images wait for the reconstruction.
         self._unused: list[Observation] = []
+        self._observations: list[Observation] = []
+        self._prediction: np.ndarray | None = None
 
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)
         self._visibility = make_visibility(self.config.visibility, observation.intrinsics)
         self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
         self._unused = []
+        self._observations = [observation]
         self.predictor.reset()
         self.predictor.add(observation)
-        self._set_points(self._predict())
+        self._prediction = self._predict()
+        self._plan_on_prediction()
 
     def update(self, observation: Observation) -> None:
         require_object_in_view(observation)
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before update")
+        self._observations.append(observation)
         if self.config.dynamic:
-            self.poses.append(np.asarray(observation.camera_to_world, dtype=np.float64))
             self.predictor.add(observation)
-            self._set_points(self._predict())
+            self._prediction = self._predict()
         else:
             self._unused.append(observation)
+        if self.config.dynamic or self.config.depth_fusion is not None:
+            self.poses.append(np.asarray(observation.camera_to_world, dtype=np.float64))
+            self._plan_on_prediction()
+        else:
             self._add_view(observation.camera_to_world)
 
+    def _plan_on_prediction(self) -> None:
+        """P = the prediction (Algorithm 1), or points of the prediction corrected by the
+        images' depth, whose visibility is then exact ray casting against that surface."""
+        fusion = self.config.depth_fusion
+        if fusion is None:
+            self._set_points(self._prediction)
+            return
+        belief = fuse_depth(self._prediction, self._observations, fusion)
+        self._visibility = make_visibility("exact", self._observations[0].intrinsics,
+                                           MeshRaycaster(belief))
+        self._set_points(sample_surface(belief, self.config.n_points, seed=self.config.seed)[0])
+
     def _predict(self) -> np.ndarray:
-        points = np.asarray(self.predictor.sample(self.config.n_points, seed=self.config.seed))
+        fusion = self.config.depth_fusion
+        n = self.config.n_points if fusion is None else fusion.predicted_points
+        points = np.asarray(self.predictor.sample(n, seed=self.config.seed))
         if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
             raise ValueError(f"the predictor returned {points.shape} points (or non-finite "
                              "ones); expected finite (n, 3) world-frame points")

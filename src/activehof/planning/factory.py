@@ -6,14 +6,15 @@ from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.active_hof import ActiveHOFConfig, ActiveHOFPlanner, PredictorLike
 from activehof.planning.base import Planner
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
+from activehof.planning.depth_fusion import DepthFusionConfig
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.oracle import OraclePlanner
 from activehof.planning.set_cover import SetCoverPlanner
 
-PLANNERS = ("active-hof", "active-hof-static", "oracle", "set-cover", "info-gain", "random",
-            "uniform")
-NEEDS_PREDICTOR = ("active-hof", "active-hof-static")
+PLANNERS = ("active-hof", "active-hof-static", "active-hof-depth", "oracle", "set-cover",
+            "info-gain", "random", "uniform")
+NEEDS_PREDICTOR = ("active-hof", "active-hof-static", "active-hof-depth")
 NEEDS_GROUND_TRUTH = ("oracle", "set-cover")
 
 
@@ -32,8 +33,14 @@ def make_planner(name: str, viewspace: ViewSpace, *, alpha: float = 0.9, seed: i
     if name in NEEDS_PREDICTOR:
         if predictor is None:
             raise ValueError(f"planner {name!r} needs a predictor (activehof.model)")
-        config = ActiveHOFConfig(dynamic=name == "active-hof", resolution=resolution,
-                                 visibility=visibility, seed=seed, explore_after=alpha)
+        fusion = DepthFusionConfig() if name == "active-hof-depth" else None
+        # The spread rule past the own estimate helps a prediction that misses the cavity; the
+        # depth-corrected shape knows what is unexplained, and exact greedy did better with it
+        # (docs/planning.md, "Active-HOF with depth").
+        config = ActiveHOFConfig(dynamic=name != "active-hof-static", resolution=resolution,
+                                 visibility=visibility, seed=seed, explore_after=alpha,
+                                 tie_tolerance=0.0 if fusion else ActiveHOFConfig.tie_tolerance,
+                                 depth_fusion=fusion)
         return ActiveHOFPlanner(predictor, viewspace, config)
     if name in NEEDS_GROUND_TRUTH:
         if ground_truth is None:

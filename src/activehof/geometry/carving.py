@@ -1,0 +1,74 @@
+"""Space carving: which voxels an RGB-D observation shows to be empty, and solids from points.
+
+A voxel centre that projects into an image is *free* in that image when it falls outside the
+object mask (grown by a pixel margin, so a slightly eroded mask does not carve the true
+surface), or inside it but more than a tolerance in front of every depth reading within that
+margin (the rays to the surface passed through it). Centres outside the image, behind the
+camera or on pixels with no depth reading near stay unknown. This is the silhouette + depth
+form of Kutulakos and Seitz's space carving, applied per voxel centre, which is cheaper than
+marching every pixel's ray (docs/planning.md, "Active-HOF with depth").
+
+Shapes: N voxel centres, (H, W) images, (D, D, D) grids.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from activehof.capture.sensor import Observation
+from activehof.geometry.camera import in_image, project
+
+_SIX_NEIGHBOURS = ndimage.generate_binary_structure(3, 1)
+
+
+def observed_free(centers: np.ndarray, observation: Observation, tolerance: float,
+                  mask_margin: int = 1) -> np.ndarray:
+    """(N,) bool: centres (N, 3) that ``observation`` shows to be empty space.
+
+    tolerance: metres in front of the measured depth within which a centre is not carved (the
+    voxel may hold the surface); mask_margin: pixels the mask is grown by before carving.
+    """
+    if tolerance < 0:
+        raise ValueError(f"carving tolerance must be >= 0 metres, got {tolerance}")
+    if mask_margin < 0:
+        raise ValueError(f"mask margin must be >= 0 pixels, got {mask_margin}")
+    uv, z = project(centers, observation.camera_to_world, observation.intrinsics)
+    inside = in_image(uv, z, observation.intrinsics)
+    # A pixel's depth is the surface at its centre; a point elsewhere in the pixel (a rim, a
+    # grazing wall) can lie far in front of it. So a point is free only if it lies in front of
+    # the nearest object reading within the margin, and off the mask grown by the margin.
+    mask = observation.mask
+    readings = np.where(mask & (observation.depth > 0), observation.depth, np.inf)
+    if mask_margin:
+        size = 2 * mask_margin + 1
+        mask = ndimage.binary_dilation(mask, np.ones((size, size), bool))
+        readings = ndimage.minimum_filter(readings, size=size)
+    free = np.zeros(len(centers), dtype=bool)
+    idx = np.flatnonzero(inside)
+    u = uv[idx, 0].astype(np.int64)
+    v = uv[idx, 1].astype(np.int64)
+    nearest = readings[v, u]
+    free[idx] = ~mask[v, u] | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
+    return free
+
+
+def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> np.ndarray:
+    """The solid (D, D, D) bool enclosed by a voxelized surface (D, D, D) bool.
+
+    Small gaps between sampled surface points are closed first (a dilation by ``closing``
+    voxels, filling, then the matching erosion), so a sparsely sampled closed surface still
+    encloses its inside. An open surface encloses nothing and comes back (closed) as a shell.
+    """
+    occupied = np.asarray(occupied, dtype=bool)
+    if occupied.ndim != 3:
+        raise ValueError(f"occupancy must be a 3-D grid, got shape {occupied.shape}")
+    pad = closing + 1
+    grown = np.pad(occupied, pad)
+    if closing:
+        grown = ndimage.binary_dilation(grown, _SIX_NEIGHBOURS, iterations=closing)
+    filled = ndimage.binary_fill_holes(grown)
+    if closing:
+        filled = ndimage.binary_erosion(filled, _SIX_NEIGHBOURS, iterations=closing,
+                                        border_value=0)
+    return (filled[pad:-pad, pad:-pad, pad:-pad] | occupied)

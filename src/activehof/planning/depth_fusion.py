@@ -1,0 +1,107 @@
+"""The learned shape corrected by the depth images taken so far (Active-HOF with depth).
+
+Multi-HOF predicts a closed surface from the masked RGB images. On hollow objects (cups, mugs,
+bowls, shoes) that surface is a blob with a lid where the opening is: Algorithm 1 then believes
+the object covered after a few views and never plans a view into the cavity. The robot's camera
+also measures depth, so the prediction is corrected with it:
+
+1. the predicted surface is voxelized and filled into a solid S;
+2. every voxel that an image shows to be empty is carved from S (:mod:`activehof.geometry.carving`);
+3. every voxel holding a measured surface point is added: B = (S minus free) plus observed,
+   with enclosed pockets filled (no camera outside could see them);
+4. the surface of B is extracted as a mesh (marching cubes).
+
+Where the images saw the surface, the belief is the measured surface. Where they did not, it is
+the prediction, and where carving opened the predicted solid (a cavity seen through its
+opening), it is the wall of what is still unexplained: exactly the part a next view into the
+opening would reveal. The greedy coverage planner then runs unchanged on points sampled from
+this mesh, with exact ray casting against it as the visibility (a point-set visibility cannot
+tell which inner points a narrow opening lets a camera see; docs/planning.md).
+
+Shapes: N points, K observations, (D, D, D) belief grid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+from skimage.measure import marching_cubes
+
+from activehof.capture.sensor import Observation
+from activehof.geometry.camera import backproject_depth
+from activehof.geometry.carving import observed_free, solid_from_surface
+from activehof.geometry.voxels import VoxelGrid, occupancy
+
+
+@dataclass(frozen=True)
+class DepthFusionConfig:
+    """Settings of the depth-corrected shape."""
+
+    resolution: int = 48
+    """Voxels per edge of the belief grid (the cube around the predicted and measured points).
+    Finer than the coverage grid, so a thin wall's two faces are distinct voxels."""
+    tolerance_voxels: float = 1.5
+    """A voxel centre is carved only if it lies this many voxels in front of the measured depth."""
+    mask_margin: int = 1
+    """Pixels the object mask is grown by before silhouette carving."""
+    closing: int = 1
+    """Voxels of morphological closing when filling the predicted surface into a solid."""
+    predicted_points: int = 16384
+    """Points sampled from the predictor to voxelize: about one per face voxel of the belief
+    grid (48^2 x 6 ~ 14k), so that the sampled surface is closed before filling."""
+    floor: float | None = 0.0
+    """Height of the table plane (docs/conventions.md: objects rest on z = 0): voxels whose
+    centre lies below it are empty. None = no table."""
+
+    def __post_init__(self) -> None:
+        if self.resolution < 4:
+            raise ValueError(f"belief grid needs >= 4 voxels per edge, got {self.resolution}")
+        if self.tolerance_voxels < 0 or self.mask_margin < 0 or self.closing < 0:
+            raise ValueError("depth-fusion tolerance, mask margin and closing must be >= 0")
+        if self.predicted_points < 16:
+            raise ValueError(f"predicted_points must be >= 16, got {self.predicted_points}")
+
+
+def measured_points(observations: Sequence[Observation]) -> np.ndarray:
+    """World points (M, 3) of every object pixel with a depth reading, over all observations."""
+    clouds = [backproject_depth(o.depth, o.camera_to_world, o.intrinsics, o.mask)
+              for o in observations]
+    return np.concatenate(clouds) if clouds else np.empty((0, 3))
+
+
+def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
+               config: DepthFusionConfig | None = None) -> trimesh.Trimesh:
+    """The surface (a closed mesh, world frame) of the predicted solid carved and completed by
+    the images' depth.
+
+    predicted: (n, 3) world points of the predicted surface; observations: the images so far
+    (with depth). Without any depth reading the prediction is carved by the silhouettes alone.
+    """
+    config = config or DepthFusionConfig()
+    predicted = np.asarray(predicted, dtype=np.float64)
+    measured = measured_points(observations)
+    grid = VoxelGrid.bounding_cube(np.concatenate([predicted, measured]), config.resolution,
+                                   pad=0.1)
+    solid = solid_from_surface(occupancy(predicted, grid), config.closing).reshape(-1)
+    centers = grid.centers()
+    if config.floor is not None:
+        solid &= centers[:, 2] >= config.floor
+    tolerance = config.tolerance_voxels * grid.voxel_size
+    for observation in observations:
+        candidates = np.flatnonzero(solid)
+        solid[candidates[observed_free(centers[candidates], observation, tolerance,
+                                       config.mask_margin)]] = False
+    belief = ndimage.binary_fill_holes(solid.reshape(grid.dims) | occupancy(measured, grid))
+    if not belief.any():
+        raise ValueError("depth fusion left no surface: the images carve away the whole "
+                         "prediction and measured no object point (check masks and poses)")
+    # Padding closes the surface where the belief touches the grid's edge.
+    verts, faces, _, _ = marching_cubes(np.pad(belief, 1).astype(np.float32), level=0.5,
+                                        spacing=(grid.voxel_size,) * 3)
+    # Padded index i + 1 is voxel i, whose centre is origin + (i + 0.5) * voxel_size.
+    verts += np.asarray(grid.origin) - 0.5 * grid.voxel_size
+    return trimesh.Trimesh(verts, faces, process=False)

@@ -1,0 +1,155 @@
+"""Space carving and the depth-corrected shape of Active-HOF with depth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from activehof.capture.camera_sim import SimulatedCamera
+from activehof.geometry.camera import Intrinsics, look_at
+from activehof.geometry.carving import observed_free, solid_from_surface
+from activehof.geometry.voxels import VoxelGrid, occupancy
+from activehof.objects.mesh import sample_surface
+from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth, measured_points
+from activehof.planning.scene import PlanningScene, plan
+
+SIZE = 64
+
+
+def open_cup() -> trimesh.Trimesh:
+    """A 10 cm wide, 10 cm tall cylindrical cup with 8 mm walls, open at the top, on z = 0."""
+    outer = trimesh.creation.cylinder(radius=0.05, height=0.10, sections=48)
+    inner = trimesh.creation.cylinder(radius=0.042, height=0.10, sections=48)
+    inner.apply_translation([0, 0, 0.008 + 1e-4])
+    cup = outer.difference(inner)
+    cup.apply_translation([0, 0, 0.05])
+    return cup
+
+
+@pytest.fixture(scope="module")
+def cup() -> trimesh.Trimesh:
+    return open_cup()
+
+
+def view(mesh: trimesh.Trimesh, azimuth_deg: float, elevation_deg: float, radius: float = 0.45):
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    center = np.array([0.0, 0.0, 0.05])
+    eye = center + radius * np.array([np.cos(a) * np.cos(e), np.sin(a) * np.cos(e), np.sin(e)])
+    return SimulatedCamera(mesh, Intrinsics.square(SIZE)).capture(look_at(eye, center))
+
+
+def test_free_space_in_front_outside_and_not_behind(box_mesh):
+    obs = view(box_mesh, 0, 89)  # from (almost) straight above the 4 cm tall box
+    pts = np.array([[0, 0, 0.10],    # between the camera and the top face: free
+                    [0, 0, 0.02],    # inside the box, behind the measured top: unknown
+                    [0, 0.07, 0.02],  # beside the box, outside its silhouette: free
+                    [0, 0, 1.0]])    # behind the camera: unknown
+    assert observed_free(pts, obs, tolerance=0.005).tolist() == [True, False, True, False]
+
+
+def test_no_depth_reading_carves_only_by_silhouette(box_mesh):
+    obs = view(box_mesh, 0, 89)
+    obs.depth[:] = 0.0
+    pts = np.array([[0, 0, 0.10], [0, 0.07, 0.02]])
+    assert observed_free(pts, obs, tolerance=0.005).tolist() == [False, True]
+
+
+def test_bad_carving_settings_are_refused(box_mesh):
+    obs = view(box_mesh, 0, 60)
+    with pytest.raises(ValueError, match="tolerance"):
+        observed_free(np.zeros((1, 3)), obs, tolerance=-1.0)
+    with pytest.raises(ValueError, match="margin"):
+        observed_free(np.zeros((1, 3)), obs, tolerance=0.0, mask_margin=-1)
+
+
+@settings(max_examples=12, deadline=None)
+@given(azimuth=st.floats(-180, 180), elevation=st.floats(5, 85))
+def test_the_true_surface_is_never_carved(cup, azimuth, elevation):
+    """Carving may only remove empty space: every true surface point survives every view."""
+    surface = sample_surface(cup, 2000, seed=0)[0]
+    obs = view(cup, azimuth, elevation)
+    assert not observed_free(surface, obs, tolerance=0.004).any()
+
+
+def test_solid_from_a_sampled_sphere_fills_the_ball():
+    grid = VoxelGrid.cube(np.zeros(3), 2.2, 24)
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    shell = occupancy(sample_surface(sphere, 6000, seed=1)[0], grid)
+    solid = solid_from_surface(shell)
+    inside = np.linalg.norm(grid.centers(), axis=1).reshape(grid.dims) < 0.9
+    assert solid[inside].all()
+    assert solid.sum() > 3 * shell.sum()
+    assert not solid[np.linalg.norm(grid.centers(), axis=1).reshape(grid.dims) > 1.15].any()
+
+
+def test_an_open_surface_stays_a_shell():
+    grid = VoxelGrid.cube(np.zeros(3), 2.2, 24)
+    sphere = sample_surface(trimesh.creation.icosphere(subdivisions=4), 6000, seed=1)[0]
+    bowl = occupancy(sphere[sphere[:, 2] < 0.3], grid)
+    assert solid_from_surface(bowl).sum() < 1.5 * bowl.sum()
+
+
+def test_fusion_opens_a_predicted_lid(cup):
+    """A prediction that closes the cup's opening (its convex hull) is carved open by a view
+    from above, and the cavity's unseen walls appear as surface to plan for."""
+    hull = sample_surface(cup.convex_hull, 12000, seed=2)[0]
+    obs = view(cup, 30, 70)
+    surface = fuse_depth(hull, [obs], DepthFusionConfig(resolution=40))
+    assert surface.is_watertight
+    belief = surface.vertices
+    radial = np.linalg.norm(belief[:, :2], axis=1)
+    lid = (radial < 0.03) & (belief[:, 2] > 0.095)
+    assert not lid.any()
+    cavity = (radial < 0.045) & (belief[:, 2] > 0.015) & (belief[:, 2] < 0.09)
+    assert cavity.sum() > 100
+    # Where the camera looked, the belief is the measured surface, up to the carving's
+    # conservative margin (the 1.5-voxel tolerance plus a pixel's footprint on steep walls).
+    voxel = (belief.max(axis=0) - belief.min(axis=0)).max() * 1.2 / 40
+    distance, _ = cKDTree(belief).query(measured_points([obs]))
+    assert np.median(distance) < 2.0 * voxel
+    assert distance.max() < 3.5 * voxel
+    assert np.all(belief[:, 2] >= -voxel)  # nothing below the table (but the voxel edge)
+
+
+def test_fusion_without_any_object_left_is_an_error(box_mesh):
+    obs = view(box_mesh, 0, 60)
+    obs.mask[:] = False
+    obs.depth[:] = 0.0
+    blob = np.random.default_rng(0).normal(size=(500, 3)) * 0.01 + [0.0, 0.0, 0.03]
+    with pytest.raises(ValueError, match="no surface"):
+        fuse_depth(blob, [obs])
+
+
+class HullPredictor:
+    """Predicts the convex hull of the mesh: the closed blob a weak prior gives a cup."""
+
+    num_views = 0
+
+    def __init__(self, mesh: trimesh.Trimesh):
+        self.hull = mesh.convex_hull
+
+    def reset(self) -> None:
+        self.num_views = 0
+
+    def add(self, observation) -> None:
+        self.num_views += 1
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        return sample_surface(self.hull, n, seed=seed)[0]
+
+
+def test_depth_fusion_plans_into_the_cavity(cup):
+    """With a lidded prediction Algorithm 1 cannot see the cup's inside is unexplored; the
+    depth-corrected shape can, so it needs fewer views to 90 % of the true surface."""
+    scene = PlanningScene.from_mesh(cup, size=SIZE, gt_points=2000, gt_reference=128)
+    views = {}
+    for name in ("active-hof", "active-hof-depth"):
+        views[name] = [plan(scene, name, alpha=0.9, max_views=12, seed=seed, candidates=24,
+                            stop="true", predictor=HullPredictor(cup))[0].views_to(0.9)
+                       for seed in range(4)]
+    assert None not in views["active-hof-depth"]
+    assert sum(views["active-hof-depth"]) < sum(views["active-hof"])
