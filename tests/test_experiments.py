@@ -251,3 +251,15 @@ def test_clear_errors(tmp_path, capsys):
     assert "fractions in (0, 1]" in capsys.readouterr().err
     assert main(["experiment", "report", "--results", str(tmp_path / "none"),
                  "--out", str(tmp_path)]) == 2
+
+
+def test_robot_runs_active_hof_with_depth(exp_data, tiny_model, tmp_path, capsys):
+    argv = ["experiment", "robot", "--out", str(tmp_path), "--data", str(exp_data), "--model",
+            str(tiny_model), "--quick", "--device", "cpu", "--json", "--planner"]
+    assert main([*argv, "active-hof-depth"]) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["failures"] == [] and data["settings"]["planner"] == "active-hof-depth"
+    assert all(s["n"] == 1 and s["seg_iou"] > 0.5 for s in data["summary"].values())
+    capsys.readouterr()
+    assert main([*argv, "oracle"]) == 2
+    assert "active-hof or active-hof-depth" in capsys.readouterr().err

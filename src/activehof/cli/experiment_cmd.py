@@ -77,6 +77,7 @@ OPTIONS = {
               ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
               ("--motion-weight", "motion_weight", float,
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
+              ("--planner", "planner", str, "active-hof (default) or active-hof-depth"),
               *PLANNING],
 }
 

@@ -43,6 +43,9 @@ GENERATED_SEED = 1000
 """Seed of the procedural shoe of a type the dataset's split lacks."""
 
 
+ROBOT_PLANNERS = ("active-hof", "active-hof-depth")
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     alpha: float = 0.8
@@ -62,6 +65,14 @@ class RobotConfig:
     resolution: int = 24
     motion_weight: float = 0.0
     """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
+    planner: str = "active-hof"
+    """"active-hof" (Algorithm 1) or "active-hof-depth" (the prediction corrected by the
+    cell's noisy depth, docs/planning.md)."""
+
+    def __post_init__(self) -> None:
+        if self.planner not in ROBOT_PLANNERS:
+            raise ValueError(f"the robot experiment runs {' or '.join(ROBOT_PLANNERS)}, got "
+                             f"{self.planner!r}")
 
 
 def default_config(quick: bool) -> RobotConfig:
@@ -142,7 +153,8 @@ def robot_unit(params: dict) -> dict:
     candidates = ReachableCandidates(
         ResampledCandidates(space, candidate_count(space, cfg["candidates"]), seed), cell)
     first = first_reachable_pose(space, cell, seed)
-    planner = make_planner("active-hof", space, seed=seed, resolution=cfg["resolution"],
+    planner = make_planner(cfg.get("planner", "active-hof"), space, alpha=cfg["alpha"],
+                           seed=seed, resolution=cfg["resolution"],
                            predictor=predictor(params["model"], params["device"]))
     if cfg.get("motion_weight"):
         from activehof.robot.motion_planner import MotionAwarePlanner
