@@ -14,7 +14,12 @@ from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.carving import observed_free, solid_from_surface
 from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.objects.mesh import sample_surface
-from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth, measured_points
+from activehof.planning.depth_fusion import (
+    DepthFusionConfig,
+    fuse_depth,
+    fuse_points,
+    measured_points,
+)
 from activehof.planning.scene import PlanningScene, plan
 
 SIZE = 64
@@ -153,3 +158,21 @@ def test_depth_fusion_plans_into_the_cavity(cup):
                        for seed in range(4)]
     assert None not in views["active-hof-depth"]
     assert sum(views["active-hof-depth"]) < sum(views["active-hof"])
+
+
+def test_fused_points_keep_the_measurements_and_drop_what_was_seen_empty(cup):
+    obs = view(cup, 30, 70)
+    hull = sample_surface(cup.convex_hull, 6000, seed=3)[0]
+    points = fuse_points(hull, [obs], 5000, seed=1)
+    assert points.shape == (5000, 3)
+    np.testing.assert_array_equal(points, fuse_points(hull, [obs], 5000, seed=1))
+    # The hull's lid is seen to be empty space; the cup's inside, measured, is there instead.
+    radial = np.linalg.norm(points[:, :2], axis=1)
+    assert not ((radial < 0.03) & (points[:, 2] > 0.099)).any()
+    measured = measured_points([obs])
+    inside = measured[np.linalg.norm(measured[:, :2], axis=1) < 0.04]
+    assert len(inside) > 10
+    distance, _ = cKDTree(points).query(inside)
+    assert np.median(distance) < 0.003
+    with pytest.raises(ValueError, match="positive"):
+        fuse_points(hull, [obs], 0)

@@ -294,6 +294,13 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
         assert {"iou", "iou_std", "chamfer_l1", "chamfer_l2", "fscore"} <= set(stats)
         assert 0 <= stats["iou"] <= 1 and stats["chamfer_l1"] > 0
     assert (tmp_path / "ev" / "summary.md").read_text().startswith("| k |")
+    # Corrected by the views' depth, the (barely trained) prediction gets much closer.
+    assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),
+                 "--views", "1..2", "--points", "200", "--depth", "--json"]) == 0
+    fused = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert fused["depth"] is True
+    for k in ("1", "2"):
+        assert fused["per_k"][k]["chamfer_l1"] < result["per_k"][k]["chamfer_l1"]
     figure = tmp_path / "recon.png"
     assert main(["eval", "figure", "--model", str(run), "--data", str(dataset_dir),
                  "--objects", "2", "--views", "2", "--out", str(figure)]) == 0

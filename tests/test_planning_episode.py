@@ -95,12 +95,14 @@ def test_set_cover_never_needs_more_views_than_oracle(scene):
         assert exact.views <= greedy.views
 
 
-def test_episodes_replay_by_seed(scene):
-    a, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=4)
-    b, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=4)
-    c, _ = small_plan(scene, "info-gain", alpha=0.9, max_views=3, seed=5)
+@pytest.mark.parametrize("name", ["info-gain", "active-hof-depth"])
+def test_episodes_replay_by_seed(scene, name):
+    a, _ = small_plan(scene, name, alpha=0.9, max_views=3, seed=4)
+    b, _ = small_plan(scene, name, alpha=0.9, max_views=3, seed=4)
+    c, _ = small_plan(scene, name, alpha=0.9, max_views=3, seed=5)
     np.testing.assert_array_equal(a.poses, b.poses)
     assert [s.index for s in a.steps] == [s.index for s in b.steps]
+    assert a.coverage_pred == b.coverage_pred
     assert not np.allclose(a.poses[0], c.poses[0])
     np.testing.assert_array_equal(first_view(scene.viewspace, 4), a.poses[0])
     cands = ResampledCandidates(scene.viewspace, 5, seed=4)
@@ -208,7 +210,8 @@ def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
     assert code == 2 and "(0, 1]" in capsys.readouterr().err
 
 
-def test_plan_cli_active_hof_writes_reconstruction(tmp_path, capsys):
+@pytest.mark.parametrize("planner", ["active-hof", "active-hof-depth"])
+def test_plan_cli_active_hof_writes_reconstruction(planner, tmp_path, capsys):
     from activehof.model.checkpoint import save_weights
     from activehof.model.config import ModelConfig
     from activehof.model.network import MultiHOF
@@ -223,12 +226,19 @@ def test_plan_cli_active_hof_writes_reconstruction(tmp_path, capsys):
     out = tmp_path / "out"
     code = main(["plan", str(mesh_path), "--model", str(weights), "--candidates", "6",
                  "--size", "32", "--max-views", "2", "--recon-points", "300", "--out",
-                 str(out), "--json"])
+                 str(out), "--json", "--planner", planner])
     assert code == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["planner"] == "active-hof" and len(result["coverage_pred"]) == result["views"]
+    assert result["planner"] == planner and len(result["coverage_pred"]) == result["views"]
     cloud = trimesh.load(out / "reconstruction.ply")
     assert len(cloud.vertices) == 300
+    if planner == "active-hof-depth":
+        # The depth-corrected shape it planned on, around the measured ball.
+        belief = trimesh.load(out / "belief.ply")
+        assert len(belief.faces) > 0
+        assert np.abs(belief.bounds.mean(axis=0) - [0, 0, 0.05]).max() < 0.02
+    else:
+        assert not (out / "belief.ply").exists()
 
 
 def test_planner_protocol_is_met(scene):

@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
     r.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
     r.add_argument("--device", default=None, help="auto, cpu or cuda")
+    r.add_argument("--depth", action="store_true",
+                   help="correct each prediction with the views' depth images (the shape "
+                        "Active-HOF with depth plans on)")
     r.add_argument("--out", type=Path, default=None,
                    help="write per_object.csv, summary.json and summary.md here")
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -57,11 +60,13 @@ def run_recon(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     model, _ = load_model(args.model, device=args.device)
     result = evaluate_recon(model, Dataset(args.data), parse_views(args.views), split=args.split,
-                            n_points=args.points, seed=args.seed, progress=not args.json)
+                            n_points=args.points, seed=args.seed, progress=not args.json,
+                            depth=args.depth)
     if args.out is not None:
         write_report(result, args.out)
     if args.json:
-        print_json({"model": args.model, "split": args.split, "objects": result["objects"],
+        print_json({"model": args.model, "split": args.split, "depth": args.depth,
+                    "objects": result["objects"],
                     "per_k": {str(k): v for k, v in result["per_k"].items()}})
     else:
         print(markdown_table(result), end="")

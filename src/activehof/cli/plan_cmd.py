@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
 
 def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_POINTS,
                   seed: int = 0) -> str | None:
-    """Write poses, images, the coverage CSV and (with a predictor) the reconstruction PLY.
+    """Write poses, images, the coverage CSV and (with a predictor) the reconstruction PLY,
+    plus ``belief.ply`` (the depth-corrected mesh it planned on) for Active-HOF with depth.
 
     Returns the PLY path, or None for planners without a predictor.
     """
@@ -133,6 +134,9 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
     points = planner.reconstruction(recon_points, seed=seed)
     path = out / "reconstruction.ply"
     atomic_write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
+    belief = getattr(planner, "belief", None)
+    if belief is not None:  # active-hof-depth: the depth-corrected shape it planned on
+        atomic_write_bytes(out / "belief.ply", belief.export(file_type="ply"))
     return str(path)
 
 

@@ -13,6 +13,8 @@ Shapes: N voxel centres, (H, W) images, (D, D, D) grids.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy import ndimage
 
@@ -51,6 +53,16 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
     nearest = readings[v, u]
     free[idx] = ~mask[v, u] | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
     return free
+
+
+def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: float,
+          mask_margin: int = 1) -> np.ndarray:
+    """(N,) bool: the points (N, 3) that no observation shows to be empty (the ones kept)."""
+    keep = np.ones(len(points), dtype=bool)
+    for observation in observations:
+        idx = np.flatnonzero(keep)
+        keep[idx[observed_free(points[idx], observation, tolerance, mask_margin)]] = False
+    return keep
 
 
 def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> np.ndarray:

@@ -51,12 +51,15 @@ def view_order(object_id: str, n_views: int, seed: int) -> np.ndarray:
 
 
 def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
-                       n_points: int | None = None, seed: int = 0
+                       n_points: int | None = None, seed: int = 0, depth: bool = False
                        ) -> tuple[dict[int, np.ndarray], np.ndarray, list[int]]:
     """Reconstruct one object from its first k views (in :func:`view_order`) for every k.
 
     Returns ({k: predicted points (N, 3)}, true points (M, 3), the view indices fed in order).
-    N defaults to M. Raises ValueError if the object has fewer views than max(ks).
+    N defaults to M. With ``depth`` the prediction is corrected by the views' depth images
+    (:func:`activehof.planning.depth_fusion.fuse_points`: the measured points plus the predicted
+    points no image shows to be empty). Raises ValueError if the object has fewer views than
+    max(ks).
     """
     views = dataset.views(object_id)
     if max(ks) > len(views):
@@ -64,20 +67,28 @@ def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, k
     true, _ = dataset.points(object_id)
     order = [int(v) for v in view_order(object_id, len(views), seed)[:max(ks)]]
     predictor.reset()
-    preds = {}
+    preds, seen = {}, []
     for i, v in enumerate(order):
-        predictor.add(Observation(views.rgb[v], views.mask[v], views.depth[v],
-                                  dataset.intrinsics, views.camera_to_world[v]))
+        seen.append(Observation(views.rgb[v], views.mask[v], views.depth[v],
+                                dataset.intrinsics, views.camera_to_world[v]))
+        predictor.add(seen[-1])
         if i + 1 in ks:
-            preds[i + 1] = predictor.sample(n_points or len(true), seed=seed)
+            n = n_points or len(true)
+            if depth:
+                from activehof.planning.depth_fusion import fuse_points
+
+                preds[i + 1] = fuse_points(predictor.sample(n, seed=seed), seen, n, seed)
+            else:
+                preds[i + 1] = predictor.sample(n, seed=seed)
     return preds, true, order
 
 
 def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
-                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32
-                    ) -> list[dict]:
+                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
+                    depth: bool = False) -> list[dict]:
     """Metric rows (object, k, IoU, Chamfer-L1/L2, F-score, precision, recall, tau) per k."""
-    preds, true, _ = reconstruct_object(predictor, dataset, object_id, ks, n_points, seed)
+    preds, true, _ = reconstruct_object(predictor, dataset, object_id, ks, n_points, seed,
+                                        depth)
     rows = []
     for k, pred in preds.items():
         m = point_metrics(pred, true)
@@ -91,10 +102,11 @@ def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: 
 
 def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str = "test",
                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, depth: bool = False) -> dict:
     """Evaluate on every object of ``split``; returns {"rows": [...], "per_k": {k: summary}}.
 
     n_points: predicted points per reconstruction (default: as many as the true points).
+    depth: correct each prediction with the views' depth (see :func:`reconstruct_object`).
     Each row: object id, k, and the metrics of :data:`METRICS` (+ precision, recall, tau).
     per_k[k]: mean of each metric, its std (``<metric>_std``) and the object count ``n``.
     """
@@ -104,7 +116,8 @@ def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str 
     predictor = Predictor(model)
     rows = []
     for oid in tqdm(ids, desc=f"eval {split}", disable=not progress, leave=False):
-        rows += evaluate_object(predictor, dataset, oid, ks, n_points, seed, iou_resolution)
+        rows += evaluate_object(predictor, dataset, oid, ks, n_points, seed, iou_resolution,
+                                depth)
     per_k = {}
     for k in ks:
         sel = [r for r in rows if r["k"] == k]
@@ -113,8 +126,8 @@ def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str 
             vals = np.array([r[name] for r in sel])
             summary[name], summary[f"{name}_std"] = float(vals.mean()), float(vals.std())
         per_k[k] = summary
-    return {"split": split, "views": ks, "seed": seed, "objects": len(ids), "rows": rows,
-            "per_k": per_k}
+    return {"split": split, "views": ks, "seed": seed, "depth": depth, "objects": len(ids),
+            "rows": rows, "per_k": per_k}
 
 
 def markdown_table(result: dict) -> str:

@@ -15,7 +15,7 @@ from activehof.planning.base import (
 )
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.coverage import CoverageState, make_visibility
-from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth
+from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth, fuse_points
 from activehof.planning.episode import EpisodeRecord, EpisodeStep, run_episode
 from activehof.planning.factory import PLANNERS, make_planner
 from activehof.planning.ground_truth import GroundTruth
@@ -28,6 +28,6 @@ __all__ = [
     "DepthFusionConfig", "EpisodeRecord", "EpisodeStep", "FixedCandidates", "GroundTruth",
     "InfoGainPlanner", "LogOddsConfig", "LogOddsGrid", "OraclePlanner", "Planner",
     "RandomPlanner", "ResampledCandidates", "SetCoverPlanner", "UniformSpreadPlanner",
-    "UnreachableCoverageError", "candidate_count", "first_view", "fuse_depth", "make_planner",
-    "make_visibility", "min_partial_cover", "run_episode",
+    "UnreachableCoverageError", "candidate_count", "first_view", "fuse_depth", "fuse_points",
+    "make_planner", "make_visibility", "min_partial_cover", "run_episode",
 ]

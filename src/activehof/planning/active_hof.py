@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import trimesh
 
 from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.geometry.raycast import MeshRaycaster
@@ -22,7 +23,7 @@ from activehof.geometry.voxels import VoxelGrid
 from activehof.objects.mesh import sample_surface
 from activehof.planning.base import check_candidates, least_crowded
 from activehof.planning.coverage import CoverageState, Visibility, make_visibility
-from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth
+from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth, fuse_points
 
 
 class PredictorLike(Protocol):
@@ -161,6 +162,8 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
         self._unused: list[Observation] = []
         self._observations: list[Observation] = []
         self._prediction: np.ndarray | None = None
+        self.belief: trimesh.Trimesh | None = None
+        """With depth fusion: the corrected surface P was last sampled from (else None)."""
 
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)
@@ -196,10 +199,11 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
         if fusion is None:
             self._set_points(self._prediction)
             return
-        belief = fuse_depth(self._prediction, self._observations, fusion)
+        self.belief = fuse_depth(self._prediction, self._observations, fusion)
         self._visibility = make_visibility("exact", self._observations[0].intrinsics,
-                                           MeshRaycaster(belief))
-        self._set_points(sample_surface(belief, self.config.n_points, seed=self.config.seed)[0])
+                                           MeshRaycaster(self.belief))
+        self._set_points(sample_surface(self.belief, self.config.n_points,
+                                        seed=self.config.seed)[0])
 
     def _predict(self) -> np.ndarray:
         fusion = self.config.depth_fusion
@@ -214,9 +218,13 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
         """A high-resolution reconstruction (n, 3) from every image taken so far.
 
         In static mode the images taken after the first are given to the predictor now (the
-        plan already made keeps using the first prediction).
+        plan already made keeps using the first prediction). With depth fusion the prediction
+        is corrected by the images' depth (:func:`~activehof.planning.depth_fusion.fuse_points`).
         """
         for observation in self._unused:
             self.predictor.add(observation)
         self._unused = []
-        return np.asarray(self.predictor.sample(n, seed=seed))
+        points = np.asarray(self.predictor.sample(n, seed=seed))
+        if self.config.depth_fusion is None:
+            return points
+        return fuse_points(points, self._observations, n, seed, self.config.depth_fusion)

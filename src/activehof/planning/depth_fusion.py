@@ -33,7 +33,7 @@ from skimage.measure import marching_cubes
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import backproject_depth
-from activehof.geometry.carving import observed_free, solid_from_surface
+from activehof.geometry.carving import carve, solid_from_surface
 from activehof.geometry.voxels import VoxelGrid, occupancy
 
 
@@ -73,10 +73,17 @@ def measured_points(observations: Sequence[Observation]) -> np.ndarray:
     return np.concatenate(clouds) if clouds else np.empty((0, 3))
 
 
+def _belief_grid(predicted: np.ndarray, measured: np.ndarray, config: DepthFusionConfig
+                 ) -> VoxelGrid:
+    """The belief grid: a cube around the predicted and the measured points."""
+    return VoxelGrid.bounding_cube(np.concatenate([predicted, measured]), config.resolution,
+                                   pad=0.1)
+
+
 def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
                config: DepthFusionConfig | None = None) -> trimesh.Trimesh:
     """The surface (a closed mesh, world frame) of the predicted solid carved and completed by
-    the images' depth.
+    the images' depth: what Active-HOF with depth plans on.
 
     predicted: (n, 3) world points of the predicted surface; observations: the images so far
     (with depth). Without any depth reading the prediction is carved by the silhouettes alone.
@@ -84,17 +91,14 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     config = config or DepthFusionConfig()
     predicted = np.asarray(predicted, dtype=np.float64)
     measured = measured_points(observations)
-    grid = VoxelGrid.bounding_cube(np.concatenate([predicted, measured]), config.resolution,
-                                   pad=0.1)
+    grid = _belief_grid(predicted, measured, config)
     solid = solid_from_surface(occupancy(predicted, grid), config.closing).reshape(-1)
     centers = grid.centers()
     if config.floor is not None:
         solid &= centers[:, 2] >= config.floor
-    tolerance = config.tolerance_voxels * grid.voxel_size
-    for observation in observations:
-        candidates = np.flatnonzero(solid)
-        solid[candidates[observed_free(centers[candidates], observation, tolerance,
-                                       config.mask_margin)]] = False
+    inside = np.flatnonzero(solid)
+    solid[inside] = carve(centers[inside], observations,
+                          config.tolerance_voxels * grid.voxel_size, config.mask_margin)
     belief = ndimage.binary_fill_holes(solid.reshape(grid.dims) | occupancy(measured, grid))
     if not belief.any():
         raise ValueError("depth fusion left no surface: the images carve away the whole "
@@ -105,3 +109,28 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     # Padded index i + 1 is voxel i, whose centre is origin + (i + 0.5) * voxel_size.
     verts += np.asarray(grid.origin) - 0.5 * grid.voxel_size
     return trimesh.Trimesh(verts, faces, process=False)
+
+
+def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: int,
+                seed: int = 0, config: DepthFusionConfig | None = None) -> np.ndarray:
+    """A reconstruction (n, 3) from the prediction and the depth: the measured surface points
+    plus the predicted points no image shows to be empty, n of them drawn at random (seeded).
+
+    Unlike :func:`fuse_depth` nothing is voxelized, so measured surface keeps its precision;
+    where no image looked, the prediction stands (docs/model.md, ``eval recon --depth``).
+    """
+    config = config or DepthFusionConfig()
+    if n < 1:
+        raise ValueError(f"n must be a positive number of points, got {n}")
+    predicted = np.asarray(predicted, dtype=np.float64)
+    measured = measured_points(observations)
+    tolerance = config.tolerance_voxels * _belief_grid(predicted, measured, config).voxel_size
+    kept = predicted[carve(predicted, observations, tolerance, config.mask_margin)]
+    if config.floor is not None:
+        kept = kept[kept[:, 2] >= config.floor]
+    points = np.concatenate([kept, measured])
+    if len(points) == 0:
+        raise ValueError("depth fusion left no points: the images carve away the whole "
+                         "prediction and measured no object point (check masks and poses)")
+    rng = np.random.default_rng(seed)
+    return points[rng.choice(len(points), n, replace=len(points) < n)]
