@@ -32,7 +32,11 @@ def register(subparsers) -> None:
                     "The view space is a cap around the mesh's bounding-box centre; its default "
                     "radius is 1.25 R / sin(half fov) for the mesh's bounding radius R.")
     p.add_argument("mesh", type=Path, help="mesh file (.obj, .ply, .glb, .stl, .off)")
-    p.add_argument("--planner", choices=PLANNERS, default="active-hof")
+    p.add_argument("--planner", choices=PLANNERS, default="active-hof",
+                   help="active-hof(-static): Algorithm 1 on the prediction from masked RGB; "
+                        "active-hof-depth: the prediction corrected by the measured depth; "
+                        "oracle / set-cover: the true surface (greedy / exact minimum); "
+                        "info-gain: log-odds grid from depth; random; uniform")
     p.add_argument("--coverage", type=float, default=0.9, help="target coverage alpha in (0, 1]")
     p.add_argument("--max-views", type=int, default=20, help="hard limit on views (default 20)")
     p.add_argument("--seed", type=int, default=0, help="fixes the first view and candidates")
@@ -47,7 +51,8 @@ def register(subparsers) -> None:
     p.add_argument("--fixed-candidates", action="store_true",
                    help="one candidate set for the whole episode (always so for set-cover)")
     p.add_argument("--visibility", choices=("fast", "hpr"), default="fast",
-                   help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper)")
+                   help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
+                        "active-hof-depth ray-casts its corrected mesh instead")
     p.add_argument("--stop", choices=("own", "true"), default="own",
                    help="own: the planner's coverage estimate; true: the true coverage")
     p.add_argument("--radius", type=float, help="view-space radius in metres")
