@@ -307,6 +307,8 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     from PIL import Image
 
     assert Image.open(figure).size[0] > 400  # 2 inputs + predicted + true, per row
+    assert main(["eval", "figure", "--model", str(run), "--data", str(dataset_dir),
+                 "--objects", "1", "--views", "2", "--depth", "--out", str(figure)]) == 0
     with pytest.raises(SystemExit):
         main(["eval", "figure", "--data", str(dataset_dir)])  # --out is required
 

@@ -45,6 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="how many objects (spread over the classes), or comma-separated ids")
     f.add_argument("--views", type=int, default=3, help="input views k")
     f.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
+    f.add_argument("--depth", action="store_true",
+                   help="correct the prediction with the views' depth (as eval recon --depth)")
     f.add_argument("--out", type=Path, required=True, help="PNG file to write")
     f.set_defaults(func=run_figure)
 
@@ -100,12 +102,14 @@ def run_figure(args: argparse.Namespace) -> int:
     rows = []
     for oid in _pick_objects(dataset, args.split, args.objects):
         preds, true, order = reconstruct_object(predictor, dataset, oid, [args.views],
-                                                seed=args.seed)
+                                                seed=args.seed, depth=args.depth)
         views = dataset.views(oid)
         images = [np.where(views.mask[v][..., None], views.rgb[v], 0) for v in order]
         pred = preds[args.views]
+        source = "RGB-D" if args.depth else "RGB"
         rows.append(ReconstructionRow(oid, images, pred, true,
-                                      f"k={args.views}, IoU {occupancy_iou(pred, true, 32):.2f}"))
+                                      f"k={args.views} {source}, IoU "
+                                      f"{occupancy_iou(pred, true, 32):.2f}"))
     reconstruction_figure(rows, args.out)
     print(f"wrote {args.out} ({len(rows)} objects)")
     return 0
