@@ -263,3 +263,15 @@ def test_robot_runs_active_hof_with_depth(exp_data, tiny_model, tmp_path, capsys
     capsys.readouterr()
     assert main([*argv, "oracle"]) == 2
     assert "active-hof or active-hof-depth" in capsys.readouterr().err
+
+
+def test_coverage_with_depth_noise(exp_data, tiny_model, tmp_path, capsys):
+    assert main(["experiment", "coverage", "--out", str(tmp_path), "--data", str(exp_data),
+                 "--model", str(tiny_model), "--quick", "--device", "cpu", "--json",
+                 "--planners", "info-gain,active-hof-depth", "--depth-noise"]) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["failures"] == [] and data["settings"]["depth_noise"] is True
+    assert data["command"].endswith("--depth-noise")
+    units = [json.loads(p.read_text()) for p in (tmp_path / "units").glob("*.json")]
+    assert units and all(u["params"]["config"]["depth_noise"] for u in units)
+    capsys.readouterr()

@@ -259,3 +259,16 @@ def test_empty_mask_rejected_by_planners(scene):
                                ground_truth=scene.ground_truth)
         with pytest.raises(EmptyMaskError):
             planner.reset(empty)
+
+
+def test_scene_depth_noise_perturbs_only_the_depth(scene):
+    from activehof.capture.noise import DepthNoise
+
+    noisy = PlanningScene.from_mesh(scene.mesh, size=SIZE, gt_points=200, gt_reference=16,
+                                    depth_noise=DepthNoise())
+    pose = first_view(scene.viewspace, 0)
+    exact, measured = scene.sensor.capture(pose), noisy.sensor.capture(pose)
+    np.testing.assert_array_equal(exact.mask, measured.mask)
+    both = (exact.depth > 0) & (measured.depth > 0)
+    error = np.abs(exact.depth[both] - measured.depth[both])
+    assert error.max() > 0 and np.median(error) < 0.002

@@ -121,6 +121,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         if name == "robot":
             q.add_argument("--no-noise", dest="cfg_noise", action="store_false", default=None,
                            help="exact depth instead of RealSense-like noise")
+        if name == "coverage":
+            q.add_argument("--depth-noise", dest="cfg_depth_noise", action="store_true",
+                           default=None, help="RealSense-like depth noise instead of exact depth")
         q.set_defaults(func=run)
     r = ex.add_parser("report", help="gather every experiment into results.md / results.html")
     r.add_argument("--results", type=Path, required=True,
@@ -152,6 +155,8 @@ def command_line(args: argparse.Namespace) -> str:
             words += [flag, text]
     if getattr(args, "cfg_noise", None) is False:
         words.append("--no-noise")
+    if getattr(args, "cfg_depth_noise", None):
+        words.append("--depth-noise")
     return shlex.join(words)
 
 

@@ -49,6 +49,9 @@ class CoverageConfig(EpisodeSettings):
     planners: tuple[str, ...] = PLANNERS
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
     ig_metric: str = "rear-side-entropy"
+    depth_noise: bool = False
+    """RealSense-like depth noise on the camera (what info-gain and Active-HOF with depth
+    read); False = exact depth."""
 
     def __post_init__(self) -> None:
         from activehof.planning.factory import PLANNERS as KNOWN
@@ -68,19 +71,22 @@ def default_config(quick: bool) -> CoverageConfig:
 
 
 @functools.lru_cache(maxsize=2)
-def _scene(source_json: str, size: int, gt_points: int, gt_reference: int):
+def _scene(source_json: str, size: int, gt_points: int, gt_reference: int,
+           depth_noise: bool = False):
     """One PlanningScene per object and process (the ground truth is the expensive part)."""
+    from activehof.capture.noise import DepthNoise
     from activehof.planning.scene import PlanningScene
 
     mesh = source_from_dict(json.loads(source_json)).make_mesh()
     return PlanningScene.from_mesh(mesh, size=size, gt_points=gt_points,
-                                   gt_reference=gt_reference, seed=0)
+                                   gt_reference=gt_reference, seed=0,
+                                   depth_noise=DepthNoise() if depth_noise else None)
 
 
 def scene_for(params: dict):
     cfg = params["config"]
     return _scene(json.dumps(params["source"], sort_keys=True), cfg["size"], cfg["gt_points"],
-                  cfg["gt_reference"])
+                  cfg["gt_reference"], cfg.get("depth_noise", False))
 
 
 def episode_unit(params: dict) -> dict:
@@ -111,6 +117,8 @@ def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str
     # Only what changes an episode's result goes into its digest (not the other planners or
     # the seed count), so adding a planner or a seed reuses every cached episode.
     config = cfg.planning(cfg.ig_metric)
+    if cfg.depth_noise:  # absent = exact depth, so the exact-depth episodes keep their digests
+        config["depth_noise"] = True
     units = []
     for s, group in sources:
         for seed in range(ctx.n_seeds(cfg.seeds)):

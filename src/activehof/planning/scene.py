@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import trimesh
 
 from activehof.capture.camera_sim import SimulatedCamera
+from activehof.capture.noise import DepthNoise
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace, fit_radius
 from activehof.objects.mesh import bounding_radius, object_center, validate_mesh
@@ -40,11 +41,12 @@ class PlanningScene:
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, size: int = 128, radius: float | None = None,
-                  gt_points: int = 8192, gt_reference: int = 512, seed: int = 0
-                  ) -> PlanningScene:
+                  gt_points: int = 8192, gt_reference: int = 512, seed: int = 0,
+                  depth_noise: DepthNoise | None = None) -> PlanningScene:
         """W centred on the mesh's bounding-box centre; radius by default
         ``fit_radius(bounding radius, intrinsics)`` = 1.25 R / sin(half fov) (the object's
-        bounding sphere, grown by 1.25, fills the narrower half field of view).
+        bounding sphere, grown by 1.25, fills the narrower half field of view). depth_noise:
+        the camera's depth noise (None: exact depth).
         Raises ValueError if the mesh does not fit the view space."""
         validate_mesh(mesh)
         intrinsics = Intrinsics.square(size)
@@ -53,7 +55,7 @@ class PlanningScene:
         radius = fit_radius(r_bound, intrinsics) if radius is None else float(radius)
         viewspace = ViewSpace(tuple(float(v) for v in center), radius)
         check_object_in_view_space(r_bound, viewspace, intrinsics)
-        sensor = SimulatedCamera(mesh, intrinsics)
+        sensor = SimulatedCamera(mesh, intrinsics, depth_noise=depth_noise, seed=seed)
         truth = GroundTruth(mesh, viewspace, intrinsics, gt_points, gt_reference, seed)
         return cls(mesh, intrinsics, viewspace, sensor, truth)
 
