@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from activehof.capture.camera_sim import SimulatedCamera
-from activehof.geometry.camera import Intrinsics, look_at
+from activehof.geometry.camera import Intrinsics, look_at, project
 from activehof.geometry.carving import observed_free, solid_from_surface
 from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.objects.mesh import sample_surface
@@ -176,3 +176,30 @@ def test_fused_points_keep_the_measurements_and_drop_what_was_seen_empty(cup):
     assert np.median(distance) < 0.003
     with pytest.raises(ValueError, match="positive"):
         fuse_points(hull, [obs], 0)
+
+
+def test_an_occluder_left_out_of_the_mask_carves_nothing_behind_it(box_mesh):
+    obs = view(box_mesh, 0, 89)
+    beside = np.array([[0, 0.07, 0.02]])  # off the box's silhouette, in empty space
+    assert observed_free(beside, obs, tolerance=0.005).all()
+    uv, z = project(beside, obs.camera_to_world, obs.intrinsics)
+    u, v = uv[0].astype(int)
+    obs.depth[v, u] = z[0] - 0.05  # something unsegmented in front of that point
+    assert not observed_free(beside, obs, tolerance=0.005).any()
+    obs.depth[v, u] = z[0] + 0.05  # the table behind it: the ray passed the point
+    assert observed_free(beside, obs, tolerance=0.005).all()
+
+
+def test_belief_surface_lies_on_the_voxel_faces_and_faces_outwards():
+    box = trimesh.creation.box((0.08, 0.05, 0.04))
+    box.apply_translation([0, 0, 0.05])
+    predicted = sample_surface(box, 20000, seed=0)[0]
+    config = DepthFusionConfig(resolution=32)
+    surface = fuse_depth(predicted, [], config)
+    grid = VoxelGrid.bounding_cube(predicted, 32, pad=0.1)
+    ijk = grid.indices(predicted)
+    lo = np.asarray(grid.origin) + ijk.min(axis=0) * grid.voxel_size
+    hi = np.asarray(grid.origin) + (ijk.max(axis=0) + 1) * grid.voxel_size
+    np.testing.assert_allclose(surface.bounds, [lo, hi], atol=1e-9)
+    assert surface.volume > 0  # outward normals
+    assert abs(surface.volume - np.prod(hi - lo)) < 0.05 * np.prod(hi - lo)  # filled solid

@@ -272,3 +272,16 @@ def test_scene_depth_noise_perturbs_only_the_depth(scene):
     both = (exact.depth > 0) & (measured.depth > 0)
     error = np.abs(exact.depth[both] - measured.depth[both])
     assert error.max() > 0 and np.median(error) < 0.002
+
+
+def test_noisy_episodes_replay_whatever_ran_before(scene):
+    from activehof.capture.noise import DepthNoise
+
+    noisy = PlanningScene.from_mesh(scene.mesh, size=SIZE, gt_points=400, gt_reference=32,
+                                    depth_noise=DepthNoise())
+    first, _ = small_plan(noisy, "info-gain", alpha=0.9, max_views=3, seed=1)
+    small_plan(noisy, "info-gain", alpha=0.9, max_views=3, seed=2)  # draws noise in between
+    again, _ = small_plan(noisy, "info-gain", alpha=0.9, max_views=3, seed=1)
+    np.testing.assert_array_equal(first.poses, again.poses)
+    for a, b in zip(first.observations, again.observations, strict=True):
+        np.testing.assert_array_equal(a.depth, b.depth)

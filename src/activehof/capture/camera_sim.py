@@ -81,6 +81,10 @@ class SimulatedCamera:
         self._center_dirs = (self._dirs if self.supersample == 1
                              else self.intrinsics.ray_directions(1).reshape(-1, 3))
 
+    def reseed(self, seed: int | None) -> None:
+        """Restart the random stream of the depth noise (an episode replays from its seed)."""
+        self._rng = np.random.default_rng(seed)
+
     def capture(self, camera_to_world: np.ndarray) -> Observation:
         """Render RGB, object mask and z-depth from a camera_to_world pose (4, 4)."""
         pose = np.asarray(camera_to_world, dtype=np.float64)

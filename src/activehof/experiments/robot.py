@@ -44,6 +44,7 @@ GENERATED_SEED = 1000
 
 
 ROBOT_PLANNERS = ("active-hof", "active-hof-depth")
+"""Planners the robot experiment runs: Algorithm 1, or the prediction corrected by the depth."""
 
 
 @dataclass(frozen=True)
@@ -281,7 +282,10 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     shoes = pick_shoes(dataset)
     sha = model_identity(ctx.model)
     config = asdict(cfg)
-    units = [Unit(f"{sh['type']}__{sh['object_id']}__y{int(yaw) % 360:03d}__s{seed}", {
+    def key(sh: dict, yaw: float, seed: int) -> str:
+        return f"{sh['type']}__{sh['object_id']}__{cfg.planner}__y{int(yaw) % 360:03d}__s{seed}"
+
+    units = [Unit(key(sh, yaw, seed), {
         "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "model": ctx.model,
         "model_sha256": sha, "device": ctx.device})
         for sh in shoes for yaw in cfg.yaws_deg for seed in range(ctx.n_seeds(cfg.seeds))]

@@ -180,11 +180,11 @@ def unproject(uv: np.ndarray, depth: np.ndarray, camera_to_world: np.ndarray,
 
 def backproject_depth(depth: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                       mask: np.ndarray | None = None) -> np.ndarray:
-    """World points (M, 3) of every pixel with depth > 0 (and inside ``mask`` if given).
+    """World points (M, 3) of every pixel with a finite depth > 0 (and inside ``mask`` if given).
 
-    depth: (H, W) z-depth in metres, 0 where nothing was hit.
+    depth: (H, W) z-depth in metres, 0 where nothing was hit; NaN or inf readings are skipped.
     """
-    valid = depth > 0
+    valid = np.isfinite(depth) & (depth > 0)
     if mask is not None:
         valid &= mask
     v, u = np.nonzero(valid)

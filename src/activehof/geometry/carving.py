@@ -1,10 +1,16 @@
 """Space carving: which voxels an RGB-D observation shows to be empty, and solids from points.
 
-A voxel centre that projects into an image is *free* in that image when it falls outside the
-object mask (grown by a pixel margin, so a slightly eroded mask does not carve the true
-surface), or inside it but more than a tolerance in front of every depth reading within that
-margin (the rays to the surface passed through it). Centres outside the image, behind the
-camera or on pixels with no depth reading near stay unknown. This is the silhouette + depth
+A voxel centre that projects into an image is *free* in that image when
+
+* it falls outside the object mask (grown by a pixel margin, so a slightly eroded mask does not
+  carve the true surface) on a pixel with no reading, or whose reading lies behind the centre
+  (the ray passed it and hit the table or the background; a reading in front is something the
+  mask left out, a gripper or another object, which may hide the object: unknown), or
+* it falls inside the mask but more than a tolerance in front of every object reading within
+  that margin (the rays to the surface passed through it).
+
+Centres outside the image, behind the camera or on object pixels with no reading near stay
+unknown. This is the silhouette + depth
 form of Kutulakos and Seitz's space carving, applied per voxel centre, which is cheaper than
 marching every pixel's ray (docs/planning.md, "Active-HOF with depth").
 
@@ -51,7 +57,10 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
     u = uv[idx, 0].astype(np.int64)
     v = uv[idx, 1].astype(np.int64)
     nearest = readings[v, u]
-    free[idx] = ~mask[v, u] | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
+    raw = observation.depth[v, u]
+    no_reading = ~np.isfinite(raw) | (raw <= 0)
+    off_object = ~mask[v, u] & (no_reading | (z[idx] < raw - tolerance))
+    free[idx] = off_object | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
     return free
 
 

@@ -24,6 +24,7 @@ from activehof.io import atomic_write_bytes, atomic_write_json
 from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
+from activehof.planning.depth_fusion import fuse_points
 
 METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
 
@@ -75,8 +76,6 @@ def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, k
         if i + 1 in ks:
             n = n_points or len(true)
             if depth:
-                from activehof.planning.depth_fusion import fuse_points
-
                 preds[i + 1] = fuse_points(predictor.sample(n, seed=seed), seen, n, seed)
             else:
                 preds[i + 1] = predictor.sample(n, seed=seed)

@@ -124,7 +124,8 @@ class ActiveHOFConfig:
     resolution: int = 24
     """Voxels per edge of P's bounding cube."""
     visibility: str = "fast"
-    """Point-set visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper)."""
+    """Point-set visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper).
+    With ``depth_fusion`` the visibility is exact ray casting against the corrected mesh."""
     reference_views: int = 64
     """X keeps only voxels seen from one of this many Fibonacci views of W (the paper's
     externally-visible assumption: "our algorithm can cover only the visible points"), so the
@@ -160,6 +161,7 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
             self.name += "-depth"
         # Static mode plans on the first prediction; later images wait for the reconstruction.
         self._unused: list[Observation] = []
+        # Depth fusion re-reads every image so far; Algorithm 1 keeps none.
         self._observations: list[Observation] = []
         self._prediction: np.ndarray | None = None
         self.belief: trimesh.Trimesh | None = None
@@ -167,10 +169,11 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
 
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)
-        self._visibility = make_visibility(self.config.visibility, observation.intrinsics)
+        if self.config.depth_fusion is None:
+            self._visibility = make_visibility(self.config.visibility, observation.intrinsics)
         self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
         self._unused = []
-        self._observations = [observation]
+        self._observations = [observation] if self.config.depth_fusion is not None else []
         self.predictor.reset()
         self.predictor.add(observation)
         self._prediction = self._predict()
@@ -180,7 +183,8 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
         require_object_in_view(observation)
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before update")
-        self._observations.append(observation)
+        if self.config.depth_fusion is not None:
+            self._observations.append(observation)
         if self.config.dynamic:
             self.predictor.add(observation)
             self._prediction = self._predict()

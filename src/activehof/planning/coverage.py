@@ -31,16 +31,17 @@ VISIBILITY_METHODS = ("fast", "hpr", "exact")
 def make_visibility(method: str, intrinsics: Intrinsics,
                     raycaster: MeshRaycaster | None = None, **opts) -> Visibility:
     """A visibility function for ``method``: "fast" (batched z-buffer, the default), "hpr"
-    (Katz et al. 2007, the paper's choice) or "exact" (ray casting; needs the true mesh's
-    ``raycaster``, so only for ground-truth points). Points outside the image count as unseen.
+    (Katz et al. 2007, the paper's choice) or "exact" (ray casting against a mesh's
+    ``raycaster``: the true mesh for ground-truth points, or the depth-corrected mesh of
+    Active-HOF with depth). Points outside the image count as unseen.
     """
     if method in ("fast", "hpr"):
         return lambda points, poses: point_visibility(points, poses, intrinsics, method=method,
                                                       **opts)
     if method == "exact":
         if raycaster is None:
-            raise ValueError("exact visibility needs the true mesh (a MeshRaycaster); "
-                             "for predicted points use 'fast' or 'hpr'")
+            raise ValueError("exact visibility needs a mesh to cast rays against (a "
+                             "MeshRaycaster); for predicted points use 'fast' or 'hpr'")
         return lambda points, poses: exact_visibility(raycaster, points, poses, intrinsics,
                                                       **opts)
     raise ValueError(f"unknown visibility method {method!r}; use one of {VISIBILITY_METHODS}")

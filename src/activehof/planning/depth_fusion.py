@@ -108,7 +108,8 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
                                         spacing=(grid.voxel_size,) * 3)
     # Padded index i + 1 is voxel i, whose centre is origin + (i + 0.5) * voxel_size.
     verts += np.asarray(grid.origin) - 0.5 * grid.voxel_size
-    return trimesh.Trimesh(verts, faces, process=False)
+    # skimage winds the faces inwards for a solid marked 1; flip them so normals point outwards.
+    return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
 
 def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: int,
@@ -117,7 +118,8 @@ def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: i
     plus the predicted points no image shows to be empty, n of them drawn at random (seeded).
 
     Unlike :func:`fuse_depth` nothing is voxelized, so measured surface keeps its precision;
-    where no image looked, the prediction stands (docs/model.md, ``eval recon --depth``).
+    where no image looked, the prediction stands (docs/model.md, ``eval recon --depth``). The
+    measured points are not thinned: one per voxel (96^3 or 192^3) measured slightly worse.
     """
     config = config or DepthFusionConfig()
     if n < 1:

@@ -39,7 +39,8 @@ def make_planner(name: str, viewspace: ViewSpace, *, alpha: float = 0.9, seed: i
         # (docs/planning.md, "Active-HOF with depth").
         config = ActiveHOFConfig(dynamic=name != "active-hof-static", resolution=resolution,
                                  visibility=visibility, seed=seed, explore_after=alpha,
-                                 tie_tolerance=0.0 if fusion else ActiveHOFConfig.tie_tolerance,
+                                 tie_tolerance=(0.0 if fusion is not None
+                                                else ActiveHOFConfig.tie_tolerance),
                                  depth_fusion=fusion)
         return ActiveHOFPlanner(predictor, viewspace, config)
     if name in NEEDS_GROUND_TRUTH:

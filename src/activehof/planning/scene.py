@@ -76,6 +76,9 @@ def plan(scene: PlanningScene, planner_name: str, alpha: float = 0.9, max_views:
     source = ResampledCandidates(scene.viewspace, n, seed)
     if fixed_candidates or planner_name == "set-cover":
         source = FixedCandidates(source(1))
+    # The scene (and its camera) may serve many episodes: restart the depth noise so this one
+    # depends on its seed only, not on what ran before it.
+    scene.sensor.reseed(seed)
     planner = make_planner(planner_name, scene.viewspace, alpha=alpha, seed=seed,
                            predictor=predictor, ground_truth=scene.ground_truth,
                            visibility=visibility, resolution=resolution, ig_metric=ig_metric)
