@@ -111,6 +111,18 @@ def episode_unit(params: dict) -> dict:
             "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction}
 
 
+def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,
+                   stop: str, config: dict, model: str, sha: str | None, **extra) -> dict:
+    """The params :func:`episode_unit` reads (coverage, multiview and novel-class share it).
+
+    source: an ObjectSource; config: ``EpisodeSettings.planning()``; extra: more keys that only
+    label the unit (they still enter its digest).
+    """
+    return {"source": source_dict(source), "group": group, "planner": planner, "seed": seed,
+            "alpha": alpha, "stop": stop, "config": config, "model": model,
+            "model_sha256": sha, "device": ctx.device, **extra}
+
+
 def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str | None
                ) -> list[Unit]:
     """Units object x seed x planner (x level for set-cover); sources: (ObjectSource, group)."""
@@ -127,11 +139,10 @@ def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str
                 levels = cfg.alphas if planner == "set-cover" else (max(cfg.alphas),)
                 for alpha in levels:
                     tag = f"__a{round(100 * alpha)}" if planner == "set-cover" else ""
-                    units.append(Unit(f"{s.object_id}__{planner}__s{seed}{tag}", {
-                        "source": source_dict(s), "group": group, "planner": planner, "seed": seed,
-                        "alpha": alpha, "stop": "true", "config": config, "model": ctx.model,
-                        "model_sha256": sha if planner.startswith("active-hof") else None,
-                        "device": ctx.device}))
+                    model_sha = sha if planner.startswith("active-hof") else None
+                    units.append(Unit(f"{s.object_id}__{planner}__s{seed}{tag}", episode_params(
+                        ctx, s, group, planner, seed, alpha, "true", config, ctx.model,
+                        model_sha)))
     return units
 
 

@@ -27,7 +27,6 @@ from activehof.experiments.common import (
     pyplot,
     require_data,
     save_figure,
-    source_dict,
     test_objects,
     views_stats,
     with_dataset_size,
@@ -232,10 +231,8 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     per_k = iou_by_k(r_results, cfg.views)
 
     planning = cfg.planning()
-    p_units = [Unit(f"{s.object_id}__{planner}__s{seed}", {
-        "source": source_dict(s), "group": group, "planner": planner, "seed": seed,
-        "alpha": max(cfg.alphas), "stop": "own", "config": planning, "model": ctx.model,
-        "model_sha256": sha, "device": ctx.device})
+    p_units = [Unit(f"{s.object_id}__{planner}__s{seed}", coverage.episode_params(
+        ctx, s, group, planner, seed, max(cfg.alphas), "own", planning, ctx.model, sha))
         for s, group in test_objects(ctx, dataset) for seed in range(ctx.n_seeds(cfg.seeds))
         for planner in MODES]
     p_results = ctx.sweep(coverage.episode_unit, p_units, "static vs dynamic")

@@ -31,13 +31,12 @@ from activehof.experiments.common import (
     pyplot,
     require_data,
     save_figure,
-    source_dict,
     test_objects,
     views_stats,
     with_dataset_size,
     write_outputs,
 )
-from activehof.experiments.coverage import episode_unit
+from activehof.experiments.coverage import episode_params, episode_unit
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
 from activehof.io import atomic_write_json
@@ -199,10 +198,9 @@ def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
            for i, c in enumerate(CLASSES)}
 
     planning = cfg.planning()
-    p_units = [Unit(f"{s.object_id}__{c}-model__s{seed}", {
-        "source": source_dict(s), "group": group, "planner": "active-hof", "seed": seed,
-        "alpha": max(cfg.alphas), "stop": "true", "config": planning, "model": models[c],
-        "model_sha256": shas[c], "train_class": c, "device": ctx.device})
+    p_units = [Unit(f"{s.object_id}__{c}-model__s{seed}", episode_params(
+        ctx, s, group, "active-hof", seed, max(cfg.alphas), "true", planning, models[c],
+        shas[c], train_class=c))
         for s, group in test_objects(ctx, dataset, (TEST_CLASS,))
         for seed in range(ctx.n_seeds(cfg.seeds)) for c in CLASSES]
     p_results = ctx.sweep(episode_unit, p_units, "mug planning")

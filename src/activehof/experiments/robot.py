@@ -154,7 +154,7 @@ def robot_unit(params: dict) -> dict:
     candidates = ReachableCandidates(
         ResampledCandidates(space, candidate_count(space, cfg["candidates"]), seed), cell)
     first = first_reachable_pose(space, cell, seed)
-    planner = make_planner(cfg.get("planner", "active-hof"), space, alpha=cfg["alpha"],
+    planner = make_planner(cfg["planner"], space, alpha=cfg["alpha"],
                            seed=seed, resolution=cfg["resolution"],
                            predictor=predictor(params["model"], params["device"]))
     if cfg.get("motion_weight"):
@@ -282,10 +282,8 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     shoes = pick_shoes(dataset)
     sha = model_identity(ctx.model)
     config = asdict(cfg)
-    def key(sh: dict, yaw: float, seed: int) -> str:
-        return f"{sh['type']}__{sh['object_id']}__{cfg.planner}__y{int(yaw) % 360:03d}__s{seed}"
-
-    units = [Unit(key(sh, yaw, seed), {
+    units = [Unit(f"{sh['type']}__{sh['object_id']}__{cfg.planner}__y{int(yaw) % 360:03d}"
+                  f"__s{seed}", {
         "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "model": ctx.model,
         "model_sha256": sha, "device": ctx.device})
         for sh in shoes for yaw in cfg.yaws_deg for seed in range(ctx.n_seeds(cfg.seeds))]
