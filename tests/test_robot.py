@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 pytest.importorskip("pinocchio")
@@ -99,6 +99,7 @@ def test_jacobian_matches_finite_differences(seed):
 
 @settings(max_examples=12, deadline=None)
 @given(st.integers(0, 10_000))
+@example(2731)  # missed with 6 random restarts; IKConfig's 20 solve it
 def test_ik_round_trip(seed):
     q_true = random_q(seed)
     target = ARM.fk(q_true)

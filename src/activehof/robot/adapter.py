@@ -22,7 +22,13 @@ from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
 from activehof.robot.arm import ArmModel, IKConfig
 from activehof.robot.motion import candidate_costs, path_cost, step_costs
-from activehof.robot.reach import ReachResult, Workspace, reachable, solve_reachable
+from activehof.robot.reach import (
+    REACH_IK,
+    ReachResult,
+    Workspace,
+    reachable,
+    solve_reachable,
+)
 from activehof.robot.segmentation import Segmentation, SegmentationConfig, segment_table_object
 
 
@@ -81,7 +87,7 @@ class RobotSensor:
             raise ValueError("base_to_world must be a 4x4 transform")
         self.world_to_base = np.linalg.inv(self.base_to_world)
         self.workspace = workspace or Workspace()
-        self.ik = ik or IKConfig()
+        self.ik = ik or REACH_IK
         self.segmentation = segmentation or SegmentationConfig()
         self.motion_norm = motion_norm
         self.nearest = bool(nearest)

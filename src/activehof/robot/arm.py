@@ -76,8 +76,10 @@ class IKConfig:
     """Damping of J J^T (squared, m^2 / rad^2): keeps steps bounded near singularities."""
     max_step: float = 0.5
     """Largest joint change per iteration (radians), so that a step cannot jump branches."""
-    restarts: int = 6
-    """Random seeds tried after the given ones."""
+    restarts: int = 20
+    """Random seeds tried after the given ones. 6 missed 7 of 3000 random reachable Jaco2
+    poses and 20 none; the reachability check of every candidate view keeps 6 (REACH_IK in
+    robot/reach.py)."""
     seed: int = 0
     """Seed of the random restarts (solutions are reproducible)."""
 

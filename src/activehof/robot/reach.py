@@ -20,6 +20,12 @@ import numpy as np
 from activehof.robot.arm import ArmModel, IKConfig
 
 REASONS = ("ok", "no_ik", "collision")
+
+REACH_IK = IKConfig(restarts=6)
+"""IK settings of the reachability check. It solves every candidate view at every step, from
+every seed when the nearest solution is wanted, so it keeps 6 random restarts: at the robot
+cell's radius 40 restarts found no more reachable views (docs/robot.md), while each restart
+adds to the ~60 ms an unreachable pose costs."""
 """Per-pose outcome: reached; no IK solution within tolerance and limits; every solution found
 hits the table or the object."""
 
@@ -92,7 +98,7 @@ def solve_reachable(arm: ArmModel, target: np.ndarray, workspace: Workspace,
     several IK branches (elbow, wrist) then takes the shortest move. The solution comes
     unwrapped near q_ref: (q, "ok"); else (None, reason).
     """
-    cfg = config or IKConfig()
+    cfg = config or REACH_IK
     if arm.out_of_reach(np.asarray(target)[:3, 3]):
         return None, "no_ik"
     seeds = [] if q_ref is None else [np.asarray(q_ref, float)]
