@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from activehof.data.sources import ObjectSource, mesh_folder_sources
+from activehof.data.sources import ObjectSource, mesh_folder_sources, round_robin
 from activehof.experiments.runner import Unit, UnitFn, run_units
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes, atomic_write_json
@@ -143,8 +143,6 @@ def test_objects(ctx: Context, dataset, classes: tuple[str, ...] | None = None
     """The held-out objects of an experiment, each with its group: the dataset's test split
     ("dataset") and, with ``--meshes``, the mesh folder's objects ("mesh folder"); each source
     limited by ``ctx.limit`` after interleaving the classes, so that a limit spans them."""
-    from activehof.data.sources import round_robin
-
     spread = round_robin(dataset_sources(dataset, "test", classes), lambda s: s.class_name)
     found = [(s, "dataset") for s in ctx.limit(spread)]
     extra = [s for s in mesh_sources(ctx.meshes) if classes is None or s.class_name in classes]

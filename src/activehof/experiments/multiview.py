@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from activehof.data.sources import round_robin
 from activehof.experiments import coverage
 from activehof.experiments.common import (
     Context,
@@ -220,8 +221,6 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     dataset = require_data(ctx, "experiment multiview")
     cfg = with_dataset_size(cfg, dataset)
     sha = model_identity(ctx.model)
-    from activehof.data.sources import round_robin
-
     ids = ctx.limit(round_robin(dataset.object_ids("test"), dataset.object_class),
                     quick_default=2)
     if not ids:

@@ -98,7 +98,7 @@ class GreedyCoveragePlanner:
         self.last_gains = self.state.gains(self._visibility(self.points, candidates))
         tolerance = 0.0
         if self.tie_tolerance and self.state.fraction >= self.explore_after:
-            tolerance = self.tie_tolerance * max(int(self.state.target.sum()), 1)
+            tolerance = self.tie_tolerance * max(self.state.num_target, 1)
         tied = np.flatnonzero(self.last_gains >= self.last_gains.max() - tolerance)
         if len(tied) == 1 or not self.poses:
             return int(tied[0])

@@ -20,14 +20,14 @@ import numpy as np
 from activehof.robot.arm import ArmModel, IKConfig
 
 REASONS = ("ok", "no_ik", "collision")
+"""Per-pose outcome: reached; no IK solution within tolerance and limits; every solution found
+hits the table or the object."""
 
 REACH_IK = IKConfig(restarts=6)
 """IK settings of the reachability check. It solves every candidate view at every step, from
 every seed when the nearest solution is wanted, so it keeps 6 random restarts: at the robot
 cell's radius 40 restarts found no more reachable views (docs/robot.md), while each restart
 adds to the ~60 ms an unreachable pose costs."""
-"""Per-pose outcome: reached; no IK solution within tolerance and limits; every solution found
-hits the table or the object."""
 
 
 @dataclass(frozen=True)
