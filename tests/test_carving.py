@@ -137,7 +137,7 @@ class HullPredictor:
     def __init__(self, mesh: trimesh.Trimesh):
         self.hull = mesh.convex_hull
 
-    def reset(self) -> None:
+    def reset(self, origin=None) -> None:
         self.num_views = 0
 
     def add(self, observation) -> None:

@@ -6,8 +6,9 @@ import trimesh
 
 from activehof.data.build import BuildConfig, build_dataset
 from activehof.data.render import RenderConfig
-from activehof.data.sources import mesh_folder_sources, split_indices
+from activehof.data.sources import mesh_folder_sources, pybullet_sources, split_indices
 from activehof.data.store import Dataset, DatasetError
+from activehof.io import LockedError, folder_lock
 
 CONFIG = BuildConfig(render=RenderConfig(views=8, size=24, supersample=1), points=200)
 
@@ -106,3 +107,75 @@ def test_round_robin_spans_the_classes():
     assert round_robin(ids, lambda s: s.split("-")[0]) == [
         "mug-0", "shoe-0", "box-0", "mug-1", "box-1", "mug-2"]
     assert round_robin([], len) == []
+
+
+def test_pybullet_random_objects_are_scaled_by_their_urdf_and_train_only():
+    pytest.importorskip("pybullet_data")
+    sources = pybullet_sources(3)
+    assert [s.object_id for s in sources] == [f"pybullet-random-{i:03d}" for i in range(3)]
+    assert {s.split for s in sources} == {"train"} and {s.scale for s in sources} == {0.015}
+    for source in sources:
+        extent = float(np.max(source.make_mesh().extents))
+        assert 0.03 < extent < 0.3, extent  # a tabletop object in metres (the file is ~8 units)
+    with pytest.raises(ValueError, match="1 to 1000"):
+        pybullet_sources(1001)
+
+
+def test_an_unusable_mesh_is_skipped_and_reported_not_fatal(tmp_path, mesh_folder):
+    (mesh_folder / "nan-e.obj").write_text("v nan 0 0\nv 0.1 0 0\nv 0 0.1 0\nf 1 2 3\n")
+    sources = mesh_folder_sources(mesh_folder, split="train")
+    summary = build_dataset(tmp_path / "ds", sources, CONFIG, workers=1, progress=False)
+    assert summary["objects"] == 4
+    assert [s["id"] for s in summary["skipped"]] == ["nan-e"]
+    assert "non-finite" in summary["skipped"][0]["skipped"]
+    assert "nan-e" not in Dataset(tmp_path / "ds").object_ids()
+
+
+@pytest.mark.parametrize("damage", ["delete views", "truncate points", "corrupt meta",
+                                    "flip a byte"])
+def test_a_rerun_repairs_a_damaged_object_and_readers_name_the_file(tmp_path, mesh_folder,
+                                                                     damage):
+    sources = mesh_folder_sources(mesh_folder, split="train")
+    out = tmp_path / "ds"
+    build_dataset(out, sources, CONFIG, workers=1, progress=False)
+    reference = _arrays(Dataset(out))
+    obj = out / "objects" / sources[1].object_id
+    if damage == "delete views":
+        (obj / "views.npz").unlink()
+    elif damage == "truncate points":
+        data = (obj / "points.npz").read_bytes()
+        (obj / "points.npz").write_bytes(data[: len(data) // 2])
+        with pytest.raises(DatasetError, match=r"points\.npz is damaged.*rerun"):
+            Dataset(out).points(sources[1].object_id)
+    elif damage == "corrupt meta":
+        (obj / "meta.json").write_text("{not json")
+    else:  # same size, other content: only the checksum sees it
+        data = bytearray((obj / "mesh.glb").read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        (obj / "mesh.glb").write_bytes(bytes(data))
+    if damage == "delete views":
+        with pytest.raises(DatasetError, match=r"views\.npz is missing"):
+            Dataset(out).views(sources[1].object_id)
+    build_dataset(out, sources, CONFIG, workers=1, progress=False)
+    repaired = _arrays(Dataset(out))
+    for oid in reference:
+        for a, b in zip(reference[oid], repaired[oid], strict=True):
+            assert np.array_equal(a, b), oid
+
+
+def test_a_changed_test_fraction_is_refused_on_a_rerun(tmp_path, mesh_folder):
+    out = tmp_path / "ds"
+    build_dataset(out, mesh_folder_sources(mesh_folder, "auto", 0.5, seed=0), CONFIG,
+                  progress=False)
+    with pytest.raises(ValueError, match="--test-fraction"):
+        build_dataset(out, mesh_folder_sources(mesh_folder, "auto", 0.0, seed=0), CONFIG,
+                      progress=False)
+
+
+def test_a_second_writer_of_a_dataset_folder_is_refused(tmp_path, mesh_folder):
+    out = tmp_path / "ds"
+    with folder_lock(out, "a test"), pytest.raises(LockedError, match="being written by"):
+        build_dataset(out, mesh_folder_sources(mesh_folder), CONFIG, progress=False)
+    # once the holder is gone the build goes ahead
+    assert build_dataset(out, mesh_folder_sources(mesh_folder), CONFIG,
+                         progress=False)["objects"] == 4

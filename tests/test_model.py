@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -25,12 +29,12 @@ from activehof.geometry.camera import Intrinsics, look_at
 from activehof.model.checkpoint import ModelLoadError, load_weights, save_weights
 from activehof.model.config import get_preset
 from activehof.model.export import export_model
-from activehof.model.losses import chamfer_loss
+from activehof.model.losses import chamfer_loss, chamfer_loss_dense
 from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF, sample_unit_ball
 from activehof.model.predictor import Predictor, load_model
 from activehof.model.torch_dataset import to_network_images
-from activehof.model.train import train
+from activehof.model.train import prefetched, train
 
 FOV = math.degrees(2 * math.atan(0.5 * 480 / 615.0))  # Intrinsics.square(S): the D435's 480 rows
 
@@ -167,6 +171,57 @@ def test_metrics_properties(a, b):
     assert ab.fscore == pytest.approx(ba.fscore)
     torch_l2 = float(chamfer_loss(torch.tensor(a)[None], torch.tensor(b)[None]))
     assert torch_l2 == pytest.approx(2 * ab.chamfer_l2, rel=1e-6, abs=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 3), st.integers(1, 40), st.integers(1, 40), st.integers(0, 2**31))
+def test_matched_pair_chamfer_equals_the_dense_loss_and_gradient(b, n, m, seed):
+    gen = torch.Generator().manual_seed(seed)
+    pred = torch.randn(b, n, 3, generator=gen, dtype=torch.float64)
+    target = torch.randn(b, m, 3, generator=gen, dtype=torch.float64)
+    grads = []
+    for fn in (chamfer_loss, chamfer_loss_dense):
+        p = pred.clone().requires_grad_(True)
+        loss = fn(p, target)
+        loss.backward()
+        grads.append((float(loss.detach()), p.grad))
+    assert grads[0][0] == pytest.approx(grads[1][0], rel=1e-9)
+    torch.testing.assert_close(grads[0][1], grads[1][1], rtol=1e-9, atol=1e-12)
+
+
+def test_matched_pair_chamfer_rejects_mismatched_batches():
+    with pytest.raises(ValueError, match="2 predictions but 3 targets"):
+        chamfer_loss(torch.zeros(2, 4, 3), torch.zeros(3, 4, 3))
+
+
+def test_channels_last_and_bf16_autocast_keep_the_prediction():
+    """channels-last gives the same network output; under bf16 autocast only the encoder runs
+    in bf16, so the points stay fp32 and close to the fp32 prediction."""
+    model = tiny_model().eval()
+    images = torch.rand(2, 3, 3, 32, 32)
+    poses = torch.from_numpy(np.stack([ring_poses(3), ring_poses(3, 1.0)])).float()
+    valid = torch.ones(2, 3, dtype=torch.bool)
+    x = sample_unit_ball(2, 50, torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        ref = model(images, poses, valid, x)
+        model.use_channels_last(True)
+        torch.testing.assert_close(model(images, poses, valid, x), ref, rtol=1e-4, atol=1e-5)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = model(images, poses, valid, x)
+    assert low.dtype == torch.float32
+    assert float((low - ref).abs().max()) < 0.02 * float(ref.abs().max())
+
+
+def test_prefetched_batches_are_the_same_as_built_in_turn():
+    made = []
+
+    def make(step: int) -> list[int]:
+        made.append(step)
+        return [step, step * step]
+
+    assert list(prefetched(make, range(3, 8), True)) == [[s, s * s] for s in range(3, 8)]
+    assert sorted(made) == list(range(3, 8))
+    assert list(prefetched(make, range(2), False)) == [[0, 0], [1, 1]]
 
 
 # --- images and the predictor ----------------------------------------------------------------
@@ -323,3 +378,30 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     shipped.write_bytes(bytes(data))
     with pytest.raises(ModelLoadError, match="checksum"):
         load_model(shipped)
+
+
+def _train_losses(dataset_dir: Path, run: Path, launcher: list[str]) -> list[float]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    subprocess.run([*launcher, "-m", "activehof.cli", "train", "--data", str(dataset_dir),
+                    "--out", str(run), "--config", "tiny", "--steps", "6", "--batch-size", "4",
+                    "--threads", "1", "--no-progress"], check=True, env=env, timeout=300,
+                   capture_output=True)
+    rows = [json.loads(r) for r in (run / "log.jsonl").read_text().splitlines()]
+    return [r["loss"] for r in rows if "loss" in r]
+
+
+def test_two_process_ddp_on_gloo_follows_the_single_process_loss_curve(dataset_dir, tmp_path):
+    """torchrun with 2 CPU processes (gloo): each rank takes half of every batch and DDP
+    averages the gradients, so the logged loss (averaged over the ranks) follows the 1-process
+    run; only BatchNorm's per-rank batch statistics differ."""
+    with socket.socket() as s:  # a free port for the rendezvous
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    one = _train_losses(dataset_dir, tmp_path / "one", [sys.executable])
+    two = _train_losses(dataset_dir, tmp_path / "two", [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+        "--master_addr", "127.0.0.1", "--master_port", str(port)])
+    assert len(one) == len(two) == 6
+    rel = np.abs(np.array(two) - np.array(one)) / np.array(one)
+    print("relative loss difference per step:", np.round(rel, 4))
+    assert rel.max() < 0.05, rel  # measured: at most 0.020 over these 6 steps

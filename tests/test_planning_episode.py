@@ -40,7 +40,7 @@ class SurfacePredictor:
     def __init__(self, mesh: trimesh.Trimesh):
         self.mesh, self.num_views = mesh, 0
 
-    def reset(self) -> None:
+    def reset(self, origin=None) -> None:
         self.num_views = 0
 
     def add(self, observation: Observation) -> None:
@@ -285,3 +285,26 @@ def test_noisy_episodes_replay_whatever_ran_before(scene):
     np.testing.assert_array_equal(first.poses, again.poses)
     for a, b in zip(first.observations, again.observations, strict=True):
         np.testing.assert_array_equal(a.depth, b.depth)
+
+
+def test_translating_the_whole_scene_leaves_the_active_hof_plan_unchanged(scene):
+    """The predictor works in the object's own frame (ViewSpace.object_origin) and the float32
+    kernels (Embree, the z-buffer) in frames centred on the object, so an object 1.5 km from
+    the world origin is planned on exactly as at the origin."""
+    from activehof.model.predictor import load_predictor
+
+    shift = np.array([1000.0, 1000.0, 500.0])
+    moved = PlanningScene.from_mesh(scene.mesh.copy().apply_translation(shift), size=SIZE,
+                                    gt_points=1500, gt_reference=96)
+    np.testing.assert_allclose(moved.viewspace.object_origin, shift, atol=1e-9)
+    records = []
+    for s in (scene, moved):
+        record, planner = plan(s, "active-hof", alpha=0.95, max_views=3, candidates=16,
+                               predictor=load_predictor("default", device="cpu"))
+        offset = np.asarray(s.viewspace.center)
+        records.append((record.poses[:, :3, 3] - offset,
+                        planner.reconstruction(400) - offset, record.coverage_true))
+    (views_a, recon_a, cov_a), (views_b, recon_b, cov_b) = records
+    np.testing.assert_allclose(views_a, views_b, atol=1e-9)
+    np.testing.assert_allclose(recon_a, recon_b, atol=1e-9)
+    np.testing.assert_allclose(cov_a, cov_b, atol=1e-12)

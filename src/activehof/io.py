@@ -4,9 +4,11 @@ Nothing half-written is ever left under a final name: every writer goes through 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,20 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     return value
+
+
+class CorruptFileError(ValueError):
+    """A file the project wrote earlier that cannot be read back (truncated, edited, damaged)."""
+
+
+def read_json(path: str | Path, what: str = "file") -> Any:
+    """Parse a JSON file, naming the file and what to do when it is damaged."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CorruptFileError(f"{path} is not valid JSON ({exc}): the {what} is damaged; "
+                               "restore it, or delete it so that it is rebuilt") from None
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -68,3 +84,40 @@ def atomic_save_png(path: str | Path, image: np.ndarray) -> None:
     buf = _io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG")
     atomic_write_bytes(path, buf.getvalue())
+
+
+class LockedError(ValueError):
+    """Another process holds the folder's lock."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path, what: str) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (its ``.lock`` file) or raise :class:`LockedError`
+    at once: two writers of one folder would silently replace each other's files.
+
+    The lock is the kernel's (``fcntl.flock``), so it is released however the holder ends; on
+    systems without ``fcntl`` (Windows) no lock is taken.
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "a+") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            raise LockedError(f"{folder} is being written by {holder} ({what}); wait for it to "
+                              "finish, or choose another folder") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"process {os.getpid()}")
+        fh.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

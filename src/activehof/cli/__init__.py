@@ -65,6 +65,21 @@ def main(argv: list[str] | None = None) -> int:
     except (CLIError, MeshError, FileNotFoundError, ValueError) as exc:
         print(f"activehof {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"activehof {args.command}: interrupted; every file written so far is complete "
+              "(all writes are atomic): rerun the same command to resume where it resumes "
+              "(data build, train, experiment)", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`activehof shapes list | head -1`): stop quietly, and
+        # point stdout at devnull so that the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as exc:  # a full disk, a read-only file system, a directory for a file, ...
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"activehof {args.command}: error: {exc.strerror or exc}{where}; check the path, "
+              "its permissions and the free space", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -9,7 +9,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from activehof.cli.common import print_json
+from activehof.cli.common import (
+    at_least,
+    non_negative_int,
+    output_folder,
+    positive_float,
+    positive_int,
+    print_json,
+)
 from activehof.data.render import SAMPLERS, RenderConfig, render_object
 from activehof.geometry.camera import Intrinsics
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_json
@@ -18,19 +25,21 @@ from activehof.objects.mesh import UNIT_SCALE, load_mesh, normalize_mesh
 
 def add_render_options(parser: argparse.ArgumentParser, views: int = 48) -> None:
     """Options shared by `capture` and `data build`."""
-    parser.add_argument("--views", type=int, default=views, help="views per object")
-    parser.add_argument("--size", type=int, default=128, help="square image side in pixels")
+    parser.add_argument("--views", type=positive_int, default=views, help="views per object")
+    parser.add_argument("--size", type=at_least(16), default=128,
+                        help="square image side in pixels")
     parser.add_argument("--sampler", choices=SAMPLERS, default="grid",
                         help="grid: 4 rings at 15/35/55/75 deg (the dataset grid); fibonacci; "
                              "uniform (random, seeded)")
-    parser.add_argument("--radius", type=float, default=None,
+    parser.add_argument("--radius", type=positive_float, default=None,
                         help="camera distance in metres (default: fit the object, 1.25 margin)")
-    parser.add_argument("--supersample", type=int, default=2, help="rays per pixel per axis")
+    parser.add_argument("--supersample", type=positive_int, default=2,
+                        help="rays per pixel per axis")
     parser.add_argument("--table", action="store_true", help="render the table plane z = 0")
     parser.add_argument("--noise", action="store_true", help="RealSense-like depth noise")
     parser.add_argument("--fixed-light", action="store_true",
                         help="one light for every view (default: a random light per view)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
 
 
 def render_config(args: argparse.Namespace) -> RenderConfig:
@@ -48,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "hemisphere and write them with poses and intrinsics.")
     p.add_argument("mesh", nargs="?", default=None,
                    help="OBJ/PLY/GLB/STL file (default: the built-in shoe)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
     p.add_argument("--units", choices=sorted(UNIT_SCALE), default="m", help="the mesh's unit")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     add_render_options(p)

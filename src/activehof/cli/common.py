@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from activehof.io import to_jsonable
@@ -11,3 +16,97 @@ from activehof.io import to_jsonable
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (the ``--json`` contract of every command)."""
     print(json.dumps(to_jsonable(obj)))
+
+
+def _number(kind: type, text: str) -> int | float:
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+    if kind is float and not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def at_least(minimum: int) -> Callable[[str], int]:
+    """argparse type: an integer >= ``minimum`` (the message names the bound)."""
+    def parse(text: str) -> int:
+        value = _number(int, text)
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+positive_int = at_least(1)
+non_negative_int = at_least(0)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = _number(float, text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
+    return value
+
+
+def coverage_fraction(text: str) -> float:
+    """argparse type: a target coverage in (0, 1]."""
+    value = _number(float, text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {value:g}")
+    return value
+
+
+def fraction_below_one(text: str) -> float:
+    """argparse type: a share in [0, 1)."""
+    value = _number(float, text)
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value:g}")
+    return value
+
+
+def device_name(text: str) -> str:
+    """argparse type: auto, cpu, cuda, cuda:N or mps (checked before any work starts)."""
+    head, _, index = text.partition(":")
+    if text in ("auto", "cpu", "cuda", "mps") or (head == "cuda" and index.isdigit()):
+        return text
+    raise argparse.ArgumentTypeError(f"unknown device {text!r}; use auto, cpu, cuda, cuda:N or mps")
+
+
+def output_folder(text: str) -> Path:
+    """argparse type: a folder to write into (it may not exist yet, but must not be a file)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder; give a folder")
+    _check_writable_parent(path)
+    return path
+
+
+def output_file(text: str) -> Path:
+    """argparse type: a file to write (checked before any work: not a folder, writable)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
+    _check_writable_parent(path)
+    return path
+
+
+def _check_writable_parent(path: Path) -> None:
+    parent = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{parent} is a file, so {path} cannot be created")
+    if not os.access(parent, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{parent} is not writable")
+
+
+def view_counts(text: str) -> tuple[int, ...]:
+    """argparse type: numbers of views k, ``1..11``, ``1,2,4`` or ``3``."""
+    from activehof.model.evaluate import parse_views
+
+    try:
+        return tuple(parse_views(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None

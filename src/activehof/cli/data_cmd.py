@@ -8,7 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from activehof.cli.capture_cmd import add_render_options, render_config
-from activehof.cli.common import print_json
+from activehof.cli.common import (
+    fraction_below_one,
+    output_file,
+    output_folder,
+    positive_int,
+    print_json,
+)
 from activehof.objects.mesh import UNIT_SCALE
 
 
@@ -22,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "into a dataset: per object RGB, masks, depth, poses, intrinsics, surface "
                     "points and normals, metadata; a train/test split by object. Re-running "
                     "the same command resumes an interrupted build.")
-    b.add_argument("--out", type=Path, required=True, help="dataset folder")
+    b.add_argument("--out", type=output_folder, required=True, help="dataset folder")
     b.add_argument("--classes", default=None,
                    help="procedural classes, e.g. shoe,mug (see `activehof shapes list`)")
     b.add_argument("--count", default="20",
@@ -31,20 +37,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="folder of meshes: one object per sub-folder or per file")
     b.add_argument("--meshes-split", choices=("train", "test", "auto"), default="test",
                    help="split of the --meshes objects (auto: seeded by --test-fraction)")
+    b.add_argument("--pybullet", type=positive_int, default=None, metavar="N",
+                   help="also N (1-1000) of the random objects that the pybullet wheel ships "
+                        "(pybullet_data/random_urdfs, zlib licence), all in the train split")
     b.add_argument("--units", choices=sorted(UNIT_SCALE), default="m",
                    help="length unit of the --meshes files")
-    b.add_argument("--test-fraction", type=float, default=0.2, help="share of test objects")
-    b.add_argument("--points", type=int, default=10000, help="surface points per object")
-    b.add_argument("--workers", type=int, default=2, help="worker processes")
+    b.add_argument("--test-fraction", type=fraction_below_one, default=0.2,
+                   help="share of test objects")
+    b.add_argument("--points", type=positive_int, default=10000, help="surface points per object")
+    b.add_argument("--workers", type=positive_int, default=2, help="worker processes")
     b.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     add_render_options(b)
     b.set_defaults(func=run_build)
 
     s = data_sub.add_parser("show", help="draw a contact sheet of a dataset")
     s.add_argument("data", type=Path, help="dataset folder")
-    s.add_argument("--out", type=Path, required=True, help="PNG file to write")
-    s.add_argument("--objects", type=int, default=12, help="objects to show (rows)")
-    s.add_argument("--views-per-object", type=int, default=8, help="views per row")
+    s.add_argument("--out", type=output_file, required=True, help="PNG file to write")
+    s.add_argument("--objects", type=positive_int, default=12, help="objects to show (rows)")
+    s.add_argument("--views-per-object", type=positive_int, default=8, help="views per row")
     s.add_argument("--split", choices=("train", "test"), default=None)
     s.add_argument("--masks", action="store_true", help="show masked RGB (the network input)")
     s.set_defaults(func=run_show)
@@ -61,10 +71,11 @@ def _counts(classes: list[str], count: str) -> dict[str, int]:
 
 def run_build(args: argparse.Namespace) -> int:
     from activehof.data.build import BuildConfig, build_dataset
-    from activehof.data.sources import mesh_folder_sources, procedural_sources
+    from activehof.data.sources import mesh_folder_sources, procedural_sources, pybullet_sources
 
-    if not args.classes and not args.meshes:
-        raise ValueError("give --classes (procedural objects) and/or --meshes (a mesh folder)")
+    if not args.classes and not args.meshes and not args.pybullet:
+        raise ValueError("give --classes (procedural objects), --meshes (a mesh folder) and/or "
+                         "--pybullet N (pybullet's random objects)")
     render = render_config(args)
     sources = []
     if args.classes:
@@ -73,6 +84,8 @@ def run_build(args: argparse.Namespace) -> int:
     if args.meshes:
         sources += mesh_folder_sources(args.meshes, args.meshes_split, args.test_fraction,
                                        args.seed, args.units)
+    if args.pybullet:
+        sources += pybullet_sources(args.pybullet)
     summary = build_dataset(args.out, sources, BuildConfig(render=render, points=args.points),
                             workers=args.workers, progress=not args.json)
     if args.json:
@@ -80,6 +93,8 @@ def run_build(args: argparse.Namespace) -> int:
     else:
         print(f"dataset {args.out}: {summary['objects']} objects ({summary['train']} train, "
               f"{summary['test']} test) in {summary['seconds']:.0f} s")
+        if summary["skipped"]:
+            print(f"skipped {len(summary['skipped'])} unusable mesh(es), listed above")
     return 0
 
 

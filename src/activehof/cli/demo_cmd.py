@@ -15,6 +15,8 @@ import argparse
 import time
 from pathlib import Path
 
+from activehof.cli.common import coverage_fraction, non_negative_int, output_folder
+
 DEMO_PLANNERS = ("active-hof", "active-hof-depth", "oracle", "info-gain")
 
 
@@ -24,10 +26,11 @@ def register(subparsers) -> None:
         description="Plan views of a built-in procedural shoe with Active-HOF, Active-HOF "
                     "with depth and two baselines; print views / true coverage / time and "
                     "write images, a coverage plot and the reconstruction.")
-    p.add_argument("--out", type=Path, default=Path("activehof-demo"), help="output folder")
+    p.add_argument("--out", type=output_folder, default=Path("activehof-demo"),
+                   help="output folder")
     p.add_argument("--model", default="default", help="shipped model name or weights path")
-    p.add_argument("--coverage", type=float, default=0.8, help="target coverage alpha")
-    p.add_argument("--seed", type=int, default=0, help="shoe and first-view seed")
+    p.add_argument("--coverage", type=coverage_fraction, default=0.8, help="target coverage alpha")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="shoe and first-view seed")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(func=run)
 

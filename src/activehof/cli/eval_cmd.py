@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from activehof.cli.common import print_json
+from activehof.cli.common import (
+    device_name,
+    non_negative_int,
+    output_file,
+    output_folder,
+    positive_int,
+    print_json,
+    view_counts,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,17 +27,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "the true bounding-box diagonal: mean and std over objects.")
     r.add_argument("--model", default="default", help="shipped model name, run folder or file")
     r.add_argument("--data", type=Path, required=True, help="dataset folder")
-    r.add_argument("--views", default="1..11", help="values of k: 1..11, 1,2,4 or 3")
+    r.add_argument("--views", type=view_counts, default="1..11",
+                   help="values of k: 1..11, 1,2,4 or 3")
     r.add_argument("--split", default="test", help="dataset split")
-    r.add_argument("--points", type=int, default=None,
+    r.add_argument("--points", type=positive_int, default=None,
                    help="predicted points (default: as many as the true points)")
-    r.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
-    r.add_argument("--threads", type=int, default=None, help="CPU threads for torch")
-    r.add_argument("--device", default=None, help="auto, cpu or cuda")
+    r.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of view order and unit-ball points")
+    r.add_argument("--threads", type=positive_int, default=None, help="CPU threads for torch")
+    r.add_argument("--device", type=device_name, default=None, help="auto, cpu or cuda")
     r.add_argument("--depth", action="store_true",
                    help="correct each prediction with the views' depth images (the shape "
                         "Active-HOF with depth plans on)")
-    r.add_argument("--out", type=Path, default=None,
+    r.add_argument("--out", type=output_folder, default=None,
                    help="write per_object.csv, summary.json and summary.md here")
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     r.set_defaults(func=run_recon)
@@ -43,17 +53,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--split", default="test", help="dataset split")
     f.add_argument("--objects", default="6",
                    help="how many objects (spread over the classes), or comma-separated ids")
-    f.add_argument("--views", type=int, default=3, help="input views k")
-    f.add_argument("--seed", type=int, default=0, help="seed of view order and unit-ball points")
+    f.add_argument("--views", type=positive_int, default=3, help="input views k")
+    f.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of view order and unit-ball points")
     f.add_argument("--depth", action="store_true",
                    help="correct the prediction with the views' depth (as eval recon --depth)")
-    f.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    f.add_argument("--out", type=output_file, required=True, help="PNG file to write")
     f.set_defaults(func=run_figure)
 
 
 def run_recon(args: argparse.Namespace) -> int:
     from activehof.data.store import Dataset
-    from activehof.model.evaluate import evaluate_recon, markdown_table, parse_views, write_report
+    from activehof.model.evaluate import evaluate_recon, markdown_table, write_report
     from activehof.model.predictor import load_model
 
     if args.threads:
@@ -61,7 +72,7 @@ def run_recon(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     model, _ = load_model(args.model, device=args.device)
-    result = evaluate_recon(model, Dataset(args.data), parse_views(args.views), split=args.split,
+    result = evaluate_recon(model, Dataset(args.data), list(args.views), split=args.split,
                             n_points=args.points, seed=args.seed, progress=not args.json,
                             depth=args.depth)
     if args.out is not None:

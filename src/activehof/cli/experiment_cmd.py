@@ -15,7 +15,16 @@ import shlex
 import sys
 from pathlib import Path
 
-from activehof.cli.common import print_json
+from activehof.cli.common import (
+    at_least,
+    coverage_fraction,
+    device_name,
+    output_folder,
+    positive_float,
+    positive_int,
+    print_json,
+    view_counts,
+)
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -35,45 +44,40 @@ def _fractions(text: str) -> tuple[float, ...]:
     return values
 
 
-def _ks(text: str) -> tuple[int, ...]:
-    from activehof.model.evaluate import parse_views
-
-    try:
-        return tuple(parse_views(text))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
-
-
 def _names(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
 # Per experiment: (flag, config field, type, help); None values keep the config's default.
-PLANNING = [("--max-views", "max_views", int, "hard limit of views per episode (20)"),
-            ("--candidates", "candidates", int, "candidate views per step (default: ε-net, 60)"),
-            ("--size", "size", int, "image size in pixels (default: the dataset's)")]
+PLANNING = [("--max-views", "max_views", positive_int, "hard limit of views per episode (20)"),
+            ("--candidates", "candidates", positive_int,
+             "candidate views per step (default: ε-net, 60)"),
+            ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")]
 OPTIONS = {
-    "entropy": [("--views", "views", _ks, "numbers of consecutive views k, e.g. 5,8,11"),
-                ("--step-deg", "step_deg", float, "azimuth between consecutive views (5)"),
+    "entropy": [("--views", "views", view_counts,
+                 "numbers of consecutive views k, e.g. 5,8,11"),
+                ("--step-deg", "step_deg", positive_float, "azimuth between consecutive views (5)"),
                 ("--elevation-deg", "elevation_deg", float, "elevation of the views (30)"),
-                ("--points", "points", int, "points per single-view reconstruction"),
-                ("--size", "size", int, "image size in pixels (default: the dataset's)")],
+                ("--points", "points", positive_int, "points per single-view reconstruction"),
+                ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")],
     "coverage": [("--planners", "planners", _names, "planners, comma-separated"),
                  ("--alphas", "alphas", _fractions, "true-coverage levels (0.7,0.8,0.9)"),
                  *PLANNING],
-    "multiview": [("--views", "views", _ks, "k values for the IoU tables (1..11)"),
+    "multiview": [("--views", "views", view_counts, "k values for the IoU tables (1..11)"),
                   ("--alphas", "alphas", _fractions, "predicted-coverage levels"),
-                  ("--points", "points", int, "predicted points (default: as many as true)"),
+                  ("--points", "points", positive_int,
+                   "predicted points (default: as many as true)"),
                   *PLANNING],
     "novel-class": [("--mug-model", "mug_model", str, "model trained on mugs only "
                                                      "(default: train one into OUT/models)"),
                     ("--shoe-model", "shoe_model", str, "model trained on shoes only"),
                     ("--train-config", "train_config", str, "trainer preset for those models"),
-                    ("--train-steps", "train_steps", int, "training steps of those models"),
-                    ("--views", "views", _ks, "k values for Table VI (1..7)"),
+                    ("--train-steps", "train_steps", positive_int,
+                     "training steps of those models"),
+                    ("--views", "views", view_counts, "k values for Table VI (1..7)"),
                     ("--alphas", "alphas", _fractions, "true mug coverage levels"),
                     *PLANNING],
-    "robot": [("--alpha", "alpha", float, "predicted coverage to reach (0.8)"),
+    "robot": [("--alpha", "alpha", coverage_fraction, "predicted coverage to reach (0.8)"),
               ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
               ("--motion-weight", "motion_weight", float,
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
@@ -83,7 +87,8 @@ OPTIONS = {
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, required=True, help="output folder of this experiment")
+    p.add_argument("--out", type=output_folder, required=True,
+                   help="output folder of this experiment")
     p.add_argument("--data", type=Path, default=None,
                    help="dataset folder (activehof data build): its test split is evaluated")
     p.add_argument("--model", default="default", help="shipped model name, run folder or file")
@@ -91,14 +96,16 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="extra mesh folder evaluated too (e.g. shared/data/real-dev)")
     p.add_argument("--quick", action="store_true",
                    help="CI-size run: 1-2 objects, few views and candidates")
-    p.add_argument("--objects", type=int, default=None, help="at most N objects per source")
-    p.add_argument("--seeds", type=int, default=None,
+    p.add_argument("--objects", type=positive_int, default=None,
+                   help="at most N objects per source")
+    p.add_argument("--seeds", type=positive_int, default=None,
                    help="first views / trials per object (default: the experiment's)")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--workers", type=positive_int, default=None,
                    help="worker processes (default: 1 with --quick, else all cores)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="run units on Ray: a cluster address, or 'local' to start one")
-    p.add_argument("--device", default="auto", help="predictor device: auto, cpu or cuda")
+    p.add_argument("--device", type=device_name, default="auto",
+                   help="predictor device: auto, cpu or cuda")
     p.add_argument("--no-resume", action="store_true", help="recompute cached units")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
@@ -128,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r = ex.add_parser("report", help="gather every experiment into results.md / results.html")
     r.add_argument("--results", type=Path, required=True,
                    help="folder holding the experiments' --out folders")
-    r.add_argument("--out", type=Path, default=Path("docs"), help="where to write (docs)")
+    r.add_argument("--out", type=output_folder, default=Path("docs"), help="where to write (docs)")
     r.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     r.set_defaults(func=run_report)
 

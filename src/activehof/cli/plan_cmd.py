@@ -15,6 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+from activehof.cli.common import (
+    at_least,
+    coverage_fraction,
+    non_negative_int,
+    output_folder,
+    positive_float,
+    positive_int,
+)
 from activehof.io import atomic_save_png, atomic_write_bytes, atomic_write_json
 from activehof.viz.figures import pyplot, save_figure
 
@@ -37,15 +45,18 @@ def register(subparsers) -> None:
                         "active-hof-depth: the prediction corrected by the measured depth; "
                         "oracle / set-cover: the true surface (greedy / exact minimum); "
                         "info-gain: log-odds grid from depth; random; uniform")
-    p.add_argument("--coverage", type=float, default=0.9, help="target coverage alpha in (0, 1]")
-    p.add_argument("--max-views", type=int, default=20, help="hard limit on views (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="fixes the first view and candidates")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--coverage", type=coverage_fraction, default=0.9,
+                   help="target coverage alpha in (0, 1]")
+    p.add_argument("--max-views", type=positive_int, default=20,
+                   help="hard limit on views (default 20)")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="fixes the first view and candidates")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--model", default="default", help="shipped model name or weights path")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--candidates", type=int, help="candidate views per step")
-    group.add_argument("--epsilon", type=float,
+    group.add_argument("--candidates", type=positive_int, help="candidate views per step")
+    group.add_argument("--epsilon", type=positive_float,
                        help="ε-net: smallest visibility region as a fraction of W's area "
                             "(default 0.05 = 60 candidates)")
     p.add_argument("--fixed-candidates", action="store_true",
@@ -55,13 +66,13 @@ def register(subparsers) -> None:
                         "active-hof-depth ray-casts its corrected mesh instead")
     p.add_argument("--stop", choices=("own", "true"), default="own",
                    help="own: the planner's coverage estimate; true: the true coverage")
-    p.add_argument("--radius", type=float, help="view-space radius in metres")
-    p.add_argument("--size", type=int, default=128, help="square image size in pixels")
+    p.add_argument("--radius", type=positive_float, help="view-space radius in metres")
+    p.add_argument("--size", type=at_least(16), default=128, help="square image size in pixels")
     p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
                    help="information metric of the info-gain planner")
-    p.add_argument("--resolution", type=int, default=24, help="coverage voxels per edge")
+    p.add_argument("--resolution", type=positive_int, default=24, help="coverage voxels per edge")
     p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
-    p.add_argument("--recon-points", type=int, default=DEFAULT_RECON_POINTS,
+    p.add_argument("--recon-points", type=positive_int, default=DEFAULT_RECON_POINTS,
                    help="points of the final reconstruction (PLY)")
     p.set_defaults(func=run)
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from activehof.cli.common import at_least, non_negative_int, output_folder, positive_int
 from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.viewspace import fit_radius
 
@@ -30,15 +30,16 @@ def register(subparsers) -> None:
     lister.set_defaults(func=_list)
     sample = sub.add_parser("sample", help="write COUNT meshes (PLY) and a contact sheet")
     sample.add_argument("--class", dest="class_name", required=True, help="object class")
-    sample.add_argument("--count", type=int, default=12, help="how many objects (default 12)")
-    sample.add_argument("--out", type=Path, required=True, help="output folder")
-    sample.add_argument("--seed", type=int, default=0,
+    sample.add_argument("--count", type=positive_int, default=12,
+                        help="how many objects (default 12)")
+    sample.add_argument("--out", type=output_folder, required=True, help="output folder")
+    sample.add_argument("--seed", type=non_negative_int, default=0,
                         help="first seed; objects use seeds S, S+1, ... (default 0)")
-    sample.add_argument("--size", type=int, default=160,
+    sample.add_argument("--size", type=at_least(16), default=160,
                         help="contact-sheet cell size in pixels (default 160)")
     sample.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="fix a class parameter, e.g. --param type=boot (repeatable)")
-    sample.add_argument("--columns", type=int, default=4, help="contact-sheet columns")
+    sample.add_argument("--columns", type=positive_int, default=4, help="contact-sheet columns")
     sample.add_argument("--json", action="store_true", help="print one JSON object at the end")
     sample.set_defaults(func=_sample)
 

@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from activehof.cli.common import print_json
+from activehof.cli.common import (
+    at_least,
+    device_name,
+    non_negative_int,
+    output_folder,
+    positive_float,
+    positive_int,
+    print_json,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,23 +25,26 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "(docs/model.md). RUN gets config.json, log.jsonl, loss.png, a resumable "
                     "checkpoint and model.safetensors.")
     p.add_argument("--data", type=Path, required=True, help="dataset folder (activehof data build)")
-    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--out", type=output_folder, required=True, help="run folder")
     p.add_argument("--config", default="default", choices=sorted(PRESETS), help="preset")
     length = p.add_mutually_exclusive_group()
-    length.add_argument("--steps", type=int, default=None, help="total optimisation steps")
-    length.add_argument("--epochs", type=float, default=None,
+    length.add_argument("--steps", type=positive_int, default=None, help="total optimisation steps")
+    length.add_argument("--epochs", type=positive_float, default=None,
                         help="total epochs over the train objects")
-    p.add_argument("--seed", type=int, default=None, help="seed (default: the preset's, 0)")
-    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="seed (default: the preset's, 0)")
+    p.add_argument("--device", type=device_name, default="auto", help="auto, cpu, cuda or cuda:N")
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="CPU threads for torch (1 is fastest on a busy 2-core machine)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--mode", choices=MODES, default=None, help="override the preset's mode")
     p.add_argument("--encoder", choices=("resnet18", "resnet34"), default=None)
-    p.add_argument("--image-size", type=int, default=None, help="network input size (pixels)")
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--lr", type=float, default=None)
-    p.add_argument("--val-every", type=int, default=None, help="validate/checkpoint interval")
+    p.add_argument("--image-size", type=at_least(16), default=None,
+                   help="network input size (pixels)")
+    p.add_argument("--batch-size", type=positive_int, default=None)
+    p.add_argument("--lr", type=positive_float, default=None)
+    p.add_argument("--val-every", type=positive_int, default=None,
+                   help="validate/checkpoint interval")
     p.add_argument("--export", metavar="NAME", default=None,
                    help="afterwards export as shipped model NAME (weights/NAME.safetensors, "
                         "NAME.json, docs/model-card-NAME.md)")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -19,10 +20,24 @@ from tqdm import tqdm
 
 from activehof.data.render import RenderConfig, render_object
 from activehof.data.sources import ObjectSource
-from activehof.data.store import FORMAT_NAME, FORMAT_VERSION
+from activehof.data.store import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    POINT_ARRAYS,
+    VIEW_ARRAYS,
+    DatasetError,
+    load_arrays,
+)
 from activehof.geometry.camera import Intrinsics
-from activehof.io import atomic_savez, atomic_write_bytes, atomic_write_json
-from activehof.objects.mesh import sample_surface
+from activehof.io import (
+    CorruptFileError,
+    atomic_savez,
+    atomic_write_bytes,
+    atomic_write_json,
+    folder_lock,
+    read_json,
+)
+from activehof.objects.mesh import MeshError, sample_surface
 
 
 @dataclass(frozen=True)
@@ -50,11 +65,16 @@ def _object_seed(config: BuildConfig, object_id: str) -> int:
 def build_object(source: ObjectSource, out: Path, config: BuildConfig) -> dict:
     """Render and write one object; returns its manifest entry. Skips it if already finished."""
     obj_dir = out / "objects" / source.object_id
-    meta_path = obj_dir / "meta.json"
-    if meta_path.exists():
-        meta = json.loads(meta_path.read_text())
-        if meta.get("config_digest") == config.digest():
-            return _entry(meta)
+    meta, problem = finished_object(obj_dir, config)
+    if meta is not None:
+        if meta["split"] != source.split:
+            raise ValueError(
+                f"{source.object_id} was built into split {meta['split']!r} but this build puts "
+                f"it in {source.split!r}: --test-fraction, --seed or --meshes-split changed. "
+                "Repeat the original options, or build into another --out")
+        return _entry(meta)
+    if problem:
+        tqdm.write(f"rebuilding {source.object_id}: {problem}", file=sys.stderr)
     t0 = time.perf_counter()
     mesh = source.make_mesh()
     seed = _object_seed(config, source.object_id)
@@ -68,6 +88,7 @@ def build_object(source: ObjectSource, out: Path, config: BuildConfig) -> dict:
                  normals=normals.astype(np.float32))
     atomic_write_bytes(obj_dir / "mesh.glb", mesh.export(file_type="glb"))
     meta = {
+        "files": {name: _file_record(obj_dir / name) for name in OBJECT_FILES},
         "id": source.object_id, "class": source.class_name, "split": source.split,
         "source": source.description, "seed": seed, "config_digest": config.digest(),
         "views": len(views), "intrinsics": Intrinsics.square(config.render.size).to_dict(),
@@ -79,8 +100,47 @@ def build_object(source: ObjectSource, out: Path, config: BuildConfig) -> dict:
         "labels": _plain(mesh.metadata),
         "seconds": round(time.perf_counter() - t0, 3),
     }
-    atomic_write_json(meta_path, meta)
+    atomic_write_json(obj_dir / "meta.json", meta)
     return _entry(meta)
+
+
+OBJECT_FILES = ("views.npz", "points.npz", "mesh.glb")
+
+
+def _file_record(path: Path) -> dict:
+    return {"bytes": path.stat().st_size, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def finished_object(obj_dir: Path, config: BuildConfig) -> tuple[dict | None, str]:
+    """(meta, "") for an object finished with this config and intact; else (None, the reason
+    it has to be built: "" when it was never started).
+
+    Files are checked against the sizes and checksums in meta.json; objects of datasets built
+    before meta.json recorded them are checked by reading their arrays back.
+    """
+    meta_path = obj_dir / "meta.json"
+    if not meta_path.exists():
+        return None, ""
+    try:
+        meta = read_json(meta_path, "object metadata")
+    except CorruptFileError:
+        return None, "meta.json is damaged"
+    if meta.get("config_digest") != config.digest():
+        return None, "built with another configuration"
+    for name in OBJECT_FILES:
+        path = obj_dir / name
+        if not path.is_file():
+            return None, f"{name} is missing"
+        record = meta.get("files", {}).get(name)
+        if record is not None and _file_record(path) != record:
+            return None, f"{name} does not match its size and checksum in meta.json"
+    if "files" not in meta:
+        try:
+            load_arrays(obj_dir / "views.npz", VIEW_ARRAYS)
+            load_arrays(obj_dir / "points.npz", POINT_ARRAYS)
+        except DatasetError as exc:
+            return None, str(exc).split(";")[0]
+    return meta, ""
 
 
 def _plain(metadata: dict) -> dict:
@@ -93,7 +153,11 @@ def _entry(meta: dict) -> dict:
 
 
 def _build_one(args: tuple[ObjectSource, Path, BuildConfig]) -> dict:
-    return build_object(*args)
+    """build_object, with an unusable mesh reported instead of ending the whole build."""
+    try:
+        return build_object(*args)
+    except MeshError as exc:
+        return {"id": args[0].object_id, "skipped": str(exc)}
 
 
 def write_manifest(out: Path, config: BuildConfig, entries: list[dict]) -> None:
@@ -111,33 +175,51 @@ def build_dataset(out: str | Path, sources: list[ObjectSource], config: BuildCon
     out = Path(out)
     if len({s.object_id for s in sources}) != len(sources):
         raise ValueError("object ids must be unique within a dataset")
+    with folder_lock(out, "activehof data build"):
+        return _build_locked(out, sources, config, workers, progress)
+
+
+def _build_locked(out: Path, sources: list[ObjectSource], config: BuildConfig, workers: int,
+                  progress: bool) -> dict:
     manifest = out / "manifest.json"
     if manifest.exists():
-        old = json.loads(manifest.read_text())
+        old = read_json(manifest, "dataset manifest")
         if old.get("config_digest") not in (None, config.digest()):
             raise ValueError(f"{out} holds a dataset built with another configuration; choose "
                              "another --out folder or delete it to rebuild")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     entries: list[dict] = []
+    skipped: list[dict] = []
     jobs = [(s, out, config) for s in sources]
     bar = tqdm(total=len(jobs), desc="objects", unit="obj", disable=not progress)
+
+    def collect(entry: dict) -> None:
+        if "skipped" in entry:
+            skipped.append(entry)
+            tqdm.write(f"skipped {entry['id']}: {entry['skipped']}", file=sys.stderr)
+        else:
+            entries.append(entry)
+        bar.update()
+
     try:
         if workers <= 1:
             for job in jobs:
-                entries.append(_build_one(job))
-                bar.update()
+                collect(_build_one(job))
         else:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 for entry in pool.map(_build_one, jobs, chunksize=1):
-                    entries.append(entry)
-                    bar.update()
+                    collect(entry)
                     if len(entries) % 25 == 0:  # a partial manifest lets readers start early
                         write_manifest(out, config, entries)
     finally:
         bar.close()
         if entries:
             write_manifest(out, config, entries)
+    if not entries:
+        raise MeshError(f"no object could be built: {skipped[0]['skipped']}" if skipped
+                        else "no objects to build")
     return {"objects": len(entries), "seconds": time.perf_counter() - t0,
             "train": sum(e["split"] == "train" for e in entries),
-            "test": sum(e["split"] == "test" for e in entries), "out": str(out)}
+            "test": sum(e["split"] == "test" for e in entries), "out": str(out),
+            "skipped": skipped}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,8 @@ class ObjectSource:
     """Mesh file for an imported object."""
     units: str = "m"
     """Length unit of the mesh file."""
+    scale: float = 1.0
+    """Extra scale factor applied after the unit (e.g. a URDF's mesh scale)."""
 
     @property
     def description(self) -> str:
@@ -38,7 +41,7 @@ class ObjectSource:
     def make_mesh(self) -> trimesh.Trimesh:
         """The normalised mesh (metres, on z = 0, centred in x/y)."""
         if self.path is not None:
-            return normalize_mesh(load_mesh(self.path, units=self.units))
+            return normalize_mesh(load_mesh(self.path, units=self.units, scale=self.scale))
         from activehof.objects.procedural import generate
 
         return normalize_mesh(generate(self.class_name, self.seed))
@@ -139,3 +142,33 @@ def round_robin(items: list, key) -> list:
         out += [members[depth] for members in groups.values() if depth < len(members)]
         depth += 1
     return out
+
+
+PYBULLET_RANDOM_OBJECTS = 1000
+"""Objects in pybullet_data's ``random_urdfs`` folder."""
+
+
+def pybullet_sources(count: int, split: str = "train") -> list[ObjectSource]:
+    """The first ``count`` of the 1000 ``random_urdfs`` objects that the ``pybullet`` wheel
+    ships in ``pybullet_data`` (zlib licence, like pybullet itself), each at its URDF's scale
+    (about 0.05-0.15 m), class ``pybullet-random``.
+
+    Only ``random_urdfs`` is used: pybullet_data's mug and duck are objects of the real-dev
+    test set and must never be trained on.
+    """
+    try:
+        import pybullet_data
+    except ImportError:
+        raise ValueError("--pybullet needs the pybullet package (pip install pybullet)") from None
+    if not 1 <= count <= PYBULLET_RANDOM_OBJECTS:
+        raise ValueError(f"pybullet_data has {PYBULLET_RANDOM_OBJECTS} random objects; ask for "
+                         f"1 to {PYBULLET_RANDOM_OBJECTS}, got {count}")
+    root = Path(pybullet_data.getDataPath()) / "random_urdfs"
+    sources = []
+    for i in range(count):
+        urdf = (root / f"{i:03d}" / f"{i:03d}.urdf").read_text()
+        scale = re.search(r'<mesh filename="[^"]+" scale="([0-9.eE+-]+)', urdf)
+        sources.append(ObjectSource(f"pybullet-random-{i:03d}", "pybullet-random", split,
+                                    path=str(root / f"{i:03d}" / f"{i:03d}.obj"),
+                                    scale=float(scale.group(1)) if scale else 1.0))
+    return sources

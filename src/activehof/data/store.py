@@ -17,20 +17,39 @@ finished objects behind and resumes where it stopped.
 
 from __future__ import annotations
 
-import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from activehof.geometry.camera import Intrinsics
+from activehof.io import read_json
 
 FORMAT_NAME = "activehof-dataset"
 FORMAT_VERSION = 1
 
 
+VIEW_ARRAYS = ("rgb", "mask", "depth", "camera_to_world")
+POINT_ARRAYS = ("points", "normals")
+
+
 class DatasetError(ValueError):
     """A dataset folder that is missing, incomplete or of another format."""
+
+
+def load_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Every named array of an .npz file, read in full; a missing, truncated or damaged file
+    raises :class:`DatasetError` naming it and how to repair it."""
+    try:
+        with np.load(path) as z:
+            return {name: z[name] for name in names}
+    except FileNotFoundError:
+        problem = "is missing"
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        problem = f"is damaged ({type(exc).__name__}: {exc})"
+    raise DatasetError(f"{path} {problem}; rerun the `activehof data build` command that made "
+                       "the dataset: it checks every object and rebuilds the damaged ones")
 
 
 @dataclass
@@ -59,7 +78,7 @@ class Dataset:
         if not manifest_path.exists():
             raise DatasetError(f"{self.root} is not an activehof dataset (no manifest.json); "
                                "build one with `activehof data build`")
-        manifest = json.loads(manifest_path.read_text())
+        manifest = read_json(manifest_path, "dataset manifest")
         if manifest.get("format") != FORMAT_NAME or manifest.get("version") != FORMAT_VERSION:
             raise DatasetError(f"{manifest_path} is format {manifest.get('format')!r} version "
                                f"{manifest.get('version')!r}; expected {FORMAT_NAME!r} "
@@ -89,21 +108,21 @@ class Dataset:
     def meta(self, object_id: str) -> dict:
         if object_id not in self._by_id:
             raise DatasetError(f"object {object_id!r} is not in {self.root}")
-        return json.loads((self.object_dir(object_id) / "meta.json").read_text())
+        return read_json(self.object_dir(object_id) / "meta.json", "object metadata")
 
     def object_dir(self, object_id: str) -> Path:
         return self.root / "objects" / object_id
 
     def views(self, object_id: str) -> ObjectViews:
-        with np.load(self.object_dir(object_id) / "views.npz") as z:
-            return ObjectViews(rgb=z["rgb"], mask=z["mask"].astype(bool),
-                               depth=z["depth"].astype(np.float32),
-                               camera_to_world=z["camera_to_world"].astype(np.float64))
+        z = load_arrays(self.object_dir(object_id) / "views.npz", VIEW_ARRAYS)
+        return ObjectViews(rgb=z["rgb"], mask=z["mask"].astype(bool),
+                           depth=z["depth"].astype(np.float32),
+                           camera_to_world=z["camera_to_world"].astype(np.float64))
 
     def points(self, object_id: str) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth surface points and normals, (M, 3) each, world frame."""
-        with np.load(self.object_dir(object_id) / "points.npz") as z:
-            return z["points"].astype(np.float64), z["normals"].astype(np.float64)
+        z = load_arrays(self.object_dir(object_id) / "points.npz", POINT_ARRAYS)
+        return z["points"].astype(np.float64), z["normals"].astype(np.float64)
 
     def mesh_path(self, object_id: str) -> Path:
         return self.object_dir(object_id) / "mesh.glb"

@@ -13,7 +13,6 @@ listing only that class's train objects, whose folders link to the original data
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,7 +38,7 @@ from activehof.experiments.common import (
 from activehof.experiments.coverage import episode_params, episode_unit
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
-from activehof.io import atomic_write_json
+from activehof.io import atomic_write_json, read_json
 
 NAME = "novel-class"
 CLASSES = ("mug", "shoe")
@@ -96,7 +95,7 @@ def ensure_trained(ctx: Context, dataset, class_name: str, cfg: NovelClassConfig
     run = ctx.out / "models" / f"{class_name}-only"
     steps = cfg.train_steps or get_preset(cfg.train_config).train.steps
     state = run / "state.json"
-    done = json.loads(state.read_text())["step"] if state.exists() else 0
+    done = read_json(state, "experiment state")["step"] if state.exists() else 0
     if done < steps or not (run / "model.safetensors").exists():
         data = class_view(dataset, class_name, ctx.out / f"data-{class_name}")
         train(data, run, cfg.train_config, steps=steps, device=ctx.device,

@@ -47,12 +47,18 @@ class MeshRaycaster:
     def __init__(self, mesh: trimesh.Trimesh):
         rtcore_scene, triangle_mesh = _embree()
         self.mesh = mesh
+        # Embree works in float32: rays are cast in a frame centred on the mesh, so that an
+        # object far from the world origin (1 km: float32 steps of 0.06 mm) is hit as exactly
+        # as one at the origin. Hit distances and barycentrics do not depend on the frame.
+        self._offset = np.asarray(mesh.bounds, dtype=np.float64).mean(axis=0)
         self._scene = rtcore_scene.EmbreeScene()
-        triangle_mesh(self._scene, np.ascontiguousarray(mesh.vertices[mesh.faces], np.float32))
+        triangle_mesh(self._scene, np.ascontiguousarray(mesh.vertices[mesh.faces] - self._offset,
+                                                        np.float32))
         self._face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
 
     def _run(self, origins: np.ndarray, directions: np.ndarray, output: int):
-        o = np.ascontiguousarray(np.asarray(origins, np.float32).reshape(-1, 3))
+        local = np.asarray(origins, np.float64).reshape(-1, 3) - self._offset
+        o = np.ascontiguousarray(local, np.float32)
         d = np.ascontiguousarray(np.asarray(directions, np.float32).reshape(-1, 3))
         return self._scene.run(o, d, output=output)
 

@@ -44,6 +44,8 @@ class ViewSpace:
     """Lowest elevation of a camera above the horizontal plane through ``center``."""
     max_elevation_deg: float = 85.0
     """Highest elevation; below 90 so that no camera looks straight down."""
+    ground_z: float = 0.0
+    """Height of the plane the object rests on (the table), world frame (metres)."""
 
     def __post_init__(self) -> None:
         if self.radius <= 0 or not np.isfinite(self.radius):
@@ -52,6 +54,15 @@ class ViewSpace:
         if not -90.0 <= self.min_elevation_deg < self.max_elevation_deg <= 90.0:
             raise ValueError("ViewSpace needs -90 <= min_elevation_deg < max_elevation_deg <= 90, "
                              f"got {self.min_elevation_deg}, {self.max_elevation_deg}")
+
+    @property
+    def object_origin(self) -> np.ndarray:
+        """(3,) the object frame's origin in the world: below ``center`` on the ground plane.
+
+        The learned predictor works in this frame (its training objects stand on z = 0,
+        centred at x = y = 0), so that an object anywhere in the world is seen as in training.
+        """
+        return np.array([self.center[0], self.center[1], self.ground_z])
 
     @property
     def area(self) -> float:

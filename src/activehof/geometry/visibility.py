@@ -378,6 +378,12 @@ def _splat(p: np.ndarray, n: np.ndarray, poses: np.ndarray, window: np.ndarray, 
     visible = np.empty((len(poses), len(p)), dtype=np.bool_)
     cos = np.empty((len(poses), len(p)), dtype=np.float32)
     f32 = np.float32
+    # The kernel is float32: move points and cameras to a frame centred on the points first,
+    # so that a scene far from the world origin is seen as exactly as one at the origin.
+    origin = p.mean(axis=0)
+    p = p - origin
+    poses = poses.copy()
+    poses[:, :3, 3] -= origin
     _splat_kernel(np.ascontiguousarray(p.T, f32), np.ascontiguousarray(n.T, f32), cull,
                   np.ascontiguousarray(world_to_camera(poses)[:, :3], f32),
                   np.ascontiguousarray(poses[:, :3, 3], f32), window, spacing, cfg.pixel,

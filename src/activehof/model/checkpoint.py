@@ -21,7 +21,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
-from activehof.io import atomic_write_bytes, atomic_write_json
+from activehof.io import atomic_write_bytes, atomic_write_json, read_json
 from activehof.model.config import SCHEMA_VERSION, ModelConfig, model_config_from_dict
 from activehof.model.network import MultiHOF
 
@@ -138,7 +138,7 @@ def load_training_state(run: str | Path, model: MultiHOF,
     if not state_path.is_file() or not ckpt.is_file():
         raise ModelLoadError(f"{run} holds no training checkpoint (state.json + "
                              "checkpoint.safetensors); start without --resume")
-    state = json.loads(state_path.read_text())
+    state = read_json(state_path, "training state")
     if sha256_file(ckpt) != state.get("checkpoint_sha256"):
         raise ModelLoadError(f"{ckpt} does not match {state_path} (interrupted write or edited "
                              "file); cannot resume")

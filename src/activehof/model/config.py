@@ -13,6 +13,7 @@ SCHEMA_VERSION = 1
 
 ENCODERS = ("resnet18", "resnet34")
 MODES = ("canonical", "pose-aware")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @dataclass
@@ -84,6 +85,9 @@ class TrainConfig:
     """Adam weight decay."""
     lr_schedule: str = "cosine"
     """``cosine`` (to 10% of lr at the last step) or ``constant``."""
+    warmup_steps: int = 0
+    """Linear learning-rate warm-up over the first steps (Adam's first updates from a fresh
+    state are large: without it the loss rises tenfold at step 2)."""
     steps: int = 2000
     """Optimisation steps (an epoch = ceil(train objects / batch_size) steps)."""
     val_every: int = 200
@@ -101,6 +105,19 @@ class TrainConfig:
     pose-aware mode, off in canonical mode (where it would destroy the canonical frame)."""
     seed: int = 0
     """Seed of every random choice; a run is a deterministic function of it."""
+    precision: str = "auto"
+    """``bf16``: the network runs under bfloat16 autocast (the loss and the optimizer stay in
+    fp32); ``fp32``: no autocast; ``auto``: bf16 where the hardware has native bf16 (a CPU with
+    AMX/AVX-512 bf16, a CUDA GPU that supports it), else fp32."""
+    channels_last: bool = True
+    """Run the image encoder in the channels-last memory format (faster convolutions on CPUs
+    with oneDNN and on tensor-core GPUs; the result is the same)."""
+    prefetch: bool = True
+    """Build the next batch in a background thread while the current step computes."""
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"unknown precision {self.precision!r}; choose one of {PRECISIONS}")
 
 
 @dataclass
@@ -123,6 +140,11 @@ PRESETS: dict[str, dict[str, dict]] = {
     # The paper's network with pose-aware pooling (for a GPU).
     "paper-pose": {"model": {"encoder": "resnet34", "image_size": 128, "mode": "pose-aware"},
                    "train": {}},
+    # The shipped model's recipe (docs/model.md): the `fast` network, larger batches of fewer
+    # points (the optimizer step and the encoder's fixed cost amortised), a warm-up; CPU-sized.
+    "cpu-long": {"model": {"encoder": "resnet18", "image_size": 64, "mode": "pose-aware"},
+                 "train": {"batch_size": 32, "n_points": 512, "n_target": 512,
+                           "warmup_steps": 300, "val_every": 500, "val_fraction": 0.05}},
     # Fast CPU runs and experiments: 64 px, smaller batches.
     "fast": {"model": {"encoder": "resnet18", "image_size": 64, "mode": "pose-aware"},
              "train": {"batch_size": 8, "n_points": 512, "n_target": 512}},

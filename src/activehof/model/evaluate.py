@@ -36,10 +36,15 @@ def parse_views(spec: str) -> list[int]:
         for part in spec.split(","):
             if ".." in part:
                 lo, hi = part.split("..")
+                if int(hi) < int(lo):
+                    raise ValueError(f"--views {spec!r}: the range {part} is empty; write the "
+                                     f"smaller number first ({hi}..{lo})")
                 ks.update(range(int(lo), int(hi) + 1))
             else:
                 ks.add(int(part))
     except ValueError as exc:
+        if "is empty" in str(exc):
+            raise
         raise ValueError(f"cannot read --views {spec!r}: use e.g. 1..11 or 1,2,4") from exc
     if not ks or min(ks) < 1:
         raise ValueError(f"--views {spec!r} must name numbers of views >= 1")

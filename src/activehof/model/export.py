@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from activehof.io import atomic_write_bytes, atomic_write_json
+from activehof.io import atomic_write_bytes, atomic_write_json, read_json
 from activehof.model.checkpoint import load_weights, save_weights, sha256_file
 from activehof.model.config import SCHEMA_VERSION
 
@@ -42,8 +42,8 @@ def export_model(run: str | Path, name: str, weights_dir: str | Path | None = No
         target.unlink()
         raise ValueError(f"{name} would be {size_mb:.1f} MB in fp16, over the {MAX_SHIPPED_MB} MB "
                          "budget for shipped weights; use a smaller encoder or g2")
-    config = json.loads((run / "config.json").read_text())
-    state = json.loads((run / "state.json").read_text())
+    config = read_json(run / "config.json", "training run config")
+    state = read_json(run / "state.json", "training state")
     log = [json.loads(r) for r in (run / "log.jsonl").read_text().splitlines() if r]
     rates = sorted(r["samples_per_s"] for r in log if "samples_per_s" in r)
     info = {

@@ -71,6 +71,7 @@ class MultiHOF(nn.Module):
         backbone = getattr(torchvision.models, config.encoder)(weights=None)
         backbone.fc = nn.Identity()
         self.encoder = backbone
+        self._memory_format = torch.contiguous_format
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
         if config.mode == "pose-aware":
@@ -94,9 +95,18 @@ class MultiHOF(nn.Module):
             parts.append(torch.empty(fan_out).uniform_(-bound, bound))
         return torch.cat(parts)
 
+    def use_channels_last(self, enabled: bool = True) -> MultiHOF:
+        """Run g1 in the channels-last memory format (same result, faster convolutions with
+        oneDNN on CPUs and on tensor-core GPUs)."""
+        fmt = torch.channels_last if enabled else torch.contiguous_format
+        self.encoder.to(memory_format=fmt)
+        self._memory_format = fmt
+        return self
+
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """g1: (M, 3, S, S) float images in [0, 1] (masked, black background) -> (M, 512)."""
-        return self.encoder((images - self.mean) / self.std)
+        x = (images - self.mean) / self.std
+        return self.encoder(x.contiguous(memory_format=self._memory_format))
 
     def _condition(self, codes: torch.Tensor, camera_to_world: torch.Tensor,
                    yaw: torch.Tensor) -> torch.Tensor:
@@ -158,7 +168,15 @@ class MultiHOF(nn.Module):
 
     def decode(self, codes: torch.Tensor, camera_to_world: torch.Tensor, valid: torch.Tensor,
                x: torch.Tensor) -> torch.Tensor:
-        """Codes (B, K, C) of view sets + unit-ball points x (B, N, 3) -> world points (B, N, 3)."""
+        """Codes (B, K, C) of view sets + unit-ball points x (B, N, 3) -> world points (B, N, 3).
+
+        Always computed in fp32, also under autocast: theta and the points are the output, bf16's
+        8-bit mantissa would quantise them (~1 mm), and bf16 was no faster here (measured in
+        `benchmarks/train_step.py`: the decoder is memory-bound).
+        """
+        if torch.is_autocast_enabled(codes.device.type):
+            with torch.autocast(codes.device.type, enabled=False):
+                return self.decode(codes.float(), camera_to_world, valid, x)
         pooled, yaw = self.pooled_code(codes, camera_to_world, valid)
         return self.to_world(self.apply_f(self.theta(pooled), x), yaw)
 

@@ -15,9 +15,9 @@ import torch
 from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.model.checkpoint import ModelLoadError, load_weights, sha256_file
 from activehof.model.config import ModelConfig, model_config_from_dict
+from activehof.model.device import resolve_device
 from activehof.model.network import MultiHOF, sample_unit_ball
 from activehof.model.torch_dataset import to_network_images
-from activehof.model.train import resolve_device
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
@@ -88,8 +88,15 @@ class Predictor:
         self.device = next(model.parameters()).device
         self.reset()
 
-    def reset(self) -> None:
-        """Forget every observation."""
+    def reset(self, origin: np.ndarray | None = None) -> None:
+        """Forget every observation; ``origin`` (3,): where in the world the object frame's
+        origin lies (the point on the ground plane below the object's centre, see
+        :attr:`~activehof.geometry.viewspace.ViewSpace.object_origin`; default the world
+        origin, as for the training objects). Poses and predictions are translated by it, so
+        the prediction follows the object anywhere in the world."""
+        self._origin = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+        if self._origin.shape != (3,) or not np.all(np.isfinite(self._origin)):
+            raise ValueError(f"origin must be 3 finite numbers, got {origin!r}")
         self._codes: list[torch.Tensor] = []
         self._poses: list[torch.Tensor] = []
         self._theta: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -108,8 +115,9 @@ class Predictor:
         with torch.no_grad():
             code = self.model.encode(img.float().div(255).to(self.device))[0]
         self._codes.append(code)
-        self._poses.append(torch.as_tensor(obs.camera_to_world, dtype=torch.float32,
-                                           device=self.device))
+        pose = np.array(obs.camera_to_world, dtype=np.float64)
+        pose[:3, 3] -= self._origin  # in float64 first: world coordinates may be large
+        self._poses.append(torch.as_tensor(pose, dtype=torch.float32, device=self.device))
         self._theta = None
 
     def _pooled_theta(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -140,5 +148,5 @@ class Predictor:
         x = sample_unit_ball(1, n, gen, self.device)
         with torch.no_grad():
             pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
-        return pts.double().cpu().numpy()
+        return pts.double().cpu().numpy() + self._origin
 

@@ -20,6 +20,8 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +30,7 @@ import torch
 from tqdm import tqdm
 
 from activehof.data.store import Dataset
-from activehof.io import atomic_write_json
+from activehof.io import CorruptFileError, atomic_write_bytes, atomic_write_json, read_json
 from activehof.model.checkpoint import (
     load_training_state,
     save_training_state,
@@ -41,19 +43,10 @@ from activehof.model.config import (
     model_config_from_dict,
     train_config_from_dict,
 )
+from activehof.model.device import autocast, resolve_device, resolve_precision
 from activehof.model.losses import chamfer_loss
 from activehof.model.network import MultiHOF
-from activehof.model.torch_dataset import KViewSampler, field_of_view_deg, load_objects
-
-
-def resolve_device(name: str = "auto") -> torch.device:
-    """``auto`` -> cuda when available, else cpu; ``cpu``/``cuda``/``cuda:N`` as given."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device {name!r} requested but no CUDA GPU is available; use --device "
-                         "cpu or auto")
-    return torch.device(name)
+from activehof.model.torch_dataset import Batch, KViewSampler, field_of_view_deg, load_objects
 
 
 def split_train_val(ids: list[str], val_fraction: float, seed: int) -> tuple[list, list]:
@@ -68,11 +61,13 @@ def split_train_val(ids: list[str], val_fraction: float, seed: int) -> tuple[lis
 
 
 def lr_at(step: int, total: int, cfg: TrainConfig) -> float:
+    """Learning rate of a step: the schedule times the linear warm-up factor."""
+    warm = min(1.0, (step + 1) / cfg.warmup_steps) if cfg.warmup_steps > 0 else 1.0
     if cfg.lr_schedule == "constant":
-        return cfg.lr
+        return cfg.lr * warm
     if cfg.lr_schedule == "cosine":
         frac = min(1.0, step / max(1, total))
-        return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * frac)))
+        return warm * cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * frac)))
     raise ValueError(f"unknown lr_schedule {cfg.lr_schedule!r}; use cosine or constant")
 
 
@@ -85,6 +80,64 @@ def step_indices(step: int, n: int, batch: int, seed: int) -> np.ndarray:
     if len(idx) < batch:  # fill the last batch of an epoch from the start of the permutation
         idx = np.concatenate([idx, perm[:batch - len(idx)]])
     return idx
+
+
+def train_step(net: torch.nn.Module, model: MultiHOF, optimizer: torch.optim.Optimizer,
+               batch: Batch, precision: str,
+               loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] = chamfer_loss
+               ) -> torch.Tensor:
+    """One optimisation step on a batch already on the device; returns the (detached) loss.
+
+    net: ``model`` or its DistributedDataParallel wrapper; precision: a resolved precision
+    (``fp32``/``bf16``: the forward pass under autocast, the loss in fp32).
+    """
+    scale = model.config.output_scale_m
+    with autocast(precision, batch.images.device):
+        pred = net(batch.images, batch.camera_to_world, batch.valid, batch.x)
+    # Loss in output units (0.1 m) so that its scale does not depend on the object sizes.
+    loss = loss_fn(pred.float() / scale, batch.target / scale)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.detach()
+
+
+def make_optimizer(model: torch.nn.Module, tcfg: TrainConfig) -> torch.optim.Adam:
+    """Adam, fused where this torch build has a fused kernel for the parameters' device (2.3x
+    faster per step than the multi-tensor one on the CPU for the 15M parameters of `fast`)."""
+    params = list(model.parameters())
+    try:
+        return torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay, fused=True)
+    except (RuntimeError, ValueError, TypeError):  # torch < 2.4 has no fused CPU Adam
+        return torch.optim.Adam(params, lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+
+
+def match_layout(optimizer: torch.optim.Optimizer) -> None:
+    """Give loaded optimizer state the memory format of its parameters.
+
+    State loaded from a checkpoint is contiguous; beside channels-last parameters Adam's
+    elementwise updates then run over mismatched strides (1.5x slower per step).
+    """
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            for key, value in optimizer.state.get(param, {}).items():
+                if torch.is_tensor(value) and value.shape == param.shape:
+                    optimizer.state[param][key] = torch.empty_like(param).copy_(value)
+
+
+def prefetched(make: Callable[[int], Batch], steps: range, enabled: bool) -> Iterator[Batch]:
+    """``make(step)`` for each step, the next one built in a background thread while the
+    caller computes (torch and numpy release the GIL in the heavy parts of batch building)."""
+    if not enabled or len(steps) < 2:
+        yield from (make(step) for step in steps)
+        return
+    with ThreadPoolExecutor(1, thread_name_prefix="batch") as pool:
+        pending = pool.submit(make, steps[0])
+        for step in steps[1:]:
+            batch = pending.result()
+            pending = pool.submit(make, step)
+            yield batch
+        yield pending.result()
 
 
 @dataclass
@@ -113,7 +166,7 @@ def _configs(args_preset: str, overrides: dict | None) -> tuple[ModelConfig, Tra
 
 
 def _validate(model: MultiHOF, sampler: KViewSampler | None, max_views: int,
-              device: torch.device) -> float | None:
+              device: torch.device, precision: str) -> float | None:
     """Mean validation Chamfer (m^2) with fixed views; k cycles through 1..max_views."""
     if sampler is None:
         return None
@@ -123,8 +176,9 @@ def _validate(model: MultiHOF, sampler: KViewSampler | None, max_views: int,
     with torch.no_grad():
         for i in range(len(sampler.objects)):
             b = sampler.batch([i], rng, k=1 + i % max_views).to(device)
-            pred = model(b.images, b.camera_to_world, b.valid, b.x)
-            losses.append(float(chamfer_loss(pred, b.target)))
+            with autocast(precision, device):
+                pred = model(b.images, b.camera_to_world, b.valid, b.x)
+            losses.append(float(chamfer_loss(pred.float(), b.target)))
     model.train()
     return float(np.mean(losses))
 
@@ -152,12 +206,41 @@ def plot_log(run: Path) -> None:
     save_figure(fig, run / "loss.png", dpi=100)
 
 
-def _truncate_log(path: Path, start: int) -> None:
-    """Drop log rows of steps >= start (written after the checkpoint we resume from)."""
-    if path.exists():
-        keep = [line for line in path.read_text().splitlines()
-                if line and json.loads(line)["step"] < start]
-        path.write_text("".join(line + "\n" for line in keep))
+def _kept_log(path: Path, start: int) -> str:
+    """The log rows of steps < start (written before the checkpoint we resume from).
+
+    A torn last line (the process was killed mid-write) is dropped; a damaged line elsewhere
+    is an error that names the file.
+    """
+    if not path.exists():
+        return ""
+    lines = [line for line in path.read_text().splitlines() if line]
+    keep = []
+    for i, line in enumerate(lines):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                break
+            raise CorruptFileError(f"{path} line {i + 1} is not valid JSON; repair or delete "
+                                   "the line to resume") from None
+        if row["step"] < start:
+            keep.append(line)
+    return "".join(line + "\n" for line in keep)
+
+
+def _check_resume_overrides(saved: ModelConfig, tsaved: TrainConfig,
+                            overrides: dict | None) -> None:
+    """A resumed run continues with its own configuration: refuse options that would change it
+    silently."""
+    for key, value in (overrides or {}).items():
+        if value is None:
+            continue
+        current = getattr(saved, key) if hasattr(saved, key) else getattr(tsaved, key)
+        if value != current:
+            raise ValueError(f"--{key.replace('_', '-')} {value} cannot change a resumed run "
+                             f"(it was started with {current}); resume without it, or start a "
+                             "new run with another --out")
 
 
 def train(data: str | Path, out: str | Path, preset: str = "default", steps: int | None = None,
@@ -176,9 +259,10 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
     if resume:
         if not (run / "state.json").exists():
             raise ValueError(f"{run} has no state.json to resume from; start without --resume")
-        saved = json.loads((run / "config.json").read_text())
+        saved = read_json(run / "config.json", "training run config")
         mcfg = model_config_from_dict(saved["model"])
         tcfg = train_config_from_dict(saved["train"])
+        _check_resume_overrides(mcfg, tcfg, overrides)
     else:
         if (run / "state.json").exists():
             raise ValueError(f"{run} already holds a training run; pass --resume to continue it "
@@ -200,17 +284,20 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
 
     torch.manual_seed(tcfg.seed)
     model = MultiHOF(mcfg).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    optimizer = make_optimizer(model, tcfg)
     start = 0
     if resume:
         start = int(load_training_state(run, model, optimizer)["step"])
         model.to(dev)
+    kept_log = _kept_log(run / "log.jsonl", start)  # checked before anything is written
+    model.use_channels_last(tcfg.channels_last)
+    match_layout(optimizer)
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
         atomic_write_json(run / "config.json", {
             "model": dataclasses.asdict(mcfg), "train": dataclasses.asdict(tcfg),
             "data": str(ds.root.resolve()), "train_ids": train_ids, "val_ids": val_ids})
-        _truncate_log(run / "log.jsonl", start)
+        atomic_write_bytes(run / "log.jsonl", kept_log.encode())
     objects = load_objects(ds, train_ids, mcfg, progress and rank == 0)
     sampler = KViewSampler(objects, tcfg, mcfg, augment=True)
     val_sampler = (KViewSampler(load_objects(ds, val_ids, mcfg, False), tcfg, mcfg, False)
@@ -220,37 +307,45 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         net = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[dev.index] if dev.type == "cuda" else None)
 
+    precision = resolve_precision(tcfg.precision, dev)
     model.train()
     rates: list[float] = []
     val = None
     scale2 = mcfg.output_scale_m ** 2
-    bar = tqdm(range(start, tcfg.steps), desc="train", disable=not progress or rank != 0,
-               initial=start, total=tcfg.steps)
-    for step in bar:
-        t0 = time.perf_counter()
+    local = slice(rank, None, world)
+
+    def make_batch(step: int) -> Batch:
+        idx = step_indices(step, len(objects), tcfg.batch_size, tcfg.seed)
+        b = sampler.batch(idx, np.random.default_rng([tcfg.seed, 2, step]))
+        return Batch(b.images[local], b.camera_to_world[local], b.valid[local], b.target[local],
+                     b.x[local]).to(dev)
+
+    steps = range(start, tcfg.steps)
+    bar = tqdm(steps, desc="train", disable=not progress or rank != 0, initial=start,
+               total=tcfg.steps)
+    t0 = time.perf_counter()
+    for step, batch in zip(bar, prefetched(make_batch, steps, tcfg.prefetch), strict=True):
         for group in optimizer.param_groups:
             group["lr"] = lr_at(step, tcfg.steps, tcfg)
-        idx = step_indices(step, len(objects), tcfg.batch_size, tcfg.seed)
-        batch = sampler.batch(idx, np.random.default_rng([tcfg.seed, 2, step]))
-        local = slice(rank, None, world)
-        batch = type(batch)(batch.images[local], batch.camera_to_world[local],
-                            batch.valid[local], batch.target[local], batch.x[local]).to(dev)
-        pred = net(batch.images, batch.camera_to_world, batch.valid, batch.x)
-        # Loss in output units (0.1 m) so that its scale does not depend on the object sizes.
-        loss = chamfer_loss(pred / mcfg.output_scale_m, batch.target / mcfg.output_scale_m)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        rate = tcfg.batch_size / (time.perf_counter() - t0)
+        loss = train_step(net, model, optimizer, batch, precision)
+        if world > 1:  # log the loss of the whole batch, not of rank 0's share
+            torch.distributed.all_reduce(loss)
+            loss /= world
+        now = time.perf_counter()
+        rate = tcfg.batch_size / (now - t0)  # includes any wait for the prefetched batch
+        t0 = now
         rates.append(rate)
         if rank != 0:
             continue
         row = {"step": step, "epoch": step / per_epoch, "loss": loss.item() * scale2,
                "lr": optimizer.param_groups[0]["lr"], "samples_per_s": rate}
+        if step == start:
+            row["precision"] = precision
         bar.set_postfix(loss=f"{row['loss']:.2e}", sps=f"{rate:.1f}")
         done = step + 1
         if done % tcfg.val_every == 0 or done == tcfg.steps:
-            val = _validate(model, val_sampler, tcfg.max_views, dev)
+            t_val = time.perf_counter()
+            val = _validate(model, val_sampler, tcfg.max_views, dev, precision)
             row["val_chamfer_l2"] = val
         with open(run / "log.jsonl", "a") as fh:
             fh.write(json.dumps(row) + "\n")
@@ -258,6 +353,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
             save_weights(run / "model.safetensors", model)
             save_training_state(run, model, optimizer, {"step": done, "val_chamfer_l2": val})
             plot_log(run)
+            t0 += time.perf_counter() - t_val  # validation and checkpoints are not step time
     if world > 1:
         torch.distributed.destroy_process_group()
     return TrainResult(run, max(start, tcfg.steps), val,

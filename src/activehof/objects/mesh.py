@@ -22,10 +22,11 @@ class MeshError(ValueError):
     """A mesh that cannot be used: missing, empty, non-finite or absurdly scaled."""
 
 
-def load_mesh(path: str | Path, units: str = "m") -> trimesh.Trimesh:
+def load_mesh(path: str | Path, units: str = "m", scale: float = 1.0) -> trimesh.Trimesh:
     """Load an OBJ/PLY/GLB/STL file as one triangle mesh in metres, textures kept.
 
-    ``units`` names the file's length unit ("m", "cm" or "mm"). Scenes with several geometries
+    ``units`` names the file's length unit ("m", "cm" or "mm"); ``scale`` is a further factor
+    (a URDF's mesh scale), applied before the size check. Scenes with several geometries
     are merged into one mesh. Raises :class:`MeshError` with what to do when the file is missing,
     unreadable, empty, non-finite or implausibly scaled.
     """
@@ -50,8 +51,8 @@ def load_mesh(path: str | Path, units: str = "m") -> trimesh.Trimesh:
         mesh = loaded
     else:
         raise MeshError(f"{path} holds a {type(loaded).__name__}, not a triangle mesh")
-    if UNIT_SCALE[units] != 1.0:
-        mesh.apply_scale(UNIT_SCALE[units])
+    if UNIT_SCALE[units] * scale != 1.0:
+        mesh.apply_scale(UNIT_SCALE[units] * scale)
     validate_mesh(mesh, name=str(path))
     return mesh
 

@@ -31,7 +31,7 @@ class PredictorLike(Protocol):
 
     num_views: int
 
-    def reset(self) -> None: ...
+    def reset(self, origin: np.ndarray | None = None) -> None: ...
 
     def add(self, observation: Observation) -> None: ...
 
@@ -174,7 +174,7 @@ class ActiveHOFPlanner(GreedyCoveragePlanner):
         self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
         self._unused = []
         self._observations = [observation] if self.config.depth_fusion is not None else []
-        self.predictor.reset()
+        self.predictor.reset(origin=self.viewspace.object_origin)
         self.predictor.add(observation)
         self._prediction = self._predict()
         self._plan_on_prediction()

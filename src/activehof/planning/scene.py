@@ -53,7 +53,10 @@ class PlanningScene:
         center = object_center(mesh)
         r_bound = bounding_radius(mesh, center)
         radius = fit_radius(r_bound, intrinsics) if radius is None else float(radius)
-        viewspace = ViewSpace(tuple(float(v) for v in center), radius)
+        # The object rests on its lowest point wherever it is (a mesh may lie far from the
+        # origin): the predictor works in the frame of that ground plane.
+        viewspace = ViewSpace(tuple(float(v) for v in center), radius,
+                              ground_z=float(mesh.bounds[0, 2]))
         check_object_in_view_space(r_bound, viewspace, intrinsics)
         sensor = SimulatedCamera(mesh, intrinsics, depth_noise=depth_noise, seed=seed)
         truth = GroundTruth(mesh, viewspace, intrinsics, gt_points, gt_reference, seed)
