@@ -96,6 +96,10 @@ def _pick_objects(dataset, split: str, spec: str) -> list[str]:
         return wanted
     from activehof.data.sources import round_robin
 
+    if int(spec) < 1:
+        raise ValueError(f"--objects must be at least 1 (or a list of ids), got {spec}")
+    if not ids:
+        raise ValueError(f"{dataset.root} has no objects in split {split!r}")
     return round_robin(ids, dataset.object_class)[: int(spec)]
 
 

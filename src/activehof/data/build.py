@@ -11,7 +11,6 @@ import hashlib
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +37,7 @@ from activehof.io import (
     read_json,
 )
 from activehof.objects.mesh import MeshError, sample_surface
+from activehof.workers import worker_pool
 
 
 @dataclass(frozen=True)
@@ -207,7 +207,7 @@ def _build_locked(out: Path, sources: list[ObjectSource], config: BuildConfig, w
             for job in jobs:
                 collect(_build_one(job))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
+            with worker_pool(workers) as pool:
                 for entry in pool.map(_build_one, jobs, chunksize=1):
                     collect(entry)
                     if len(entries) % 25 == 0:  # a partial manifest lets readers start early

@@ -23,13 +23,14 @@ import sys
 import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from activehof.io import atomic_write_json, to_jsonable
+from activehof.workers import ignore_interrupts, worker_pool
 
 UnitFn = Callable[[dict], dict]
 
@@ -58,7 +59,8 @@ class Unit:
 
 
 def _limit_threads() -> None:
-    """One torch/OpenMP thread per worker: workers already use every core between them.
+    """One torch/OpenMP thread per worker: workers already use every core between them (and
+    Ctrl-C is left to the parent).
 
     Set through the environment, read when torch is first imported (a fresh worker process has
     not imported it yet); a process that already has torch is set directly.
@@ -68,6 +70,7 @@ def _limit_threads() -> None:
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_num_threads(1)
+    ignore_interrupts()
 
 
 def _call(fn: UnitFn, params: dict) -> tuple[dict, float]:
@@ -140,8 +143,8 @@ def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, worke
                 done(i, *_call(fn, units[i].params))
         else:
             ctx = multiprocessing.get_context("spawn")  # torch is not fork-safe
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx,
-                                     initializer=_limit_threads) as pool:
+            with worker_pool(min(workers, len(todo)), mp_context=ctx,
+                             initializer=_limit_threads) as pool:
                 futures = {pool.submit(_call, fn, units[i].params): i for i in todo}
                 for future in as_completed(futures):
                     done(futures[future], *future.result())

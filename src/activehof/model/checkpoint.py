@@ -93,6 +93,12 @@ def fill_model(model: MultiHOF, tensors: dict[str, torch.Tensor], source: str = 
     unexpected = sorted(set(tensors) - set(expected))
     wrong = sorted(n for n in set(expected) & set(tensors)
                    if tuple(expected[n].shape) != tuple(tensors[n].shape))
+    broken = sorted(n for n, t in tensors.items()
+                    if t.is_floating_point() and not bool(torch.isfinite(t).all()))
+    if broken:
+        raise ModelLoadError(f"{source} hold non-finite values (NaN or inf) in {len(broken)} "
+                             f"tensor(s), e.g. {broken[:3]}: the file is damaged or its training "
+                             "diverged; re-export it from a good checkpoint or retrain")
     if missing or unexpected or wrong:
         cfg = model.config
         raise ModelLoadError(
