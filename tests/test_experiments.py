@@ -13,6 +13,7 @@ from activehof.cli import main
 from activehof.data.build import BuildConfig, build_dataset
 from activehof.data.render import RenderConfig
 from activehof.data.sources import procedural_sources
+from activehof.data.store import Dataset
 from activehof.experiments import EXPERIMENTS, multiview
 from activehof.experiments.common import first_reach, views_stats
 from activehof.experiments.entropy import entropy_maps
@@ -275,3 +276,21 @@ def test_coverage_with_depth_noise(exp_data, tiny_model, tmp_path, capsys):
     units = [json.loads(p.read_text()) for p in (tmp_path / "units").glob("*.json")]
     assert units and all(u["params"]["config"]["depth_noise"] for u in units)
     capsys.readouterr()
+
+
+def test_quick_experiment_without_data_builds_a_cached_default_dataset(tmp_path, tiny_model,
+                                                                       capsys):
+    cache = tmp_path / "cache"
+    args = ["experiment", "entropy", "--quick", "--model", str(tiny_model), "--device", "cpu",
+            "--cache", str(cache), "--no-progress"]
+    assert main(args + ["--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err
+    assert "building the quick default dataset" in err and "activehof data build" in err
+    data = cache / "dataset-quick"
+    assert len(Dataset(data)) == 12 and len(Dataset(data).object_ids("test")) == 6
+    stamp = (data / "manifest.json").stat().st_mtime_ns
+    assert main(args + ["--out", str(tmp_path / "b")]) == 0  # reused, not rebuilt
+    assert "building" not in capsys.readouterr().err
+    assert (data / "manifest.json").stat().st_mtime_ns == stamp
+    command = json.loads((tmp_path / "b" / "results.json").read_text())["command"]
+    assert f"--data {data}" in command

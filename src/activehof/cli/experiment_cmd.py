@@ -90,7 +90,13 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=output_folder, required=True,
                    help="output folder of this experiment")
     p.add_argument("--data", type=Path, default=None,
-                   help="dataset folder (activehof data build): its test split is evaluated")
+                   help="dataset folder (activehof data build): its test split is evaluated. "
+                        "Default: a dataset built once into the cache (--cache): 12 small "
+                        "objects with --quick (seconds), else the 460-object evaluation set "
+                        "of docs/results.md (about 2 minutes, 1.2 GB)")
+    p.add_argument("--cache", type=output_folder, default=None,
+                   help="folder of the default datasets (default: $ACTIVEHOF_CACHE or "
+                        "~/.cache/activehof)")
     p.add_argument("--model", default="default", help="shipped model name, run folder or file")
     p.add_argument("--meshes", type=Path, default=None,
                    help="extra mesh folder evaluated too (e.g. shared/data/real-dev)")
@@ -173,6 +179,12 @@ def run(args: argparse.Namespace) -> int:
 
     module = importlib.import_module(EXPERIMENTS[args.experiment])
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
+    if args.data is None:
+        from activehof.data.default import default_dataset
+
+        args.data = default_dataset("quick" if args.quick else "full", args.cache,
+                                    workers=os.cpu_count() or 1,
+                                    progress=not (args.no_progress or args.json))
     ctx = Context(out=args.out, data=args.data, model=args.model, meshes=args.meshes,
                   quick=args.quick, objects=args.objects, seeds=args.seeds, workers=workers,
                   ray=args.ray, device=args.device, resume=not args.no_resume,
