@@ -20,8 +20,8 @@ all candidate x point pairs, and over the voxels the planner scores), and the vi
 coverage of the greedy planner on the true points with each visibility (the paper's oracle,
 ``stop="true"``).
 
-    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py  # full grid
-    OMP_WAIT_POLICY=PASSIVE /work/venv/bin/python benchmarks/planning_step.py --quick
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/planning_step.py  # full grid
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/planning_step.py --quick
 
 The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
 """

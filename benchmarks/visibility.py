@@ -5,8 +5,8 @@ viewing space (Fibonacci lattice, D435 intrinsics), it times one call of each me
 HPR and fast against exact visibility (precision, recall, F1 over all V x N pairs), all in the
 same run. A second table sweeps HPR's gamma at N = 8192, V = 64. The last line is a JSON object.
 
-    /work/venv/bin/python benchmarks/visibility.py            # N in {2k, 8k, 32k}, V in {64, 256}
-    /work/venv/bin/python benchmarks/visibility.py --quick    # N = 8192, V = 256 only
+    python benchmarks/visibility.py            # N in {2k, 8k, 32k}, V in {64, 256}
+    python benchmarks/visibility.py --quick    # N = 8192, V = 256 only
 """
 
 from __future__ import annotations

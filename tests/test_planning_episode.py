@@ -206,6 +206,7 @@ def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
     assert rows[0].startswith("view,index,coverage_pred,coverage_true")
     assert len(rows) == result["views"] + 1
     assert (out / "coverage.png").stat().st_size > 0
+    assert result["html"] == str(out / "episode.html") and (out / "episode.html").is_file()
     code = main(["plan", str(mesh_path), "--coverage", "0", "--out", str(out)])
     assert code == 2 and "(0, 1]" in capsys.readouterr().err
 
@@ -308,3 +309,45 @@ def test_translating_the_whole_scene_leaves_the_active_hof_plan_unchanged(scene)
     np.testing.assert_allclose(views_a, views_b, atol=1e-9)
     np.testing.assert_allclose(recon_a, recon_b, atol=1e-9)
     np.testing.assert_allclose(cov_a, cov_b, atol=1e-12)
+
+
+def test_episode_page_data_holds_each_steps_belief_candidates_and_gains(scene, tmp_path):
+    from activehof.viz.episode_page import PageEpisode, episode_data, write_episode_page
+
+    record, _ = small_plan(scene, "active-hof", alpha=0.95, max_views=3, snapshots=True)
+    data = episode_data([PageEpisode("active-hof", record)], scene.mesh, scene.intrinsics, "t")
+    steps = data["planners"][0]["steps"]
+    assert len(steps) == record.views == 3 and data["mesh"]["kind"] == "mesh"
+    assert steps[0]["candidates"] == [] and steps[0]["gains"] == []
+    for k, step in enumerate(steps):
+        assert step["points"] and step["image"].startswith("data:image/jpeg;base64,")
+        assert step["cov_true"] == record.coverage_true[k]
+        assert len(step["covered"]) + len(step["uncovered"]) > 0
+        assert len(step["frustum"]) == 18  # 4 rays and the closed image rectangle, None-separated
+    assert len(steps[1]["candidates"]) == len(steps[1]["gains"]) == 16
+    chosen = record.steps[1].index
+    assert steps[1]["gains"][chosen] == max(steps[1]["gains"])  # greedy took the best gain
+    size = write_episode_page(tmp_path / "p.html", [PageEpisode("a", record)], scene.mesh,
+                              scene.intrinsics)
+    assert size == (tmp_path / "p.html").stat().st_size < 2.5 * 2**20
+
+
+def test_plan_rerun_recording_reads_back_with_one_entry_per_view(tmp_path, capsys):
+    pytest.importorskip("rerun", reason="pip install 'activehof[viz]'")
+    from rerun.chunk import RrdReader
+
+    mesh_path = tmp_path / "box.obj"
+    trimesh.creation.box((0.1, 0.08, 0.06)).export(mesh_path)
+    rrd = tmp_path / "ep.rrd"
+    assert main(["plan", str(mesh_path), "--planner", "oracle", "--coverage", "0.9",
+                 "--max-views", "4", "--size", "32", "--candidates", "16", "--out",
+                 str(tmp_path / "out"), "--rerun", str(rrd), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    chunks = RrdReader(rrd).stream().to_chunks()
+    entities = {str(c.entity_path) for c in chunks}
+    views = result["views"]
+    assert {f"/world/oracle/view_{k}" for k in range(1, views + 1)} <= entities
+    assert f"/world/oracle/view_{views + 1}" not in entities
+    assert {"/world/mesh", "/world/oracle/belief", "/coverage/oracle/true"} <= entities
+    true_rows = sum(c.num_rows for c in chunks if str(c.entity_path) == "/coverage/oracle/true")
+    assert true_rows == views

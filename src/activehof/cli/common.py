@@ -81,7 +81,7 @@ def output_folder(text: str) -> Path:
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder; give a folder")
-    _check_writable_parent(path)
+    _check_writable_parent(path, path)
     return path
 
 
@@ -90,12 +90,13 @@ def output_file(text: str) -> Path:
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
-    _check_writable_parent(path)
+    _check_writable_parent(path, path.parent)
     return path
 
 
-def _check_writable_parent(path: Path) -> None:
-    parent = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+def _check_writable_parent(path: Path, start: Path) -> None:
+    """The nearest existing folder at or above ``start`` must be a writable folder."""
+    parent = next((p for p in [start, *start.parents] if p.exists()), Path("."))
     if not parent.is_dir():
         raise argparse.ArgumentTypeError(f"{parent} is a file, so {path} cannot be created")
     if not os.access(parent, os.W_OK):

@@ -40,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from activehof.objects.procedural import generate
     from activehof.planning.base import check_alpha
     from activehof.planning.scene import PlanningScene, plan
+    from activehof.viz.episode_page import PageEpisode, write_episode_page
 
     check_alpha(args.coverage)
     predictor = load_planner_predictor("active-hof", args.model)
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     for name in DEMO_PLANNERS:
         t0 = time.perf_counter()
         record, planner = plan(scene, name, args.coverage, seed=args.seed, stop="true",
-                               predictor=predictor, progress=True)
+                               predictor=predictor, progress=True, snapshots=True)
         wall = time.perf_counter() - t0
         write_episode(record, planner, args.out / name, seed=args.seed)
         records[name] = record
@@ -59,10 +60,14 @@ def run(args: argparse.Namespace) -> int:
                      "own_rule_view": own_rule_view(record.coverage_pred, args.coverage),
                      "stopped_by": record.stopped_by, "seconds": wall})
     plot_coverage(records, args.coverage, args.out / "coverage.png")
+    page_bytes = write_episode_page(
+        args.out / "episode.html", [PageEpisode(n, r) for n, r in records.items()], mesh,
+        scene.intrinsics, f"activehof demo: shoe seed {args.seed}, target {args.coverage:.0%}")
     if args.json:
         from activehof.cli.common import print_json
 
-        print_json({"alpha": args.coverage, "out": str(args.out), "planners": rows})
+        print_json({"alpha": args.coverage, "out": str(args.out), "planners": rows,
+                    "html": str(args.out / "episode.html"), "html_bytes": page_bytes})
         return 0
     print(f"shoe seed {args.seed}, target coverage {args.coverage:.0%}, max 20 views")
     print(f"{'planner':<16} {'views':>5} {'true cov.':>9} {'own rule at':>11} {'time (s)':>8}")
@@ -73,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
               f"{row['seconds']:>8.1f}")
     print("views: to the true coverage target (> = not reached in 20); own rule at: the view "
           "where the planner's own estimate first reached it")
-    print(f"images, coverage.png and active-hof/reconstruction.ply in {args.out}")
+    print(f"images, coverage.png and active-hof/reconstruction.ply in {args.out}; open "
+          f"{args.out / 'episode.html'} ({page_bytes / 2**20:.1f} MB) in a browser to see the "
+          "episodes in 3D")
     return 0
 
 

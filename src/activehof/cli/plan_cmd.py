@@ -19,6 +19,7 @@ from activehof.cli.common import (
     at_least,
     coverage_fraction,
     non_negative_int,
+    output_file,
     output_folder,
     positive_float,
     positive_int,
@@ -74,6 +75,12 @@ def register(subparsers) -> None:
     p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
     p.add_argument("--recon-points", type=positive_int, default=DEFAULT_RECON_POINTS,
                    help="points of the final reconstruction (PLY)")
+    p.add_argument("--html", type=output_file, default=None,
+                   help="the episode page (3D view, step slider, coverage, images; one "
+                        "self-contained file). Default: OUT/episode.html")
+    p.add_argument("--rerun", type=output_file, default=None, metavar="FILE.rrd",
+                   help="also write the episode as a Rerun recording (view it with "
+                        "`rerun FILE.rrd`; needs pip install 'activehof[viz]')")
     p.set_defaults(func=run)
 
 
@@ -92,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from activehof.objects.mesh import load_mesh
     from activehof.planning.base import check_alpha
     from activehof.planning.scene import PlanningScene, plan
+    from activehof.viz.episode_page import PageEpisode, write_episode_page
 
     check_alpha(args.coverage)
     predictor = load_planner_predictor(args.planner, args.model)
@@ -101,13 +109,22 @@ def run(args: argparse.Namespace) -> int:
     record, planner = plan(scene, args.planner, args.coverage, args.max_views, args.seed,
                            args.candidates, args.epsilon, args.fixed_candidates, args.stop,
                            args.visibility, args.resolution, args.ig_metric, predictor,
-                           progress=True)
+                           progress=True, snapshots=True)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
     plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
+    html = args.html or args.out / "episode.html"
+    episodes = [PageEpisode(record.planner, record)]
+    write_episode_page(html, episodes, scene.mesh, scene.intrinsics,
+                       f"{Path(args.mesh).name}: {record.planner}")
+    if args.rerun:
+        from activehof.viz.rerun_log import write_rerun
+
+        write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
     summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
                "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),
-               "out": str(args.out), "reconstruction": recon}
+               "out": str(args.out), "reconstruction": recon, "html": str(html),
+               "rerun": None if args.rerun is None else str(args.rerun)}
     summary.pop("steps")
     if args.json:
         from activehof.cli.common import print_json

@@ -6,6 +6,7 @@ and ``model-card-<name>.md`` (in the repository's docs/ folder by default).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 from pathlib import Path
@@ -46,14 +47,21 @@ def export_model(run: str | Path, name: str, weights_dir: str | Path | None = No
     state = read_json(run / "state.json", "training state")
     log = [json.loads(r) for r in (run / "log.jsonl").read_text().splitlines() if r]
     rates = sorted(r["samples_per_s"] for r in log if "samples_per_s" in r)
+    batch = config["train"]["batch_size"]
+    data = Path(config["data"])
+    with contextlib.suppress(ValueError):  # a path inside the working folder, not the machine's
+        data = data.relative_to(Path.cwd())
     info = {
         "schema_version": SCHEMA_VERSION, "name": name,
         "model_config": dataclasses.asdict(model.config), "train_config": config["train"],
         "sha256": sha256_file(target), "size_mb": round(size_mb, 2),
-        "data": config["data"], "train_objects": len(config["train_ids"]),
+        "data": str(data), "train_objects": len(config["train_ids"]),
         "val_objects": len(config["val_ids"]), "steps": state["step"],
         "val_chamfer_l2": state.get("val_chamfer_l2"),
         "median_samples_per_s": rates[len(rates) // 2] if rates else None,
+        "samples_seen": state["step"] * batch,
+        "step_hours": round(sum(batch / r for r in rates) / 3600, 3),
+        "precision": next((r["precision"] for r in log if "precision" in r), "fp32"),
     }
     atomic_write_json(weights_dir / f"{name}.json", info)
     card = Path(card_dir) if card_dir is not None else default_card_dir()
@@ -73,9 +81,10 @@ weights, {info['size_mb']} MB, sha256 `{info['sha256'][:16]}...`.
 
 - Training data: `{info['data']}` ({info['train_objects']} train objects, {info['val_objects']}
   held out for validation).
-- Training: {info['steps']} steps, batch {t['batch_size']}, k in 1..{t['max_views']}, Adam lr
-  {t['lr']} ({t['lr_schedule']}), seed {t['seed']}; median {info['median_samples_per_s']}
-  samples/s.
+- Training: {info['steps']} steps, batch {t['batch_size']} ({info['samples_seen']} samples),
+  k in 1..{t['max_views']}, {t['n_points']} points, Adam lr {t['lr']} ({t['lr_schedule']},
+  {t.get('warmup_steps', 0)} warm-up steps), {info['precision']}, seed {t['seed']}; median
+  {info['median_samples_per_s']:.1f} samples/s, {info['step_hours']:.2f} h of steps.
 - Validation Chamfer (squared, m^2): {val if val is None else f'{val:.3e}'}.
 - Input: masked RGB (black background), cropped to {m['fov_x_deg']:.1f} x {m['fov_y_deg']:.1f}
   degrees around the principal point. Output: points in the world frame (z up, metres).

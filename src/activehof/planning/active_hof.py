@@ -24,6 +24,7 @@ from activehof.objects.mesh import sample_surface
 from activehof.planning.base import check_candidates, least_crowded
 from activehof.planning.coverage import CoverageState, Visibility, make_visibility
 from activehof.planning.depth_fusion import DepthFusionConfig, fuse_depth, fuse_points
+from activehof.planning.snapshot import PlannerSnapshot
 
 
 class PredictorLike(Protocol):
@@ -110,6 +111,17 @@ class GreedyCoveragePlanner:
     def predicted_coverage(self) -> float | None:
         """|X_V^{1:k}| / |X| on the current P."""
         return None if self.state is None else self.state.fraction
+
+    def snapshot(self) -> PlannerSnapshot | None:
+        """What the planner believes now: P, its covered and uncovered target voxels."""
+        if self.state is None:
+            return None
+        centres = self.state.grid.centers(self.state.voxels)
+        target = self.state.target
+        return PlannerSnapshot(points=self.points.copy(),
+                               covered_voxels=centres[target & self.state.covered],
+                               uncovered_voxels=centres[target & ~self.state.covered],
+                               voxel_size=float(self.state.grid.voxel_size))
 
 
 @dataclass

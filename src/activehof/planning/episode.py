@@ -26,6 +26,7 @@ from activehof.planning.base import (
     check_alpha,
 )
 from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.snapshot import PlannerSnapshot
 
 STOP_RULES = ("own", "true")
 
@@ -46,6 +47,9 @@ class EpisodeStep:
     """Planner time for this view: choosing it (next_view) plus taking it in (reset/update)."""
     capture_seconds: float
     """Time the sensor took to capture the image."""
+    snapshot: PlannerSnapshot | None = None
+    """The planner's belief after this view, with the candidates and gains it was chosen from
+    (``run_episode(..., snapshots=True)`` and a planner with ``snapshot()``; else None)."""
 
 
 @dataclass
@@ -123,8 +127,11 @@ def _stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | Non
 def run_episode(planner: Planner, sensor: Sensor, first_pose: np.ndarray,
                 candidates: CandidateSource, alpha: float, max_views: int = 20,
                 stop: str = "own", ground_truth: GroundTruth | None = None,
-                progress: bool = False) -> EpisodeRecord:
+                progress: bool = False, snapshots: bool = False) -> EpisodeRecord:
     """Drive ``planner`` with ``sensor`` from ``first_pose`` (4, 4) until a stopping rule fires.
+
+    snapshots: keep the planner's belief of every step (``EpisodeStep.snapshot``) for the
+    episode viewers.
 
     candidates(k) gives the candidate poses (n, 4, 4) for the k-th chosen view (k = 1, 2, ...).
     Raises UnreachableCoverageError for alpha outside (0, 1] or, with fixed candidates and a
@@ -149,7 +156,8 @@ def run_episode(planner: Planner, sensor: Sensor, first_pose: np.ndarray,
     bar = tqdm(total=max_views, desc=planner.name, unit="view", disable=not progress,
                leave=False)
 
-    def take(pose: np.ndarray, index: int, choose_seconds: float, first: bool) -> str | None:
+    def take(pose: np.ndarray, index: int, choose_seconds: float, first: bool,
+             cands: np.ndarray | None = None) -> str | None:
         nonlocal seen
         t0 = time.perf_counter()
         obs = sensor.capture(pose)
@@ -163,8 +171,16 @@ def run_episode(planner: Planner, sensor: Sensor, first_pose: np.ndarray,
             vis = ground_truth.visibility(pose[None])[0]
             seen = vis if seen is None else seen | vis
             true = float(seen.mean())
+        snap = None
+        if snapshots and callable(getattr(planner, "snapshot", None)):
+            snap = planner.snapshot()
+            if snap is not None and cands is not None:
+                gains = getattr(planner, "last_gains", None)
+                snap.candidates = cands[:, :3, 3].copy()
+                snap.gains = None if gains is None else np.asarray(gains, float).copy()
         record.steps.append(EpisodeStep(np.asarray(pose, float), index,
-                                        planner.predicted_coverage(), true, plan_s, capture_s))
+                                        planner.predicted_coverage(), true, plan_s, capture_s,
+                                        snap))
         record.observations.append(obs)
         bar.update(1)
         return _stop_reason(record, record.steps[-1].coverage_pred is not None)
@@ -175,7 +191,8 @@ def run_episode(planner: Planner, sensor: Sensor, first_pose: np.ndarray,
             cands = candidates(record.views)
             t0 = time.perf_counter()
             index = planner.next_view(cands)
-            reason = take(cands[index], index, time.perf_counter() - t0, first=False)
+            reason = take(cands[index], index, time.perf_counter() - t0, first=False,
+                          cands=cands)
     finally:
         bar.close()
     record.stopped_by = reason

@@ -67,13 +67,13 @@ def plan(scene: PlanningScene, planner_name: str, alpha: float = 0.9, max_views:
          seed: int = 0, candidates: int | None = None, epsilon: float | None = None,
          fixed_candidates: bool = False, stop: str = "own", visibility: str = "fast",
          resolution: int = 24, ig_metric: str = "rear-side-entropy",
-         predictor: PredictorLike | None = None, progress: bool = False
-         ) -> tuple[EpisodeRecord, Planner]:
+         predictor: PredictorLike | None = None, progress: bool = False,
+         snapshots: bool = False) -> tuple[EpisodeRecord, Planner]:
     """Run one episode of ``planner_name`` on the scene; returns the record and the planner.
 
     The first view and every candidate set are deterministic functions of ``seed``. Candidates
     are resampled at every step unless ``fixed_candidates`` (always fixed for set-cover, which
-    plans once over one set).
+    plans once over one set). snapshots: keep each step's belief (for the episode page).
     """
     n = candidate_count(scene.viewspace, candidates, epsilon)
     source = ResampledCandidates(scene.viewspace, n, seed)
@@ -86,5 +86,5 @@ def plan(scene: PlanningScene, planner_name: str, alpha: float = 0.9, max_views:
                            predictor=predictor, ground_truth=scene.ground_truth,
                            visibility=visibility, resolution=resolution, ig_metric=ig_metric)
     record = run_episode(planner, scene.sensor, first_view(scene.viewspace, seed), source,
-                         alpha, max_views, stop, scene.ground_truth, progress)
+                         alpha, max_views, stop, scene.ground_truth, progress, snapshots)
     return record, planner
