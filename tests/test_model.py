@@ -86,13 +86,18 @@ def dataset_dir(tmp_path_factory) -> Path:
 
 # --- network -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("mode", ["canonical", "pose-aware"])
-def test_forward_shapes_world_frame_and_order_invariance(mode):
-    model = tiny_model(mode)
+def _two_view_sets() -> tuple[torch.Tensor, ...]:
+    """Images, poses, validity and unit-ball points of 2 view sets of 3 views each."""
     images = torch.rand(2, 3, 3, 32, 32)
     c2w = torch.from_numpy(np.stack([ring_poses(3), ring_poses(3, 1.0)])).float()
     valid = torch.ones(2, 3, dtype=torch.bool)
-    x = sample_unit_ball(2, 50, torch.Generator().manual_seed(0))
+    return images, c2w, valid, sample_unit_ball(2, 50, torch.Generator().manual_seed(0))
+
+
+@pytest.mark.parametrize("mode", ["canonical", "pose-aware"])
+def test_forward_shapes_world_frame_and_order_invariance(mode):
+    model = tiny_model(mode)
+    images, c2w, valid, x = _two_view_sets()
     with torch.no_grad():
         out = model(images, c2w, valid, x)
         perm = torch.tensor([2, 0, 1])
@@ -198,10 +203,7 @@ def test_channels_last_and_bf16_autocast_keep_the_prediction():
     """channels-last gives the same network output; under bf16 autocast only the encoder runs
     in bf16, so the points stay fp32 and close to the fp32 prediction."""
     model = tiny_model().eval()
-    images = torch.rand(2, 3, 3, 32, 32)
-    poses = torch.from_numpy(np.stack([ring_poses(3), ring_poses(3, 1.0)])).float()
-    valid = torch.ones(2, 3, dtype=torch.bool)
-    x = sample_unit_ball(2, 50, torch.Generator().manual_seed(0))
+    images, poses, valid, x = _two_view_sets()
     with torch.no_grad():
         ref = model(images, poses, valid, x)
         model.use_channels_last(True)

@@ -1,0 +1,10 @@
+"""Real posed captures: format readers, alignment to the project's frame, masks, visual hull.
+
+>>> from activehof.captures import import_capture
+>>> import_capture("temple", "middlebury", "T")  # -> T/views.npz, capture.json, figures
+"""
+
+from activehof.captures.formats import FORMATS, CaptureError, RawCapture, read_capture
+from activehof.captures.importer import import_capture
+
+__all__ = ["FORMATS", "CaptureError", "RawCapture", "import_capture", "read_capture"]

@@ -1,0 +1,42 @@
+"""The visual hull of a capture: the voxels whose centre projects inside every view's mask.
+
+Space carving on a cube around the object centre (``resolution`` voxels per edge). A voxel
+that projects outside an image is not carved by that view (parts of an object can leave the
+frame), but it must lie inside at least ``min_seen`` of the images, and only the largest
+connected part is kept, so that corners of the cube that few cameras see do not survive as
+floating blobs. Used to place the resting plane of an imported capture (the hull's lowest
+point) and as the reference shape of real captures.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from activehof.geometry.camera import Intrinsics, world_to_camera
+from activehof.geometry.voxels import VoxelGrid
+
+
+def visual_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
+                camera_to_world: np.ndarray, grid: VoxelGrid, min_seen: float = 0.5
+                ) -> np.ndarray:
+    """(M, 3) centres of the hull's voxels of ``grid``; ``min_seen``: the share of the images
+    a voxel must project into."""
+    centres = grid.centers()
+    carved = np.zeros(len(centres), dtype=bool)
+    seen = np.zeros(len(centres), dtype=np.int32)
+    for mask, k, w2c in zip(masks, intrinsics, world_to_camera(camera_to_world), strict=True):
+        p = centres @ w2c[:3, :3].T + w2c[:3, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.floor(k.fx * p[:, 0] / p[:, 2] + k.cx)
+            v = np.floor(k.fy * p[:, 1] / p[:, 2] + k.cy)
+        inside = (p[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+        seen += inside
+        idx = np.flatnonzero(inside)
+        carved[idx[~mask[v[idx].astype(np.int64), u[idx].astype(np.int64)]]] = True
+    keep = (~carved & (seen >= min_seen * len(masks))).reshape(grid.dims)
+    labels, count = ndimage.label(keep, structure=np.ones((3, 3, 3)))
+    if count > 1:
+        sizes = ndimage.sum_labels(keep, labels, index=np.arange(1, count + 1))
+        keep = labels == 1 + int(np.argmax(sizes))
+    return centres[keep.ravel()]

@@ -1,0 +1,54 @@
+"""`activehof import`: bring a posed capture (photographs + cameras) into the project's frame."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from activehof.cli.common import at_least, output_folder, print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from activehof.captures.formats import FORMATS
+    from activehof.captures.frame import AXES
+
+    p = sub.add_parser(
+        "import", help="import a posed capture (transforms.json, COLMAP, BOP, Middlebury)",
+        description="Read photographs and their cameras, move them into the project's "
+                    "conventions (z up, metres, the object on z = 0 at x = y = 0, OpenCV "
+                    "camera axes; every view rolled upright), segment the object and "
+                    "carve its visual hull. OUT gets views.npz, rgb/mask PNGs, hull.ply, "
+                    "capture.json, contact-sheet.png and poses.png (docs/captures.md).")
+    p.add_argument("source", type=Path, help="the capture: a file or folder of the format")
+    p.add_argument("--format", required=True, choices=FORMATS, help="the capture's format")
+    p.add_argument("--out", type=output_folder, required=True, help="observation folder")
+    p.add_argument("--up", choices=sorted(AXES), default=None,
+                   help="the source's up axis (default: estimated from a hemisphere of cameras)")
+    p.add_argument("--masks", type=Path, default=None,
+                   help="folder of mask images named like the images (default: segment a dark "
+                        "background)")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="brightness threshold 0-255 of the dark-background masks (default: "
+                        "Otsu's per image)")
+    p.add_argument("--hull-resolution", type=at_least(8), default=64,
+                   help="visual-hull voxels per edge (default 64)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from activehof.captures.importer import import_capture
+    from activehof.captures.masks import BackgroundMaskConfig
+
+    summary = import_capture(args.source, args.format, args.out, args.up, args.masks,
+                             BackgroundMaskConfig(threshold=args.threshold),
+                             args.hull_resolution, progress=not args.json)
+    if args.json:
+        print_json({k: v for k, v in summary.items() if k != "camera_to_world"})
+    else:
+        iou = summary["mask_hull_iou"]
+        rolled = sum(abs(r) > 0.5 for r in summary["roll_to_upright_deg"])
+        size = " x ".join(f"{e:.3f}" for e in summary["hull"]["extent_m"])
+        print(f"{summary['views']} views -> {args.out} ({rolled} rolled upright); object "
+              f"{size} m; mask vs hull IoU {iou['mean']:.3f} (min {iou['min']:.3f})")
+    return 0
