@@ -151,7 +151,7 @@ def render_y_up_scene(root: Path, n: int = 24) -> tuple[Path, trimesh.Trimesh]:
     k = Intrinsics(96, 72, 110.0, 110.0, 48.0, 36.0)
     camera = SimulatedCamera(mesh, k)
     rng = np.random.default_rng(3)
-    az, el = rng.uniform(0, 2 * np.pi, n), rng.uniform(0.3, 1.2, n)
+    az, el = rng.uniform(0, 2 * np.pi, n), rng.uniform(0.05, 1.2, n)
     d = np.stack([np.cos(el) * np.cos(az), np.sin(el), np.cos(el) * np.sin(az)], 1)
     centre = mesh.bounds.mean(0)
     poses = look_at(centre + 0.5 * d, centre, up=np.array([0.0, 1.0, 0.0]))
@@ -173,9 +173,9 @@ def test_import_puts_a_y_up_capture_upright_on_z0_and_carves_its_hull(tmp_path, 
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     voxel = summary["hull"]["voxel_m"]
     extent = np.array(summary["hull"]["extent_m"])
-    # Every camera is 17-69 degrees above the horizon, so silhouettes bound the base loosely
-    # from below: a visual hull is never smaller than the object, and here a little taller.
-    assert 0.06 - voxel <= extent[2] <= 0.06 + 4 * voxel
+    # No camera is below the horizon, so silhouettes bound the base loosely from below: a
+    # visual hull is never smaller than the object, and here a little taller.
+    assert 0.06 - voxel <= extent[2] <= 0.075
     assert sorted(extent[:2]) == pytest.approx([0.08, 0.10], abs=2 * voxel)
     assert summary["mask_hull_iou"]["mean"] > 0.7
     views = np.load(out / "views.npz")

@@ -18,7 +18,7 @@ from activehof.geometry.voxels import VoxelGrid
 
 
 def visual_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
-                camera_to_world: np.ndarray, grid: VoxelGrid, min_seen: float = 0.5
+                camera_to_world: np.ndarray, grid: VoxelGrid, min_seen: float = 0.2
                 ) -> np.ndarray:
     """(M, 3) centres of the hull's voxels of ``grid``; ``min_seen``: the share of the images
     a voxel must project into."""
@@ -40,3 +40,20 @@ def visual_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
         sizes = ndimage.sum_labels(keep, labels, index=np.arange(1, count + 1))
         keep = labels == 1 + int(np.argmax(sizes))
     return centres[keep.ravel()]
+
+
+def carve_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
+               camera_to_world: np.ndarray, centre: np.ndarray, resolution: int
+               ) -> tuple[np.ndarray, VoxelGrid]:
+    """The hull in two passes: 32^3 on a cube half as wide as the cameras are far from
+    ``centre`` (any tabletop object in view fits), then ``resolution`` voxels per edge on a
+    cube around what survived. Returns (voxel centres, the fine grid)."""
+    distance = float(np.median(np.linalg.norm(camera_to_world[:, :3, 3] - centre, axis=1)))
+    coarse = VoxelGrid.cube(centre, distance, 32)
+    rough = visual_hull(masks, intrinsics, camera_to_world, coarse)
+    if len(rough) == 0:
+        return rough, coarse
+    lo = rough.min(0) - coarse.voxel_size
+    hi = rough.max(0) + coarse.voxel_size
+    fine = VoxelGrid.cube((lo + hi) / 2, float((hi - lo).max()), resolution)
+    return visual_hull(masks, intrinsics, camera_to_world, fine), fine

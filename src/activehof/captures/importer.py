@@ -17,10 +17,9 @@ from tqdm import tqdm
 
 from activehof.captures.formats import CaptureError, read_capture, rigid
 from activehof.captures.frame import align, roll_to_upright, roll_view
-from activehof.captures.hull import visual_hull
+from activehof.captures.hull import carve_hull
 from activehof.captures.masks import BackgroundMaskConfig, dark_background_mask
 from activehof.geometry.camera import Intrinsics, world_to_camera
-from activehof.geometry.voxels import VoxelGrid
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_bytes, atomic_write_json
 
 
@@ -95,11 +94,7 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
         intr.append(k)
     if len({im.shape for im in images}) != 1:
         raise CaptureError("the capture's images differ in size; resize them to one size first")
-    # The hull, on a cube 1.25x the narrowest field of view at the median camera distance.
-    distance = float(np.median(np.linalg.norm(poses[:, :3, 3], axis=1)))
-    half_fov = min(min(k.width / (2 * k.fx), k.height / (2 * k.fy)) for k in intr)
-    grid = VoxelGrid.cube(np.zeros(3), 2.5 * distance * half_fov, hull_resolution)
-    hull = visual_hull(mask_list, intr, poses, grid)
+    hull, grid = carve_hull(mask_list, intr, poses, np.zeros(3), hull_resolution)
     if len(hull) == 0:
         raise CaptureError("the visual hull is empty: the masks and the poses disagree (check "
                            "--format, --up and the masks in contact-sheet.png)")
