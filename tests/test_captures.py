@@ -215,3 +215,35 @@ def test_bad_captures_get_clear_errors(tmp_path):
         read_capture(src, "nerf")
     with pytest.raises(CaptureError, match="not found"):
         read_capture(tmp_path / "nowhere", "bop")
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("replay")
+    src, _ = render_y_up_scene(root / "src")
+    import_capture(src, "middlebury", root / "cap", up="+y", hull_resolution=32,
+                   progress=False)
+    return root / "cap"
+
+
+@pytest.mark.parametrize("planner", ["oracle", "random", "active-hof", "active-hof-depth"])
+def test_replay_chooses_among_the_captured_views(imported, tmp_path, capsys, planner):
+    out = tmp_path / planner
+    assert main(["replay", str(imported), "--planner", planner, "--coverage", "0.8",
+                 "--stop", "true", "--max-views", "8", "--out", str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    captured = np.load(imported / "views.npz")["camera_to_world"]
+    chosen = np.array(json.loads((out / "poses.json").read_text())["poses"][0]
+                      ["camera_to_world"])
+    assert np.abs(captured - chosen[None]).reshape(len(captured), -1).max(1).min() < 1e-9
+    assert result["candidates"] == len(captured) == 24
+    assert result["views"] <= 8 and (result["stopped_by"] == "cap"
+                                     or result["coverage_true"][-1] >= 0.8)
+    assert set(result["views_to"]) == {"70%", "80%", "90%"}
+    assert (result["depth"] is not None) == (planner == "active-hof-depth")
+    assert (out / "episode.html").is_file()
+
+
+def test_replay_refuses_a_folder_that_is_not_an_import(tmp_path, capsys):
+    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
+    assert "not an imported capture" in capsys.readouterr().err

@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "activehof.cli.demo_cmd",
     "activehof.cli.experiment_cmd",
     "activehof.cli.import_cmd",
+    "activehof.cli.replay_cmd",
 )
 
 

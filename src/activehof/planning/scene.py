@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import trimesh
 
 from activehof.capture.camera_sim import SimulatedCamera
@@ -68,23 +69,31 @@ def plan(scene: PlanningScene, planner_name: str, alpha: float = 0.9, max_views:
          fixed_candidates: bool = False, stop: str = "own", visibility: str = "fast",
          resolution: int = 24, ig_metric: str = "rear-side-entropy",
          predictor: PredictorLike | None = None, progress: bool = False,
-         snapshots: bool = False) -> tuple[EpisodeRecord, Planner]:
+         snapshots: bool = False, candidate_poses: np.ndarray | None = None
+         ) -> tuple[EpisodeRecord, Planner]:
     """Run one episode of ``planner_name`` on the scene; returns the record and the planner.
 
     The first view and every candidate set are deterministic functions of ``seed``. Candidates
     are resampled at every step unless ``fixed_candidates`` (always fixed for set-cover, which
     plans once over one set). snapshots: keep each step's belief (for the episode page).
+    candidate_poses: (n, 4, 4) the only views there are (a replayed capture): every step
+    chooses among them and the first view is one of them, drawn by ``seed``.
     """
-    n = candidate_count(scene.viewspace, candidates, epsilon)
-    source = ResampledCandidates(scene.viewspace, n, seed)
-    if fixed_candidates or planner_name == "set-cover":
-        source = FixedCandidates(source(1))
+    if candidate_poses is not None:
+        source = FixedCandidates(candidate_poses)
+        first = source.poses[np.random.default_rng([int(seed), 0]).integers(len(source.poses))]
+    else:
+        n = candidate_count(scene.viewspace, candidates, epsilon)
+        source = ResampledCandidates(scene.viewspace, n, seed)
+        if fixed_candidates or planner_name == "set-cover":
+            source = FixedCandidates(source(1))
+        first = first_view(scene.viewspace, seed)
     # The scene (and its camera) may serve many episodes: restart the depth noise so this one
     # depends on its seed only, not on what ran before it.
     scene.sensor.reseed(seed)
     planner = make_planner(planner_name, scene.viewspace, alpha=alpha, seed=seed,
                            predictor=predictor, ground_truth=scene.ground_truth,
                            visibility=visibility, resolution=resolution, ig_metric=ig_metric)
-    record = run_episode(planner, scene.sensor, first_view(scene.viewspace, seed), source,
+    record = run_episode(planner, scene.sensor, first, source,
                          alpha, max_views, stop, scene.ground_truth, progress, snapshots)
     return record, planner

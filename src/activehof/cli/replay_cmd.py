@@ -1,0 +1,81 @@
+"""`activehof replay`: one planning episode among the views of an imported real capture."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from activehof.cli.common import (
+    coverage_fraction,
+    non_negative_int,
+    output_file,
+    output_folder,
+    positive_int,
+    print_json,
+)
+
+DEPTH_PLANNERS = ("info-gain", "active-hof-depth")
+"""Planners that need depth, which photographs lack: it is rendered from the visual hull."""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from activehof.planning.factory import PLANNERS
+
+    p = sub.add_parser(
+        "replay", help="plan among the captured views of a real capture (activehof import)",
+        description="Run a planner on an imported capture: the candidates are the captured "
+                    "poses and each view taken returns the real photograph. True coverage is "
+                    "measured on the visual hull's externally visible surface; info-gain and "
+                    "active-hof-depth get depth rendered from the hull (flagged in the "
+                    "summary). Writes what `activehof plan` writes (docs/captures.md).")
+    p.add_argument("capture", type=Path, help="folder written by activehof import")
+    p.add_argument("--planner", choices=PLANNERS, default="active-hof")
+    p.add_argument("--coverage", type=coverage_fraction, default=0.9,
+                   help="target coverage alpha in (0, 1]")
+    p.add_argument("--max-views", type=positive_int, default=20, help="hard limit on views")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="fixes the first view")
+    p.add_argument("--stop", choices=("own", "true"), default="own",
+                   help="own: the planner's coverage estimate; true: the true coverage")
+    p.add_argument("--model", default="default", help="Multi-HOF model (Active-HOF planners)")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
+    p.add_argument("--html", type=output_file, default=None,
+                   help="the episode page (default: OUT/episode.html)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from activehof.captures.replay import CapturedViews, replay_scene
+    from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
+    from activehof.planning.scene import plan
+    from activehof.viz.episode_page import PageEpisode, write_episode_page
+
+    views = CapturedViews.load(args.capture)
+    rendered_depth = args.planner in DEPTH_PLANNERS
+    scene = replay_scene(views, rendered_depth, seed=args.seed)
+    predictor = load_planner_predictor(args.planner, args.model)
+    t0 = time.perf_counter()
+    record, planner = plan(scene, args.planner, args.coverage, args.max_views, args.seed,
+                           stop=args.stop, predictor=predictor, progress=not args.json,
+                           snapshots=True, candidate_poses=views.camera_to_world)
+    wall = time.perf_counter() - t0
+    recon = write_episode(record, planner, args.out, seed=args.seed)
+    plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
+    html = args.html or args.out / "episode.html"
+    write_episode_page(html, [PageEpisode(record.planner, record)], scene.mesh,
+                       scene.intrinsics, f"{args.capture.name}: {record.planner} (replay)")
+    summary = {**record.to_dict(), "wall_seconds": wall, "capture": str(args.capture),
+               "candidates": len(views.camera_to_world),
+               "ground_truth": "visual hull (externally visible surface)",
+               "depth": "rendered from the visual hull" if rendered_depth else None,
+               "views_to": {f"{a:.0%}": record.views_to(a) for a in (0.7, 0.8, 0.9)},
+               "out": str(args.out), "reconstruction": recon, "html": str(html)}
+    summary.pop("steps")
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"{record.planner}: {record.views} views, true coverage "
+              f"{record.coverage_true[-1]:.3f} of the hull, stopped by {record.stopped_by}; "
+              f"views to 70/80/90 %: {list(summary['views_to'].values())} -> {args.out}")
+    return 0
