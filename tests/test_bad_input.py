@@ -111,10 +111,7 @@ CASES = [
                          ids=[c[0].split(" --")[0] + f" #{i}" for i, c in enumerate(CASES)])
 def test_bad_input_gets_one_clear_line(files, capsys, argv, code, phrase, leftover):
     args = argv.format(**{k: str(v) for k, v in files.items()}).split()
-    try:
-        rc = main(args)
-    except SystemExit as exc:  # argparse's own errors
-        rc = exc.code
+    rc = main(args)  # argparse's own errors return their code too
     err = capsys.readouterr().err
     assert rc == code, err
     assert phrase in err, err
@@ -201,18 +198,19 @@ def test_observation_accepts_valid_data_or_names_the_problem(rgb, mask, depth, p
 
 def test_a_full_disk_is_an_io_error_with_the_path(files, capsys, monkeypatch):
     import errno
+    import os
 
-    import activehof.io
+    def full(src, dst):  # the rename that finishes every atomic write
+        raise OSError(errno.ENOSPC, "No space left on device", str(dst))
 
-    def full(path, data):
-        raise OSError(errno.ENOSPC, "No space left on device", str(path))
-
-    monkeypatch.setattr(activehof.io, "atomic_write_bytes", full)
+    # os.replace, not an activehof function: a module imported during the test would keep a
+    # patched function after it.
+    monkeypatch.setattr(os, "replace", full)
     out = files["root"] / "full.png"
     assert main(["data", "show", str(files["data"]), "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "No space left on device" in err and str(out) in err and "Traceback" not in err
-    assert not out.exists()
+    assert not out.exists() and not list(out.parent.glob(".full.png.*"))  # no temporary left
 
 
 def test_ctrl_c_during_a_parallel_build_stops_it_cleanly_and_a_rerun_resumes(tmp_path):

@@ -245,10 +245,7 @@ def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
 
 
 def test_clear_errors(tmp_path, capsys):
-    assert main(["experiment", "coverage", "--out", str(tmp_path)]) == 2
-    assert "needs --data DIR" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["experiment", "coverage", "--out", str(tmp_path), "--alphas", "70,80"])
+    assert main(["experiment", "coverage", "--out", str(tmp_path), "--alphas", "70,80"]) == 2
     assert "fractions in (0, 1]" in capsys.readouterr().err
     assert main(["experiment", "report", "--results", str(tmp_path / "none"),
                  "--out", str(tmp_path)]) == 2

@@ -366,8 +366,7 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     assert Image.open(figure).size[0] > 400  # 2 inputs + predicted + true, per row
     assert main(["eval", "figure", "--model", str(run), "--data", str(dataset_dir),
                  "--objects", "1", "--views", "2", "--depth", "--out", str(figure)]) == 0
-    with pytest.raises(SystemExit):
-        main(["eval", "figure", "--data", str(dataset_dir)])  # --out is required
+    assert main(["eval", "figure", "--data", str(dataset_dir)]) == 2  # --out is required
 
     info = export_model(run, "unit", weights_dir=tmp_path / "weights", card_dir=tmp_path)
     shipped = tmp_path / "weights" / "unit.safetensors"
