@@ -229,7 +229,6 @@ def read_bop(scene: str | Path) -> RawCapture:
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
-        check_pose(rigid(r, t), f"pose of image {key} in {scene / 'scene_camera.json'}")
         poses.append(invert(rigid(r, t)))
     return RawCapture(images, intr, np.stack(poses), unit_m=0.001)
 
@@ -266,7 +265,6 @@ def read_middlebury(path: str | Path) -> RawCapture:
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
-        check_pose(rigid(r, t), f"pose of {row[0]} in {path}")
         poses.append(invert(rigid(r, t)))
     if not images:
         raise CaptureError(f"{path} lists no images")

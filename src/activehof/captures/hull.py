@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from activehof.geometry.camera import Intrinsics, world_to_camera
+from activehof.geometry.camera import Intrinsics, in_image, project
 from activehof.geometry.voxels import VoxelGrid
 
 
@@ -25,15 +25,13 @@ def visual_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
     centres = grid.centers()
     carved = np.zeros(len(centres), dtype=bool)
     seen = np.zeros(len(centres), dtype=np.int32)
-    for mask, k, w2c in zip(masks, intrinsics, world_to_camera(camera_to_world), strict=True):
-        p = centres @ w2c[:3, :3].T + w2c[:3, 3]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.floor(k.fx * p[:, 0] / p[:, 2] + k.cx)
-            v = np.floor(k.fy * p[:, 1] / p[:, 2] + k.cy)
-        inside = (p[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    for mask, k, pose in zip(masks, intrinsics, camera_to_world, strict=True):
+        uv, depth = project(centres, pose, k)
+        inside = in_image(uv, depth, k)
         seen += inside
         idx = np.flatnonzero(inside)
-        carved[idx[~mask[v[idx].astype(np.int64), u[idx].astype(np.int64)]]] = True
+        px = uv[idx].astype(np.int64)
+        carved[idx[~mask[px[:, 1], px[:, 0]]]] = True
     keep = (~carved & (seen >= min_seen * len(masks))).reshape(grid.dims)
     labels, count = ndimage.label(keep, structure=np.ones((3, 3, 3)))
     if count > 1:

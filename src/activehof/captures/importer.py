@@ -19,7 +19,7 @@ from activehof.captures.formats import CaptureError, read_capture, rigid
 from activehof.captures.frame import align, roll_to_upright, roll_view
 from activehof.captures.hull import carve_hull
 from activehof.captures.masks import BackgroundMaskConfig, dark_background_mask
-from activehof.geometry.camera import Intrinsics, world_to_camera
+from activehof.geometry.camera import Intrinsics, in_image, project
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_bytes, atomic_write_json
 
 
@@ -48,14 +48,12 @@ def hull_iou(hull: np.ndarray, voxel: float, mask: np.ndarray, k: Intrinsics,
     """IoU of a mask and the hull's silhouette (every voxel drawn as a disk of its size)."""
     from scipy import ndimage
 
-    w2c = world_to_camera(pose[None])[0]
-    p = hull @ w2c[:3, :3].T + w2c[:3, 3]
-    u = np.floor(k.fx * p[:, 0] / p[:, 2] + k.cx).astype(int)
-    v = np.floor(k.fy * p[:, 1] / p[:, 2] + k.cy).astype(int)
-    ok = (p[:, 2] > 0) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    uv, depth = project(hull, pose, k)
+    ok = in_image(uv, depth, k)
+    px = uv[ok].astype(int)
     proj = np.zeros(mask.shape, dtype=bool)
-    proj[v[ok], u[ok]] = True
-    radius = int(np.ceil(0.71 * k.fx * voxel / np.median(p[ok, 2]))) if ok.any() else 0
+    proj[px[:, 1], px[:, 0]] = True
+    radius = int(np.ceil(0.71 * k.fx * voxel / np.median(depth[ok]))) if ok.any() else 0
     yy, xx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
     proj = ndimage.binary_dilation(proj, structure=xx ** 2 + yy ** 2 <= radius ** 2)
     union = (proj | mask).sum()

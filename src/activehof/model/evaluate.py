@@ -31,21 +31,18 @@ METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
 
 def parse_views(spec: str) -> list[int]:
     """``"1..11"``, ``"1,2,4"`` or ``"3"`` -> sorted list of k >= 1."""
-    ks: set[int] = set()
+    ranges: list[tuple[int, int]] = []
     try:
         for part in spec.split(","):
-            if ".." in part:
-                lo, hi = part.split("..")
-                if int(hi) < int(lo):
-                    raise ValueError(f"--views {spec!r}: the range {part} is empty; write the "
-                                     f"smaller number first ({hi}..{lo})")
-                ks.update(range(int(lo), int(hi) + 1))
-            else:
-                ks.add(int(part))
+            lo, dots, hi = part.partition("..")
+            ranges.append((int(lo), int(hi) if dots else int(lo)))
     except ValueError as exc:
-        if "is empty" in str(exc):
-            raise
         raise ValueError(f"cannot read --views {spec!r}: use e.g. 1..11 or 1,2,4") from exc
+    for lo, hi in ranges:
+        if hi < lo:
+            raise ValueError(f"--views {spec!r}: the range {lo}..{hi} is empty; write the "
+                             f"smaller number first ({hi}..{lo})")
+    ks = {k for lo, hi in ranges for k in range(lo, hi + 1)}
     if not ks or min(ks) < 1:
         raise ValueError(f"--views {spec!r} must name numbers of views >= 1")
     return sorted(ks)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, unproject
 from activehof.io import atomic_write_bytes
 from activehof.planning.episode import EpisodeRecord
 
@@ -41,13 +41,17 @@ class PageEpisode:
     record: EpisodeRecord
 
 
+def _quantised(points: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(points, dtype=np.float64) * 2000) / 2000  # 0.5 mm
+
+
 def _round(points: np.ndarray | None, limit: int | None = None, seed: int = 0) -> list:
     if points is None or len(points) == 0:
         return []
     points = np.asarray(points, dtype=np.float64)
     if limit is not None and len(points) > limit:
         points = points[np.random.default_rng(seed).choice(len(points), limit, replace=False)]
-    return (np.round(points * 2000) / 2000).tolist()  # 0.5 mm
+    return _quantised(points).tolist()
 
 
 def _thumbnail(rgb: np.ndarray) -> str:
@@ -63,22 +67,19 @@ def _thumbnail(rgb: np.ndarray) -> str:
 def frustum_lines(pose: np.ndarray, intrinsics: Intrinsics, depth: float) -> list:
     """Polyline (points, None-separated) of a camera's frustum to ``depth`` metres."""
     k = intrinsics
-    corners = [((u - k.cx) / k.fx * depth, (v - k.cy) / k.fy * depth, depth)
-               for u, v in ((0, 0), (k.width, 0), (k.width, k.height), (0, k.height))]
-    world = [pose[:3, :3] @ np.array(c) + pose[:3, 3] for c in corners]
-    centre = pose[:3, 3]
+    uv = np.array([(0, 0), (k.width, 0), (k.width, k.height), (0, k.height)], dtype=float)
+    corners = _quantised(unproject(uv, np.full(4, depth), pose, k)).tolist()
+    centre = _quantised(pose[:3, 3]).tolist()
     lines = []
-    for c in world:
+    for c in corners:
         lines += [centre, c, None]
-    lines += [*world, world[0], None]
-    return [None if p is None else (np.round(np.asarray(p) * 2000) / 2000).tolist()
-            for p in lines]
+    return lines + [*corners, corners[0], None]
 
 
 def _mesh_data(mesh: trimesh.Trimesh) -> dict:
     if len(mesh.faces) <= MAX_FACES:
-        v = np.round(mesh.vertices * 2000) / 2000
-        return {"kind": "mesh", "vertices": v.tolist(), "faces": mesh.faces.tolist()}
+        return {"kind": "mesh", "vertices": _quantised(mesh.vertices).tolist(),
+                "faces": mesh.faces.tolist()}
     points, _ = trimesh.sample.sample_surface(mesh, 6000, seed=0)
     return {"kind": "points", "vertices": _round(points)}
 
