@@ -21,9 +21,8 @@ import numpy as np
 import trimesh
 
 from activehof.capture.camera_sim import SimulatedCamera
-from activehof.data.render import object_viewspace
 from activehof.geometry.camera import Intrinsics
-from activehof.objects.mesh import load_mesh
+from activehof.objects.mesh import load_mesh, viewspace_around
 
 REAL_DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-dev"
 
@@ -68,7 +67,7 @@ def main() -> None:
     for path in paths:
         mesh = load_mesh(path)
         for size in (128, 224):
-            space = object_viewspace(mesh, Intrinsics.square(size))
+            space = viewspace_around(mesh, Intrinsics.square(size))
             poses = space.poses(space.fibonacci(n_views))
             rows.append({
                 "mesh": path.parent.name, "faces": len(mesh.faces), "size": size,

@@ -5,7 +5,7 @@ predict N points from all codes, visibility of the past and the 64 reference vie
 prediction, voxel bookkeeping) and ``next_view`` (visibility of n candidates, gains, argmax).
 The same step is timed three ways in one run, on the same scene and candidates:
 
-* **ours**: ``ActiveHOFPlanner`` with ``visibility="fast"`` (batched z-buffer, numba);
+* **ours**: ``active_hof_planner`` with ``visibility="fast"`` (batched z-buffer, numba);
 * **reference**: the same planner with ``visibility="hpr"``: Katz HPR per view, Qhull through
   scipy, as Pred-NBV does; Open3D's ``hidden_point_removal`` is timed per view beside it when
   ``import open3d`` works;
@@ -47,11 +47,16 @@ from activehof.geometry.voxels import VoxelGrid  # noqa: E402
 from activehof.model import MultiHOF, Predictor, get_preset, load_predictor  # noqa: E402
 from activehof.model.predictor import WEIGHTS_DIR  # noqa: E402
 from activehof.objects.mesh import load_mesh, sample_surface  # noqa: E402
-from activehof.planning.active_hof import ActiveHOFConfig, ActiveHOFPlanner  # noqa: E402
+from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner  # noqa: E402
 from activehof.planning.base import ResampledCandidates, first_view  # noqa: E402
-from activehof.planning.coverage import majority_visible, make_visibility  # noqa: E402
-from activehof.planning.episode import run_episode  # noqa: E402
-from activehof.planning.oracle import OraclePlanner  # noqa: E402
+from activehof.planning.belief import ShapeBelief, TrueSurfaceBelief  # noqa: E402
+from activehof.planning.coverage import (  # noqa: E402
+    Visibility,
+    majority_visible,
+    make_visibility,
+)
+from activehof.planning.episode import EpisodeSettings, EpisodeViews, run_episode  # noqa: E402
+from activehof.planning.greedy import CoveragePlanner  # noqa: E402
 from activehof.planning.scene import PlanningScene  # noqa: E402
 
 REAL = Path(__file__).resolve().parents[2] / "shared/data/real-dev"
@@ -93,34 +98,46 @@ def make_predictor(intrinsics) -> tuple[Predictor, str]:
     return Predictor(MultiHOF(config).eval()), "untrained fast preset"
 
 
-def timed_visibility(planner: ActiveHOFPlanner, clock: dict) -> None:
-    """Wrap the planner's visibility function so that its time is added to clock["vis"]."""
-    inner = planner._visibility
+class TimedBelief:
+    """A belief whose visibility adds its time to clock["vis"]; ``exact`` replaces the
+    belief's own visibility (ray casting of the true mesh on the predicted points)."""
 
-    def visibility(points, poses):
-        t = time.perf_counter()
-        out = inner(points, poses)
-        clock["vis"] += time.perf_counter() - t
-        return out
+    def __init__(self, inner: ShapeBelief, clock: dict, exact: Visibility | None = None):
+        self.inner, self.clock, self.exact = inner, clock, exact
 
-    planner._visibility = visibility
+    def reset(self, observation) -> None:
+        self.inner.reset(observation)
+
+    def update(self, observation) -> bool:
+        return self.inner.update(observation)
+
+    def points(self) -> np.ndarray:
+        return self.inner.points()
+
+    def visibility(self) -> Visibility:
+        inner = self.exact or self.inner.visibility()
+
+        def timed(points, poses):
+            t = time.perf_counter()
+            out = inner(points, poses)
+            self.clock["vis"] += time.perf_counter() - t
+            return out
+        return timed
 
 
 def time_steps(scene: PlanningScene, predictor: Predictor, surface: np.ndarray, method: str,
                n_cand: int, steps: int, seed: int = 0) -> dict:
     """Median wall ms of ``steps`` planner steps (update + next_view) and their parts."""
     standin = TimedStandIn(predictor, surface)
-    planner = ActiveHOFPlanner(standin, scene.viewspace, ActiveHOFConfig(
+    planner = active_hof_planner(standin, scene.viewspace, ActiveHOFConfig(
         n_points=len(surface), visibility="hpr" if method == "hpr" else "fast"))
+    exact = (make_visibility("exact", scene.intrinsics, scene.ground_truth.raycaster)
+             if method == "exact" else None)
+    clock = {"vis": 0.0}
+    planner.belief = TimedBelief(planner.belief, clock, exact)
     source = ResampledCandidates(scene.viewspace, n_cand, seed)
     pose = first_view(scene.viewspace, seed)
     planner.reset(scene.sensor.capture(pose))
-    if method == "exact":  # re-plan from here on with ray casting of the true mesh
-        planner._visibility = make_visibility("exact", scene.intrinsics,
-                                              scene.ground_truth.raycaster)
-        planner._set_points(planner.points)
-    clock = {"vis": 0.0}
-    timed_visibility(planner, clock)
     candidates = source(1)
     pose = candidates[planner.next_view(candidates)]
     totals, parts = [], []
@@ -185,9 +202,10 @@ def quality(scene: PlanningScene, surface: np.ndarray, n_cand: int, seed: int = 
 
 def views_to_90(scene: PlanningScene, method: str, n_cand: int, seed: int = 0) -> int | None:
     """Views the greedy planner on the true points needs for 90 % true coverage (None: > 20)."""
-    planner = OraclePlanner(scene.ground_truth, visibility=method)
-    record = run_episode(planner, scene.sensor, first_view(scene.viewspace, seed),
-                         ResampledCandidates(scene.viewspace, n_cand, seed), 0.9, 20, "true",
+    planner = CoveragePlanner("oracle", TrueSurfaceBelief(scene.ground_truth, visibility=method))
+    views = EpisodeViews(first_view(scene.viewspace, seed),
+                         ResampledCandidates(scene.viewspace, n_cand, seed))
+    record = run_episode(planner, scene.sensor, views, EpisodeSettings(alpha=0.9, stop="true"),
                          scene.ground_truth)
     return record.views if record.stopped_by == "true" else None
 

@@ -22,7 +22,7 @@ from activehof.geometry.viewspace import ViewSpace, fit_radius
 from activehof.objects.mesh import bounding_radius, load_mesh, object_center
 from activehof.planning.base import ResampledCandidates
 from activehof.planning.baselines import UniformSpreadPlanner
-from activehof.planning.episode import run_episode
+from activehof.planning.episode import EpisodeSettings, EpisodeViews, run_episode
 from activehof.planning.ground_truth import GroundTruth
 from activehof.robot import (
     ArmModel,
@@ -94,13 +94,13 @@ def main(argv: list[str] | None = None) -> None:
     candidates = ReachableCandidates(ResampledCandidates(viewspace, args.candidates), sensor)
     first = first_reachable_pose(viewspace, sensor, seed=0)
     # A model-free planner keeps the example self-contained; the Active-HOF planner
-    # (activehof.planning.active_hof.ActiveHOFPlanner with a trained predictor) plugs in here.
+    # (make_planner("active-hof", viewspace, settings, load_predictor("default"))) plugs in here.
     planner = UniformSpreadPlanner(center)
     truth = GroundTruth(mesh, viewspace, sensor.intrinsics, n_points=2048, n_reference=128)
 
     sensor.reset_motion()
-    record = run_episode(planner, sensor, first, candidates, alpha=0.99, max_views=args.views,
-                         stop="true", ground_truth=truth)
+    settings = EpisodeSettings(alpha=0.99, max_views=args.views, stop="true")
+    record = run_episode(planner, sensor, EpisodeViews(first, candidates), settings, truth)
     iou = mask_iou(record.observations[-1].mask, simulated.last_true_mask)
     print(f"views: {record.views}, true coverage: {record.coverage_true[-1]:.3f}")
     print(f"candidates dropped as unreachable: {candidates.unreachable} of "

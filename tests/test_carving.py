@@ -11,16 +11,17 @@ from scipy.spatial import cKDTree
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.geometry.camera import Intrinsics, look_at, project
-from activehof.geometry.carving import observed_free, solid_from_surface
 from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.objects.mesh import sample_surface
-from activehof.planning.depth_fusion import (
+from activehof.planning.episode import EpisodeSettings
+from activehof.planning.scene import PlanningScene, plan
+from activehof.reconstruction.carving import observed_free, solid_from_surface
+from activehof.reconstruction.depth_fusion import (
     DepthFusionConfig,
     fuse_depth,
     fuse_points,
     measured_points,
 )
-from activehof.planning.scene import PlanningScene, plan
 
 SIZE = 64
 
@@ -153,8 +154,9 @@ def test_depth_fusion_plans_into_the_cavity(cup):
     scene = PlanningScene.from_mesh(cup, size=SIZE, gt_points=2000, gt_reference=128)
     views = {}
     for name in ("active-hof", "active-hof-depth"):
-        views[name] = [plan(scene, name, alpha=0.9, max_views=12, seed=seed, candidates=24,
-                            stop="true", predictor=HullPredictor(cup))[0].views_to(0.9)
+        views[name] = [plan(scene, name, EpisodeSettings(0.9, max_views=12, seed=seed,
+                                                         candidates=24, stop="true"),
+                            HullPredictor(cup))[0].views_to(0.9)
                        for seed in range(4)]
     assert None not in views["active-hof-depth"]
     assert sum(views["active-hof-depth"]) < sum(views["active-hof"])

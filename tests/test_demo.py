@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from activehof.cli import main
-from activehof.cli.demo_cmd import own_rule_view
+from activehof.planning.episode import first_reach
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +34,9 @@ def test_demo_runs_with_the_shipped_model(demo):
     assert (tmp_path / "active-hof" / "reconstruction.ply").is_file()
 
 
-def test_own_rule_view():
-    assert own_rule_view([0.3, 0.7, 0.9], 0.7) == 2
-    assert own_rule_view([0.3, 0.5], 0.7) is None and own_rule_view(None, 0.5) is None
+def test_first_reach():
+    assert first_reach([0.3, 0.7, 0.9], 0.7) == 2
+    assert first_reach([0.3, 0.5], 0.7) is None and first_reach(None, 0.5) is None
 
 
 def _chromium() -> str:

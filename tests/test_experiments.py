@@ -15,10 +15,11 @@ from activehof.data.render import RenderConfig
 from activehof.data.sources import procedural_sources
 from activehof.data.store import Dataset
 from activehof.experiments import EXPERIMENTS, multiview
-from activehof.experiments.common import first_reach, views_stats
+from activehof.experiments.common import views_stats
 from activehof.experiments.entropy import entropy_maps
 from activehof.experiments.runner import Unit, run_units
 from activehof.experiments.tables import Table
+from activehof.planning.episode import first_reach
 
 REAL_DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-dev"
 
@@ -260,7 +261,7 @@ def test_robot_runs_active_hof_with_depth(exp_data, tiny_model, tmp_path, capsys
     assert all(s["n"] == 1 and s["seg_iou"] > 0.5 for s in data["summary"].values())
     capsys.readouterr()
     assert main([*argv, "oracle"]) == 2
-    assert "active-hof or active-hof-depth" in capsys.readouterr().err
+    assert "plans on the true surface" in capsys.readouterr().err
 
 
 def test_coverage_with_depth_noise(exp_data, tiny_model, tmp_path, capsys):

@@ -1,5 +1,3 @@
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
@@ -7,18 +5,20 @@ from activehof.robot.motion_planner import MotionAwarePlanner
 
 
 class FakeGreedy:
-    """Gains fixed per candidate index; chooses the largest, like GreedyCoveragePlanner."""
+    """Gains fixed per candidate index; chooses the largest, like the coverage planner."""
 
     name = "fake"
 
     def __init__(self, gains):
         self.gains = np.asarray(gains, float)
-        self.state = SimpleNamespace(target=np.ones(10, bool))  # |X| = 10 voxels
         self.last_gains = None
 
     def next_view(self, candidates):
         self.last_gains = self.gains[: len(candidates)]
         return int(np.argmax(self.last_gains))
+
+    def gain_fractions(self):
+        return self.last_gains / 10  # |X| = 10 voxels
 
 
 class FakeSensor:
@@ -49,3 +49,10 @@ def test_unreachable_candidates_are_never_taken():
     assert planner.next_view(CANDIDATES) == 0
     with pytest.raises(ValueError, match=">= 0"):
         MotionAwarePlanner(FakeGreedy([1]), FakeSensor([1]), -1.0)
+
+
+def test_planners_that_do_not_score_coverage_are_refused():
+    from activehof.planning.baselines import RandomPlanner
+
+    with pytest.raises(TypeError, match="CoverageGains"):
+        MotionAwarePlanner(RandomPlanner(), FakeSensor([1]), 0.1)

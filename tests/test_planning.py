@@ -215,25 +215,44 @@ def test_cube_ground_truth_known_fractions(cube_truth):
 # ---------------------------------------------------------------- greedy tie-breaking
 
 
-def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float):
-    """A greedy planner whose visibility makes candidate c see exactly gains[c] new voxels."""
-    from activehof.planning.active_hof import GreedyCoveragePlanner
+class GainsBelief:
+    """A belief whose visibility makes candidate c see exactly gains[c] of its points."""
 
-    planner = GreedyCoveragePlanner(resolution=4, tie_tolerance=tolerance, explore_after=0.0)
+    def __init__(self, points: np.ndarray, gains: np.ndarray):
+        self._points, self.gains = points, gains
+
+    def reset(self, observation) -> None:
+        """Nothing to take in."""
+
+    def update(self, observation) -> bool:
+        return False
+
+    def points(self) -> np.ndarray:
+        return self._points
+
+    def visibility(self):
+        def visible(pts, poses):
+            seen = np.zeros((len(poses), len(pts)), bool)
+            for c, g in enumerate(self.gains[: len(poses)]):
+                seen[c, : int(g)] = True
+            return seen
+        return visible
+
+
+def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
+                       explore_after: float = 0.0):
+    """A greedy planner in which candidate c sees exactly gains[c] new voxels (one point each)."""
+    from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
+
     n_voxels = 20
     points = np.random.default_rng(0).uniform(0, 1, (n_voxels, 3))
+    planner = CoveragePlanner("greedy", GainsBelief(points, gains),
+                              GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after),
+                              CoverageSettings(resolution=4))
     grid = VoxelGrid((0.0, 0.0, 0.0), 0.05, (20, 20, 20))
     planner.points = points
     planner.state = CoverageState.build(points, grid, np.zeros((1, n_voxels), bool))
     planner.poses = [taken]
-
-    def visibility(pts, poses):
-        seen = np.zeros((len(poses), len(pts)), bool)
-        for c, g in enumerate(gains[: len(poses)]):
-            seen[c, : int(g)] = True
-        return seen
-
-    planner._visibility = visibility
     return planner
 
 
@@ -248,8 +267,7 @@ def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
     # within 5 % of |X| = 20 voxels (one voxel): 6 and 5 tie, and the far view is taken
     assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05).next_view(candidates) == 1
     # ... but only once the own estimate reached explore_after (Algorithm 1 until then)
-    before = _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05)
-    before.explore_after = 0.5
+    before = _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05, explore_after=0.5)
     assert before.next_view(candidates) == 0
     with pytest.raises(ValueError, match="tie_tolerance"):
         _greedy_with_gains(np.array([1]), taken, 1.5)

@@ -14,15 +14,18 @@ from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
 from activehof.objects.mesh import sample_surface
 from activehof.planning import (
-    PLANNERS,
+    REGISTRY,
     ActiveHOFConfig,
-    ActiveHOFPlanner,
+    CoveragePlanner,
+    EpisodeSettings,
+    EpisodeViews,
     FixedCandidates,
-    OraclePlanner,
     RandomPlanner,
     ResampledCandidates,
-    SetCoverPlanner,
+    SetCoverChoice,
+    TrueSurfaceBelief,
     UnreachableCoverageError,
+    active_hof_planner,
     first_view,
     make_planner,
     run_episode,
@@ -59,12 +62,17 @@ def scene() -> PlanningScene:
     return PlanningScene.from_mesh(mesh, size=SIZE, gt_points=1500, gt_reference=96)
 
 
-def small_plan(scene, name, **kw):
-    kw.setdefault("candidates", 16)
-    return plan(scene, name, predictor=SurfacePredictor(scene.mesh), **kw)
+def small_plan(scene, name, **settings):
+    settings.setdefault("candidates", 16)
+    return plan(scene, name, EpisodeSettings(**settings), SurfacePredictor(scene.mesh))
 
 
-@pytest.mark.parametrize("name", PLANNERS)
+def set_cover(scene, alpha: float) -> CoveragePlanner:
+    return CoveragePlanner("set-cover", TrueSurfaceBelief(scene.ground_truth),
+                           SetCoverChoice(alpha))
+
+
+@pytest.mark.parametrize("name", tuple(REGISTRY))
 def test_every_planner_reaches_true_coverage(scene, name):
     record, _ = small_plan(scene, name, alpha=0.8, max_views=8, stop="true")
     assert record.stopped_by == "true"
@@ -79,7 +87,7 @@ def test_own_rule_stops_at_predicted_alpha(scene):
     assert record.stopped_by == "own"
     pred = record.coverage_pred
     assert pred[-1] >= 0.85 and all(p < 0.85 for p in pred[:-1])
-    assert planner.predictor.num_views == record.views
+    assert planner.belief.predictor.num_views == record.views
 
 
 def test_cap_fires_when_alpha_is_not_reached(scene):
@@ -111,23 +119,24 @@ def test_episodes_replay_by_seed(scene, name):
 
 
 def test_dynamic_prediction_recomputes_past_coverage(scene):
-    planner = ActiveHOFPlanner(SurfacePredictor(scene.mesh), scene.viewspace,
-                               ActiveHOFConfig(n_points=800, reference_views=0))
+    predictor = SurfacePredictor(scene.mesh)
+    planner = active_hof_planner(predictor, scene.viewspace,
+                                 ActiveHOFConfig(n_points=800, reference_views=0))
     vs = scene.viewspace
     poses = vs.poses(vs.sample_uniform(3, 1))
     planner.reset(scene.sensor.capture(poses[0]))
     for pose in poses[1:]:
         planner.update(scene.sensor.capture(pose))
     fresh = CoverageState.build(planner.points, planner.state.grid,
-                                planner._visibility(planner.points, poses))
+                                planner.belief.visibility()(planner.points, poses))
     np.testing.assert_array_equal(planner.state.covered, fresh.covered)
-    np.testing.assert_allclose(planner.points, planner.predictor.sample(800))
+    np.testing.assert_allclose(planner.points, predictor.sample(800))
 
 
 def test_static_keeps_first_prediction_and_reconstructs_from_all(scene):
     predictor = SurfacePredictor(scene.mesh)
-    planner = ActiveHOFPlanner(predictor, scene.viewspace,
-                               ActiveHOFConfig(dynamic=False, n_points=500))
+    planner = active_hof_planner(predictor, scene.viewspace,
+                                 ActiveHOFConfig(dynamic=False, n_points=500))
     vs = scene.viewspace
     poses = vs.poses(vs.sample_uniform(3, 2))
     planner.reset(scene.sensor.capture(poses[0]))
@@ -136,7 +145,7 @@ def test_static_keeps_first_prediction_and_reconstructs_from_all(scene):
         planner.update(scene.sensor.capture(pose))
     np.testing.assert_array_equal(planner.points, first)
     assert predictor.num_views == 1
-    planner.reconstruction(100)
+    planner.belief.reconstruction(100)
     assert predictor.num_views == 3
 
 
@@ -149,43 +158,51 @@ def test_real_predictor_drives_active_hof(scene):
     torch.manual_seed(0)
     config = ModelConfig(image_size=32, fov_x_deg=42.6, fov_y_deg=42.6, f_hidden=(32,),
                          g2_hidden=(32,))
-    record, planner = plan(scene, "active-hof", alpha=0.99, max_views=2, candidates=8,
-                           predictor=Predictor(MultiHOF(config), device="cpu"))
-    assert record.views == 2 and planner.reconstruction(50).shape == (50, 3)
+    record, planner = plan(scene, "active-hof", EpisodeSettings(0.99, max_views=2, candidates=8),
+                           Predictor(MultiHOF(config), device="cpu"))
+    assert record.views == 2 and planner.belief.reconstruction(50).shape == (50, 3)
 
 
 def test_errors(scene, tmp_path):
     sensor, vs = scene.sensor, scene.viewspace
     cands = ResampledCandidates(vs, 4)
+    views = EpisodeViews(first_view(vs, 0), cands)
     with pytest.raises(UnreachableCoverageError):
-        run_episode(RandomPlanner(), sensor, first_view(vs, 0), cands, alpha=1.5)
+        EpisodeSettings(alpha=1.5)
+    with pytest.raises(ValueError, match="stopping rule"):
+        EpisodeSettings(stop="never")
+    with pytest.raises(ValueError, match="max_views"):
+        EpisodeSettings(max_views=0)
     with pytest.raises(ValueError, match="ground truth"):
-        run_episode(RandomPlanner(), sensor, first_view(vs, 0), cands, 0.5, stop="true")
+        run_episode(RandomPlanner(), sensor, views, EpisodeSettings(0.5, stop="true"))
     # Two top-down-ish candidates can never see the whole visible surface.
     few = FixedCandidates(vs.poses(vs.points_from_angles(np.zeros(2), np.radians([80, 85]))))
     with pytest.raises(UnreachableCoverageError, match="unreachable"):
-        run_episode(RandomPlanner(), sensor, few.poses[0], few, 1.0, stop="true",
-                    ground_truth=scene.ground_truth)
-    planner = SetCoverPlanner(scene.ground_truth, alpha=1.0)
+        run_episode(RandomPlanner(), sensor, EpisodeViews(few.poses[0], few),
+                    EpisodeSettings(1.0, stop="true"), scene.ground_truth)
+    planner = set_cover(scene, 1.0)
     planner.reset(sensor.capture(few.poses[0]))
     with pytest.raises(UnreachableCoverageError):
         planner.next_view(few.poses)
-    planner = SetCoverPlanner(scene.ground_truth, alpha=0.5)
+    planner = set_cover(scene, 0.5)
     planner.reset(sensor.capture(first_view(vs, 0)))
     planner.next_view(cands(1))
     with pytest.raises(ValueError, match="fixed candidate set"):
         planner.next_view(cands(2))
     away = ViewSpace((5.0, 0.0, 0.0), vs.radius)  # looks at empty space
+    oracle = make_planner("oracle", vs, ground_truth=scene.ground_truth)
     with pytest.raises(EmptyMaskError):
-        run_episode(OraclePlanner(scene.ground_truth), sensor, first_view(away, 0), cands, 0.5)
+        run_episode(oracle, sensor, EpisodeViews(first_view(away, 0), cands))
     with pytest.raises(ValueError, match="does not fit the view space"):
         PlanningScene.from_mesh(scene.mesh, size=SIZE, radius=0.05)
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("greedy", vs)
     with pytest.raises(ValueError, match="needs a predictor"):
         make_planner("active-hof", vs)
+    random = RandomPlanner()
+    random.reset(sensor.capture(first_view(vs, 0)))
     with pytest.raises(ValueError, match="candidates must be"):
-        RandomPlanner().next_view(np.zeros((0, 4, 4)))
+        random.next_view(np.zeros((0, 4, 4)))
 
 
 def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
@@ -245,7 +262,7 @@ def test_plan_cli_active_hof_writes_reconstruction(planner, tmp_path, capsys):
 def test_planner_protocol_is_met(scene):
     from activehof.planning.base import Planner
 
-    for name in PLANNERS:
+    for name in REGISTRY:
         planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
                                ground_truth=scene.ground_truth)
         assert isinstance(planner, Planner), name
@@ -255,7 +272,7 @@ def test_empty_mask_rejected_by_planners(scene):
     k = Intrinsics.square(8)
     empty = Observation(np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8), bool),
                         np.zeros((8, 8), np.float32), k, np.eye(4))
-    for name in PLANNERS:
+    for name in REGISTRY:
         planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
                                ground_truth=scene.ground_truth)
         with pytest.raises(EmptyMaskError):
@@ -300,11 +317,11 @@ def test_translating_the_whole_scene_leaves_the_active_hof_plan_unchanged(scene)
     np.testing.assert_allclose(moved.viewspace.object_origin, shift, atol=1e-9)
     records = []
     for s in (scene, moved):
-        record, planner = plan(s, "active-hof", alpha=0.95, max_views=3, candidates=16,
-                               predictor=load_predictor("default", device="cpu"))
+        record, planner = plan(s, "active-hof", EpisodeSettings(0.95, max_views=3, candidates=16),
+                               load_predictor("default", device="cpu"))
         offset = np.asarray(s.viewspace.center)
         records.append((record.poses[:, :3, 3] - offset,
-                        planner.reconstruction(400) - offset, record.coverage_true))
+                        planner.belief.reconstruction(400) - offset, record.coverage_true))
     (views_a, recon_a, cov_a), (views_b, recon_b, cov_b) = records
     np.testing.assert_allclose(views_a, views_b, atol=1e-9)
     np.testing.assert_allclose(recon_a, recon_b, atol=1e-9)

@@ -25,6 +25,7 @@ import trimesh
 from activehof.capture.sensor import Observation
 from activehof.objects.mesh import normalize_mesh, sample_surface
 from activehof.planning.base import UnreachableCoverageError
+from activehof.planning.episode import EpisodeSettings
 from activehof.planning.scene import PlanningScene, plan
 
 GOLDEN = Path(__file__).parent / "data" / "planning_golden.json"
@@ -93,8 +94,8 @@ def run_case(scene: PlanningScene, planner: str, predictor: str, seed: int) -> d
     net = {"surface": lambda: ShrunkSurface(scene.mesh), "network": tiny_network,
            "-": lambda: None}[predictor]()
     try:
-        record, _ = plan(scene, planner, alpha=0.9, max_views=6, seed=seed, candidates=16,
-                         stop="own", predictor=net)
+        settings = EpisodeSettings(alpha=0.9, max_views=6, seed=seed, candidates=16, stop="own")
+        record, _ = plan(scene, planner, settings, net)
     except UnreachableCoverageError:
         return {"error": "UnreachableCoverageError"}
     return {"indices": [s.index for s in record.steps], "coverage_pred": record.coverage_pred,

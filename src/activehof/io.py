@@ -8,7 +8,7 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +71,9 @@ def atomic_savez(path: str | Path, compressed: bool = True, **arrays: np.ndarray
     import io as _io
 
     buf = _io.BytesIO()
-    (np.savez_compressed if compressed else np.savez)(buf, **arrays)
+    # Typed loosely: numpy's stubs read an array named "allow_pickle" as that flag of theirs.
+    save: Callable[..., None] = np.savez_compressed if compressed else np.savez
+    save(buf, **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 

@@ -46,7 +46,7 @@ class SurfaceColors:
 
     def lookup(self, triangle: np.ndarray, barycentric: np.ndarray) -> np.ndarray:
         """Colours (R, 3) in [0, 1] for hits on faces (R,) at barycentric coords (R, 3)."""
-        if self._texture is not None:
+        if self._texture is not None and self._face_uv is not None:  # set together
             uv = np.einsum("rk,rkd->rd", barycentric, self._face_uv[triangle])
             h, w = self._texture.shape[:2]
             # UV origin is the image's bottom-left corner; wrap repeats the texture as GL does.

@@ -8,6 +8,7 @@ faster (benchmarks/capture.py measures both in the same run).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -39,8 +40,9 @@ class Lighting:
         rng = np.random.default_rng(rng)
         az, el = rng.uniform(-np.pi, np.pi), rng.uniform(np.radians(20), np.radians(85))
         d = (np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el))
-        return cls(direction=tuple(float(x) for x in d), ambient=float(rng.uniform(0.25, 0.45)),
-                   diffuse=float(rng.uniform(0.55, 0.85)), headlight=float(rng.uniform(0.1, 0.35)))
+        return cls(direction=(float(d[0]), float(d[1]), float(d[2])),
+                   ambient=float(rng.uniform(0.25, 0.45)), diffuse=float(rng.uniform(0.55, 0.85)),
+                   headlight=float(rng.uniform(0.1, 0.35)))
 
 
 TABLE_HALF_SIZE = 2.0  # metres: the table reaches beyond every camera's view
@@ -72,8 +74,9 @@ class SimulatedCamera:
         self._n_object_faces = len(mesh.faces)
         scene_mesh = mesh
         if table:
-            scene_mesh = trimesh.util.concatenate([
-                trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), _table_mesh()])
+            # trimesh types concatenate() as returning any Geometry; of Trimeshes it is a Trimesh
+            scene_mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([
+                trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), _table_mesh()]))
         self._raycaster = MeshRaycaster(scene_mesh)
         self._colors = SurfaceColors(mesh)
         self._table = table

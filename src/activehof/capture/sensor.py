@@ -91,3 +91,10 @@ class Sensor(Protocol):
     intrinsics: Intrinsics
 
     def capture(self, camera_to_world: np.ndarray) -> Observation: ...
+
+
+@runtime_checkable
+class Reseedable(Protocol):
+    """A sensor whose noise restarts from a seed (so that an episode depends on its seed only)."""
+
+    def reseed(self, seed: int) -> None: ...

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from activehof.geometry.camera import Intrinsics
@@ -68,7 +70,7 @@ def check_pose(pose: np.ndarray, what: str) -> None:
         raise CaptureError(f"the {what} does not end in the row 0 0 0 1")
 
 
-def rigid(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+def rigid(rotation: np.ndarray, translation: ArrayLike) -> np.ndarray:
     """4x4 from a 3x3 rotation and a translation."""
     out = np.eye(4)
     out[:3, :3], out[:3, 3] = rotation, translation
@@ -271,8 +273,9 @@ def read_middlebury(path: str | Path) -> RawCapture:
     return RawCapture(images, intr, np.stack(poses))
 
 
-READERS = {"transforms": read_transforms, "colmap": read_colmap, "bop": read_bop,
-           "middlebury": read_middlebury}
+READERS: dict[str, Callable[[str | Path], RawCapture]] = {
+    "transforms": read_transforms, "colmap": read_colmap, "bop": read_bop,
+    "middlebury": read_middlebury}
 
 
 def read_capture(source: str | Path, fmt: str) -> RawCapture:

@@ -132,7 +132,7 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
 
 
 def _figures(out: Path, images: list, masks: list, poses: np.ndarray, hull: np.ndarray) -> None:
-    from activehof.viz.figures import pyplot, save_figure
+    from activehof.plotting import pyplot, save_figure
     from activehof.viz.sheets import contact_sheet
 
     picks = np.linspace(0, len(images) - 1, min(12, len(images))).astype(int)

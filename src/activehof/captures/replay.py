@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -56,7 +57,8 @@ class CapturedViews:
             raise CaptureError(f"{folder}: replay needs one camera for every view, but the "
                                "intrinsics differ between views")
         w, h, fx, fy, cx, cy = intr[0]
-        hull = np.asarray(trimesh.load(folder / "hull.ply").vertices)
+        # hull.ply is the point cloud `activehof import` writes (trimesh.load says Geometry)
+        hull = np.asarray(cast(trimesh.PointCloud, trimesh.load(folder / "hull.ply")).vertices)
         return cls(rgb, mask.astype(bool), poses, Intrinsics(int(w), int(h), fx, fy, cx, cy),
                    hull, float(info["hull"]["voxel_m"]))
 
@@ -103,9 +105,6 @@ class CapturedViewsSensor:
         return Observation(self.views.rgb[i], self.views.mask[i], depth, self.intrinsics,
                            self.views.camera_to_world[i].copy())
 
-    def reseed(self, seed: int) -> None:
-        """Nothing random to restart (the episode runner calls it on every sensor)."""
-
 
 def replay_scene(views: CapturedViews, rendered_depth: bool, gt_points: int = 8192,
                  seed: int = 0) -> PlanningScene:
@@ -116,7 +115,7 @@ def replay_scene(views: CapturedViews, rendered_depth: bool, gt_points: int = 81
     centre = mesh.bounds.mean(0)
     radius = float(np.median(np.linalg.norm(centres - centre, axis=1)))
     elevation = np.degrees(np.arcsin(np.clip((centres[:, 2] - centre[2]) / radius, -1, 1)))
-    viewspace = ViewSpace(tuple(float(c) for c in centre), radius,
+    viewspace = ViewSpace((float(centre[0]), float(centre[1]), float(centre[2])), radius,
                           min_elevation_deg=float(max(-89.0, elevation.min())),
                           max_elevation_deg=float(min(89.9, max(elevation.max(),
                                                                  elevation.min() + 1))),

@@ -8,9 +8,11 @@ import math
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from activehof.io import to_jsonable
+
+_Number = TypeVar("_Number", int, float)
 
 
 def print_json(obj: Any) -> None:
@@ -18,7 +20,19 @@ def print_json(obj: Any) -> None:
     print(json.dumps(to_jsonable(obj)))
 
 
-def _number(kind: type, text: str) -> int | float:
+def last_coverage(values: list[float] | None) -> float | None:
+    """The coverage after the last view of an episode's per-view list, or None where there is
+    none (``coverage_true`` without a ground truth, ``coverage_pred`` of a planner without an
+    estimate)."""
+    return values[-1] if values else None
+
+
+def fmt_coverage(value: float | None) -> str:
+    """A coverage with 3 decimals for the printed summaries, or "n/a" where there is none."""
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _number(kind: type[_Number], text: str) -> _Number:
     try:
         value = kind(text)
     except ValueError:

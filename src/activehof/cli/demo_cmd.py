@@ -14,8 +14,15 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
-from activehof.cli.common import coverage_fraction, non_negative_int, output_folder
+from activehof.cli.common import (
+    coverage_fraction,
+    fmt_coverage,
+    last_coverage,
+    non_negative_int,
+    output_folder,
+)
 
 DEMO_PLANNERS = ("active-hof", "active-hof-depth", "oracle", "info-gain")
 
@@ -38,26 +45,27 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
     from activehof.objects.procedural import generate
-    from activehof.planning.base import check_alpha
+    from activehof.planning.episode import EpisodeSettings, first_reach
     from activehof.planning.scene import PlanningScene, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
-    check_alpha(args.coverage)
+    settings = EpisodeSettings(alpha=args.coverage, stop="true", seed=args.seed, progress=True,
+                               snapshots=True)
     predictor = load_planner_predictor("active-hof", args.model)
     mesh = generate("shoe", args.seed, type="sneaker")
     scene = PlanningScene.from_mesh(mesh, seed=args.seed)
-    records, rows = {}, []
+    records = {}
+    rows: list[dict[str, Any]] = []  # one JSON object per planner
     for name in DEMO_PLANNERS:
         t0 = time.perf_counter()
-        record, planner = plan(scene, name, args.coverage, seed=args.seed, stop="true",
-                               predictor=predictor, progress=True, snapshots=True)
+        record, planner = plan(scene, name, settings, predictor)
         wall = time.perf_counter() - t0
         write_episode(record, planner, args.out / name, seed=args.seed)
         records[name] = record
         rows.append({"planner": name, "views": record.views,
-                     "coverage_true": record.coverage_true[-1],
-                     "coverage_pred": record.coverage_pred and record.coverage_pred[-1],
-                     "own_rule_view": own_rule_view(record.coverage_pred, args.coverage),
+                     "coverage_true": last_coverage(record.coverage_true),
+                     "coverage_pred": last_coverage(record.coverage_pred),
+                     "own_rule_view": first_reach(record.coverage_pred, args.coverage),
                      "stopped_by": record.stopped_by, "seconds": wall})
     plot_coverage(records, args.coverage, args.out / "coverage.png")
     page_bytes = write_episode_page(
@@ -74,18 +82,11 @@ def run(args: argparse.Namespace) -> int:
     for row in rows:
         own = "-" if row["own_rule_view"] is None else f"view {row['own_rule_view']}"
         views = f"{row['views']}" if row["stopped_by"] == "true" else f">{row['views']}"
-        print(f"{row['planner']:<16} {views:>5} {row['coverage_true']:>9.3f} {own:>11} "
-              f"{row['seconds']:>8.1f}")
+        true = fmt_coverage(row["coverage_true"])  # n/a: no ground truth
+        print(f"{row['planner']:<16} {views:>5} {true:>9} {own:>11} {row['seconds']:>8.1f}")
     print("views: to the true coverage target (> = not reached in 20); own rule at: the view "
           "where the planner's own estimate first reached it")
     print(f"images, coverage.png and active-hof/reconstruction.ply in {args.out}; open "
           f"{args.out / 'episode.html'} ({page_bytes / 2**20:.1f} MB) in a browser to see the "
           "episodes in 3D")
     return 0
-
-
-def own_rule_view(coverage_pred: list[float] | None, alpha: float) -> int | None:
-    """1-based view at which a planner's own estimate first reached alpha (None: never/none)."""
-    if not coverage_pred:
-        return None
-    return next((i + 1 for i, c in enumerate(coverage_pred) if c >= alpha), None)

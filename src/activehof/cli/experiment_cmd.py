@@ -13,7 +13,9 @@ import importlib
 import os
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from activehof.cli.common import (
     at_least,
@@ -49,11 +51,12 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 # Per experiment: (flag, config field, type, help); None values keep the config's default.
-PLANNING = [("--max-views", "max_views", positive_int, "hard limit of views per episode (20)"),
-            ("--candidates", "candidates", positive_int,
-             "candidate views per step (default: ε-net, 60)"),
-            ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")]
-OPTIONS = {
+Option = tuple[str, str, Callable[[str], Any], str]
+PLANNING: list[Option] = [
+    ("--max-views", "max_views", positive_int, "hard limit of views per episode (20)"),
+    ("--candidates", "candidates", positive_int, "candidate views per step (default: ε-net, 60)"),
+    ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")]
+OPTIONS: dict[str, list[Option]] = {
     "entropy": [("--views", "views", view_counts,
                  "numbers of consecutive views k, e.g. 5,8,11"),
                 ("--step-deg", "step_deg", positive_float, "azimuth between consecutive views (5)"),
@@ -81,7 +84,8 @@ OPTIONS = {
               ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
               ("--motion-weight", "motion_weight", float,
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
-              ("--planner", "planner", str, "active-hof (default) or active-hof-depth"),
+              ("--planner", "planner", str, "a planner that sees only the images: active-hof "
+                                             "(default), active-hof-depth, info-gain, ..."),
               *PLANNING],
 }
 

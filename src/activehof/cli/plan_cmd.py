@@ -18,6 +18,8 @@ import numpy as np
 from activehof.cli.common import (
     at_least,
     coverage_fraction,
+    fmt_coverage,
+    last_coverage,
     non_negative_int,
     output_file,
     output_folder,
@@ -25,14 +27,14 @@ from activehof.cli.common import (
     positive_int,
 )
 from activehof.io import atomic_save_png, atomic_write_bytes, atomic_write_json
-from activehof.viz.figures import pyplot, save_figure
+from activehof.plotting import pyplot, save_figure
 
 DEFAULT_RECON_POINTS = 20000
 
 
 def register(subparsers) -> None:
-    from activehof.planning.factory import PLANNERS
     from activehof.planning.info_gain import METRICS
+    from activehof.planning.registry import REGISTRY
 
     p = subparsers.add_parser(
         "plan", help="plan views of a mesh with Active-HOF or a baseline",
@@ -41,11 +43,8 @@ def register(subparsers) -> None:
                     "The view space is a cap around the mesh's bounding-box centre; its default "
                     "radius is 1.25 R / sin(half fov) for the mesh's bounding radius R.")
     p.add_argument("mesh", type=Path, help="mesh file (.obj, .ply, .glb, .stl, .off)")
-    p.add_argument("--planner", choices=PLANNERS, default="active-hof",
-                   help="active-hof(-static): Algorithm 1 on the prediction from masked RGB; "
-                        "active-hof-depth: the prediction corrected by the measured depth; "
-                        "oracle / set-cover: the true surface (greedy / exact minimum); "
-                        "info-gain: log-odds grid from depth; random; uniform")
+    p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof",
+                   help="; ".join(f"{s.name}: {s.summary}" for s in REGISTRY.values()))
     p.add_argument("--coverage", type=coverage_fraction, default=0.9,
                    help="target coverage alpha in (0, 1]")
     p.add_argument("--max-views", type=positive_int, default=20,
@@ -86,9 +85,9 @@ def register(subparsers) -> None:
 
 def load_planner_predictor(planner: str, model: str):
     """The model's Predictor for planners that need one, else None."""
-    from activehof.planning.factory import NEEDS_PREDICTOR
+    from activehof.planning.registry import planner_spec
 
-    if planner not in NEEDS_PREDICTOR:
+    if not planner_spec(planner).needs_predictor:
         return None
     from activehof.model.predictor import load_predictor
 
@@ -97,19 +96,20 @@ def load_planner_predictor(planner: str, model: str):
 
 def run(args: argparse.Namespace) -> int:
     from activehof.objects.mesh import load_mesh
-    from activehof.planning.base import check_alpha
+    from activehof.planning.episode import EpisodeSettings
     from activehof.planning.scene import PlanningScene, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
-    check_alpha(args.coverage)
+    settings = EpisodeSettings(
+        alpha=args.coverage, max_views=args.max_views, stop=args.stop, seed=args.seed,
+        candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
+        visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
+        progress=True, snapshots=True)
     predictor = load_planner_predictor(args.planner, args.model)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)
     t0 = time.perf_counter()
-    record, planner = plan(scene, args.planner, args.coverage, args.max_views, args.seed,
-                           args.candidates, args.epsilon, args.fixed_candidates, args.stop,
-                           args.visibility, args.resolution, args.ig_metric, predictor,
-                           progress=True, snapshots=True)
+    record, planner = plan(scene, args.planner, settings, predictor)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
     plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
@@ -131,8 +131,8 @@ def run(args: argparse.Namespace) -> int:
 
         print_json(summary)
     else:
-        true = record.coverage_true[-1]
-        print(f"{record.planner}: {record.views} views, true coverage {true:.3f}, stopped by "
+        true = fmt_coverage(last_coverage(record.coverage_true))  # n/a: no ground truth
+        print(f"{record.planner}: {record.views} views, true coverage {true}, stopped by "
               f"{record.stopped_by}, {record.seconds:.1f} s planning -> {args.out}")
     return 0
 
@@ -160,16 +160,20 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
                          "" if s.coverage_true is None else f"{s.coverage_true:.6f}",
                          f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}"])
     atomic_write_bytes(out / "coverage.csv", text.getvalue().encode())
-    if not hasattr(planner, "reconstruction"):
+    from activehof.planning.belief import MeshBelief, Reconstructing
+    from activehof.planning.greedy import CoveragePlanner
+
+    belief = planner.belief if isinstance(planner, CoveragePlanner) else None
+    if not isinstance(belief, Reconstructing):
         return None
     import trimesh
 
-    points = planner.reconstruction(recon_points, seed=seed)
+    points = belief.reconstruction(recon_points, seed=seed)
     path = out / "reconstruction.ply"
     atomic_write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
-    belief = getattr(planner, "belief", None)
-    if belief is not None:  # active-hof-depth: the depth-corrected shape it planned on
-        atomic_write_bytes(out / "belief.ply", belief.export(file_type="ply"))
+    mesh = belief.mesh() if isinstance(belief, MeshBelief) else None
+    if mesh is not None:  # active-hof-depth: the depth-corrected shape it planned on
+        atomic_write_bytes(out / "belief.ply", mesh.export(file_type="ply"))
     return str(path)
 
 

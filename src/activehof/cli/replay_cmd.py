@@ -8,6 +8,8 @@ from pathlib import Path
 
 from activehof.cli.common import (
     coverage_fraction,
+    fmt_coverage,
+    last_coverage,
     non_negative_int,
     output_file,
     output_folder,
@@ -15,12 +17,11 @@ from activehof.cli.common import (
     print_json,
 )
 
-DEPTH_PLANNERS = ("info-gain", "active-hof-depth")
 """Planners that need depth, which photographs lack: it is rendered from the visual hull."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from activehof.planning.factory import PLANNERS
+    from activehof.planning.registry import REGISTRY
 
     p = sub.add_parser(
         "replay", help="plan among the captured views of a real capture (activehof import)",
@@ -30,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "active-hof-depth get depth rendered from the hull (flagged in the "
                     "summary). Writes what `activehof plan` writes (docs/captures.md).")
     p.add_argument("capture", type=Path, help="folder written by activehof import")
-    p.add_argument("--planner", choices=PLANNERS, default="active-hof")
+    p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof")
     p.add_argument("--coverage", type=coverage_fraction, default=0.9,
                    help="target coverage alpha in (0, 1]")
     p.add_argument("--max-views", type=positive_int, default=20, help="hard limit on views")
@@ -48,17 +49,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from activehof.captures.replay import CapturedViews, replay_scene
     from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
+    from activehof.planning.episode import EpisodeSettings
+    from activehof.planning.registry import planner_spec
     from activehof.planning.scene import plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
     views = CapturedViews.load(args.capture)
-    rendered_depth = args.planner in DEPTH_PLANNERS
+    rendered_depth = planner_spec(args.planner).reads_depth
     scene = replay_scene(views, rendered_depth, seed=args.seed)
     predictor = load_planner_predictor(args.planner, args.model)
     t0 = time.perf_counter()
-    record, planner = plan(scene, args.planner, args.coverage, args.max_views, args.seed,
-                           stop=args.stop, predictor=predictor, progress=not args.json,
-                           snapshots=True, candidate_poses=views.camera_to_world)
+    settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views, stop=args.stop,
+                               seed=args.seed, progress=not args.json, snapshots=True)
+    record, planner = plan(scene, args.planner, settings, predictor, views.camera_to_world)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, seed=args.seed)
     plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
@@ -75,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     else:
-        print(f"{record.planner}: {record.views} views, true coverage "
-              f"{record.coverage_true[-1]:.3f} of the hull, stopped by {record.stopped_by}; "
+        true = fmt_coverage(last_coverage(record.coverage_true))  # n/a: no ground truth
+        print(f"{record.planner}: {record.views} views, true coverage {true} of the hull, "
+              f"stopped by {record.stopped_by}; "
               f"views to 70/80/90 %: {list(summary['views_to'].values())} -> {args.out}")
     return 0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -97,7 +98,8 @@ def _sample(args: argparse.Namespace) -> int:
         mesh = generate(args.class_name, seed, **params)
         generate_seconds += time.perf_counter() - start
         path = args.out / f"{args.class_name}-{seed}.ply"
-        atomic_write_bytes(path, mesh.export(file_type="ply"))
+        # trimesh types export() for every format (dict, str or bytes); binary PLY is bytes
+        atomic_write_bytes(path, cast(bytes, mesh.export(file_type="ply")))
         files.append(str(path))
         images.append(render_preview(mesh, args.size))
         labels.append(_label(mesh.metadata))

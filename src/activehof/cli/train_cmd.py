@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from activehof.cli.common import (
     at_least,
@@ -66,8 +67,9 @@ def run(args: argparse.Namespace) -> int:
     result = train(args.data, args.out, preset=args.config, steps=args.steps, epochs=args.epochs,
                    seed=args.seed, device=args.device, resume=args.resume, overrides=overrides,
                    progress=not args.no_progress)
-    summary = {"run": str(result.run), "step": result.step,
-               "val_chamfer_l2": result.val_chamfer_l2, "samples_per_s": result.samples_per_s}
+    summary: dict[str, Any] = {
+        "run": str(result.run), "step": result.step, "val_chamfer_l2": result.val_chamfer_l2,
+        "samples_per_s": result.samples_per_s}
     if args.export:
         summary["export"] = export_model(result.run, args.export)
     if args.json:

@@ -13,6 +13,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from tqdm import tqdm
@@ -86,7 +87,8 @@ def build_object(source: ObjectSource, out: Path, config: BuildConfig) -> dict:
                  camera_to_world=views.camera_to_world.astype(np.float32))
     atomic_savez(obj_dir / "points.npz", points=points.astype(np.float32),
                  normals=normals.astype(np.float32))
-    atomic_write_bytes(obj_dir / "mesh.glb", mesh.export(file_type="glb"))
+    # trimesh types export() as dict | bytes | str; a GLB is bytes
+    atomic_write_bytes(obj_dir / "mesh.glb", cast(bytes, mesh.export(file_type="glb")))
     meta = {
         "files": {name: _file_record(obj_dir / name) for name in OBJECT_FILES},
         "id": source.object_id, "class": source.class_name, "split": source.split,

@@ -11,8 +11,8 @@ from activehof.capture.camera_sim import Lighting, SimulatedCamera
 from activehof.capture.noise import DepthNoise
 from activehof.data.store import ObjectViews
 from activehof.geometry.camera import Intrinsics
-from activehof.geometry.viewspace import ViewSpace, fit_radius
-from activehof.objects.mesh import bounding_radius, object_center
+from activehof.geometry.viewspace import ViewSpace
+from activehof.objects.mesh import viewspace_around
 
 SAMPLERS = ("grid", "fibonacci", "uniform")
 GRID_ELEVATIONS_DEG = (15.0, 35.0, 55.0, 75.0)
@@ -45,15 +45,6 @@ class RenderConfig:
         return asdict(self)
 
 
-def object_viewspace(mesh: trimesh.Trimesh, intrinsics: Intrinsics,
-                     radius: float | None = None) -> ViewSpace:
-    """The hemisphere around the mesh's bounding-box centre; default radius by fit_radius."""
-    center = object_center(mesh)
-    if radius is None:
-        radius = fit_radius(bounding_radius(mesh, center), intrinsics)
-    return ViewSpace(center=tuple(float(c) for c in center), radius=float(radius))
-
-
 def view_centers(space: ViewSpace, config: RenderConfig) -> np.ndarray:
     """Camera centres (V, 3) for the configured sampler."""
     if config.sampler == "grid":
@@ -76,7 +67,7 @@ def render_object(mesh: trimesh.Trimesh, config: RenderConfig, progress=None
     ``progress``: optional callable invoked once per rendered view (e.g. a tqdm ``update``).
     """
     intrinsics = Intrinsics.square(config.size)
-    space = object_viewspace(mesh, intrinsics, config.radius)
+    space = viewspace_around(mesh, intrinsics, config.radius)
     poses = space.poses(view_centers(space, config))
     rng = np.random.default_rng(config.seed)
     camera = SimulatedCamera(mesh, intrinsics, supersample=config.supersample, table=config.table,

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import csv
 import re
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import trimesh
 
 from activehof.objects.mesh import MeshError, load_mesh, normalize_mesh
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,8 @@ class ObjectSource:
             return normalize_mesh(load_mesh(self.path, units=self.units, scale=self.scale))
         from activehof.objects.procedural import generate
 
+        if self.seed is None:  # the error generate() raises for it
+            raise ValueError("seed must be a non-negative integer, got None")
         return normalize_mesh(generate(self.class_name, self.seed))
 
 
@@ -131,13 +137,14 @@ def _read_categories(path: Path) -> dict[str, str]:
                 if "id" in row and "category" in row}
 
 
-def round_robin(items: list, key) -> list:
+def round_robin(items: list[_T], key: Callable[[_T], Hashable]) -> list[_T]:
     """Items reordered to take one of each group in turn (groups by ``key(item)``, in order of
     first appearance; order kept inside a group), so that the first N span the classes."""
-    groups: dict = {}
+    groups: dict[Hashable, list[_T]] = {}
     for item in items:
         groups.setdefault(key(item), []).append(item)
-    out, depth = [], 0
+    out: list[_T] = []
+    depth = 0
     while len(out) < len(items):
         out += [members[depth] for members in groups.values() if depth < len(members)]
         depth += 1

@@ -19,7 +19,7 @@ from activehof.data.sources import ObjectSource, mesh_folder_sources, round_robi
 from activehof.experiments.runner import Unit, UnitFn, run_units
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes, atomic_write_json
-from activehof.viz.figures import pyplot, save_figure  # noqa: F401  (the experiments import them from here)
+from activehof.plotting import pyplot, save_figure  # noqa: F401  (the experiments import them from here)
 
 
 @dataclass
@@ -70,8 +70,9 @@ class Context:
 # --- episode settings ------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class EpisodeSettings:
-    """Settings of the planning episodes an experiment runs (coverage, multiview, novel-class)."""
+class SweepSettings:
+    """Settings of the planning episodes an experiment sweeps (coverage, multiview,
+    novel-class); each episode runs with :class:`activehof.planning.episode.EpisodeSettings`."""
 
     max_views: int = 20
     """Hard limit of views per episode (the paper's 20)."""
@@ -184,14 +185,6 @@ def mean_std(values) -> tuple[float | None, float | None]:
     if len(v) == 0:
         return None, None
     return float(v.mean()), float(v.std())
-
-
-def first_reach(curve: list[float] | None, alpha: float) -> int | None:
-    """Number of views after which ``curve`` (per view) first reaches ``alpha``, or None."""
-    for k, value in enumerate(curve or [], start=1):
-        if value is not None and value >= alpha - 1e-12:
-            return k
-    return None
 
 
 def views_stats(views: list[int | None], cap: int) -> dict:

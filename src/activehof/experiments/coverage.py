@@ -10,42 +10,46 @@ views (the paper's hard limit) and are counted as unreached.
 
 from __future__ import annotations
 
-import functools
-import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from activehof.experiments.common import (
     Context,
-    EpisodeSettings,
+    SweepSettings,
     failures_of,
     figure_path,
     model_identity,
-    predictor,
     pyplot,
     require_data,
     save_figure,
-    source_dict,
-    source_from_dict,
     test_objects,
     views_stats,
     with_dataset_size,
     write_outputs,
 )
+from activehof.experiments.episodes import (
+    episode_params,
+    episode_unit,
+    episodes,
+    levels_run,
+    views_to,
+)
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt_pair
+from activehof.planning.registry import planner_spec
 
 NAME = "coverage"
 PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-depth", "set-cover", "random")
-LABELS = {"oracle": "Vis. max. (GT points)", "info-gain": "Info. max. (depth)",
-          "active-hof": "Active-HOF (pred. points)", "set-cover": "Set cover (optimal, GT)",
-          "random": "Random", "uniform": "Uniform spread", "active-hof-static": "Active-HOF static",
-          "active-hof-depth": "Active-HOF + depth"}
+
+
+def planner_label(planner: str) -> str:
+    """The planner's column label (from the registry)."""
+    return planner_spec(planner).label
 
 
 @dataclass(frozen=True)
-class CoverageConfig(EpisodeSettings):
+class CoverageConfig(SweepSettings):
     planners: tuple[str, ...] = PLANNERS
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
     ig_metric: str = "rear-side-entropy"
@@ -54,11 +58,8 @@ class CoverageConfig(EpisodeSettings):
     read); False = exact depth."""
 
     def __post_init__(self) -> None:
-        from activehof.planning.factory import PLANNERS as KNOWN
-
-        unknown = set(self.planners) - set(KNOWN)
-        if unknown:
-            raise ValueError(f"unknown planners {sorted(unknown)}; choose from {KNOWN}")
+        for planner in self.planners:
+            planner_spec(planner)  # a clear error names the registered planners
         if not self.alphas or not all(0 < a <= 1 for a in self.alphas):
             raise ValueError(f"coverage levels must be fractions in (0, 1], got {self.alphas}")
 
@@ -68,59 +69,6 @@ def default_config(quick: bool) -> CoverageConfig:
         return CoverageConfig(max_views=6, candidates=10, seeds=1, gt_points=1024,
                               gt_reference=64)
     return CoverageConfig()
-
-
-@functools.lru_cache(maxsize=2)
-def _scene(source_json: str, size: int, gt_points: int, gt_reference: int,
-           depth_noise: bool = False):
-    """One PlanningScene per object and process (the ground truth is the expensive part)."""
-    from activehof.capture.noise import DepthNoise
-    from activehof.planning.scene import PlanningScene
-
-    mesh = source_from_dict(json.loads(source_json)).make_mesh()
-    return PlanningScene.from_mesh(mesh, size=size, gt_points=gt_points,
-                                   gt_reference=gt_reference, seed=0,
-                                   depth_noise=DepthNoise() if depth_noise else None)
-
-
-def scene_for(params: dict):
-    cfg = params["config"]
-    return _scene(json.dumps(params["source"], sort_keys=True), cfg["size"], cfg["gt_points"],
-                  cfg["gt_reference"], cfg.get("depth_noise", False))
-
-
-def episode_unit(params: dict) -> dict:
-    """One planner on one object from one first view; ``params["alpha"]`` is the level it runs
-    to (stop on the true coverage) and ``params["stop"]`` the stopping rule."""
-    from activehof.planning.base import UnreachableCoverageError
-    from activehof.planning.scene import plan
-
-    cfg = params["config"]
-    scene = scene_for(params)
-    net = (predictor(params["model"], params["device"])
-           if params["planner"].startswith("active-hof") else None)
-    try:
-        record, _ = plan(scene, params["planner"], params["alpha"], cfg["max_views"],
-                         seed=params["seed"], candidates=cfg["candidates"], stop=params["stop"],
-                         resolution=cfg["resolution"], ig_metric=cfg["ig_metric"],
-                         predictor=net)
-    except UnreachableCoverageError as exc:
-        return {"unreachable": True, "reason": str(exc), "views": None}
-    return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
-            "coverage_true": record.coverage_true, "coverage_pred": record.coverage_pred,
-            "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction}
-
-
-def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,
-                   stop: str, config: dict, model: str, sha: str | None, **extra) -> dict:
-    """The params :func:`episode_unit` reads (coverage, multiview and novel-class share it).
-
-    source: an ObjectSource; config: ``EpisodeSettings.planning()``; extra: more keys that only
-    label the unit (they still enter its digest).
-    """
-    return {"source": source_dict(source), "group": group, "planner": planner, "seed": seed,
-            "alpha": alpha, "stop": stop, "config": config, "model": model,
-            "model_sha256": sha, "device": ctx.device, **extra}
 
 
 def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str | None
@@ -135,42 +83,14 @@ def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str
     for s, group in sources:
         for seed in range(ctx.n_seeds(cfg.seeds)):
             for planner in cfg.planners:
-                # Set-cover's plan depends on the level: one exact solve per level.
-                levels = cfg.alphas if planner == "set-cover" else (max(cfg.alphas),)
-                for alpha in levels:
-                    tag = f"__a{round(100 * alpha)}" if planner == "set-cover" else ""
-                    model_sha = sha if planner.startswith("active-hof") else None
+                spec = planner_spec(planner)
+                for alpha in levels_run(planner, cfg.alphas):
+                    tag = f"__a{round(100 * alpha)}" if spec.alpha_dependent else ""
+                    model_sha = sha if spec.needs_predictor else None
                     units.append(Unit(f"{s.object_id}__{planner}__s{seed}{tag}", episode_params(
                         ctx, s, group, planner, seed, alpha, "true", config, ctx.model,
                         model_sha)))
     return units
-
-
-def views_to(unit: Unit, result: dict, alpha: float) -> int | None:
-    """Views this episode needed to reach ``alpha`` true coverage (None: not reached)."""
-    from activehof.experiments.common import first_reach
-
-    if result.get("unreachable") or "error" in result:
-        return None
-    if unit.params["planner"] == "set-cover" and abs(unit.params["alpha"] - alpha) > 1e-9:
-        return None
-    return first_reach(result["coverage_true"], alpha)
-
-
-def episodes(units: list[Unit], results: list[dict], alpha: float, planner: str,
-             group: str | None = None) -> list[tuple[Unit, dict]]:
-    """The successful episodes of ``planner`` that measure level ``alpha`` (and ``group``)."""
-    out = []
-    for u, r in zip(units, results, strict=True):
-        p = u.params
-        if p["planner"] != planner or "error" in r:
-            continue
-        if planner == "set-cover" and abs(p["alpha"] - alpha) > 1e-9:
-            continue
-        if group is not None and p["group"] != group:
-            continue
-        out.append((u, r))
-    return out
 
 
 def summarize(units, results, cfg: CoverageConfig, group: str | None = None) -> dict:
@@ -199,9 +119,9 @@ def _cell(stats: dict) -> str:
 def make_table(summary: dict, cfg: CoverageConfig, label: str, table_id: str = "II") -> Table:
     header = ["Coverage"]
     for planner in cfg.planners:
-        header.append(f"{LABELS.get(planner, planner)} (ours)")
+        header.append(f"{planner_label(planner)} (ours)")
         if planner in PAPER["II"][0.7]:
-            header.append(f"{LABELS.get(planner, planner)} (paper)")
+            header.append(f"{planner_label(planner)} (paper)")
     rows = []
     for alpha in cfg.alphas:
         row = [f"{round(100 * alpha)}%"]
@@ -229,7 +149,7 @@ def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
                   and s[b]["mean"] is not None]
         wins = sum(s[a]["mean"] <= s[b]["mean"] for s in levels)
         paper = f" (paper: {paper_count} of 3)" if paper_count is not None else ""
-        lines.append(f"{LABELS[a]} needs no more views than {LABELS[b]} at {wins} of "
+        lines.append(f"{planner_label(a)} needs no more views than {planner_label(b)} at {wins} of "
                      f"{len(levels)} levels{paper}.")
 
     def ratio(a: str, b: str, levels: list[str]) -> None:
@@ -241,7 +161,7 @@ def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
             return
         text = " / ".join(f"{x / y:.2f}" for x, y in means)
         at = " / ".join(f"{round(100 * float(k))}%" for k in levels)
-        lines.append(f"{LABELS[a]} needs {text}x the views of {LABELS[b]} at {at}.")
+        lines.append(f"{planner_label(a)} needs {text}x the views of {planner_label(b)} at {at}.")
 
     compare("active-hof", "info-gain", 3)
     compare("oracle", "active-hof", 3)
@@ -267,7 +187,7 @@ def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]
             v = [views_to(u, r, alpha) for u, r in episodes(units, results, alpha, planner)
                  if not r.get("unreachable")]
             data.append([cfg.max_views if x is None else x for x in v])
-            labels.append(LABELS.get(planner, planner))
+            labels.append(planner_label(planner))
         ax.hist(data, bins=bins, label=labels)
         ax.set(title=f"{round(100 * alpha)}% true coverage", xlabel="views", ylabel="episodes")
     axes[0][0].legend(fontsize=7)
@@ -282,7 +202,7 @@ def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]
             continue
         # Episodes stop when they reach the level: carry their last value to the cap.
         padded = np.array([c + [c[-1]] * (cfg.max_views - len(c)) for c in curves])
-        ax.plot(np.arange(1, cfg.max_views + 1), padded.mean(0), label=LABELS.get(planner))
+        ax.plot(np.arange(1, cfg.max_views + 1), padded.mean(0), label=planner_label(planner))
     for alpha in cfg.alphas:
         ax.axhline(alpha, color="0.8", lw=0.8)
     ax.set(xlabel="views", ylabel="mean true coverage", ylim=(0, 1.02))
@@ -298,7 +218,7 @@ def run(ctx: Context, cfg: CoverageConfig | None = None) -> dict:
     sources = test_objects(ctx, dataset)
     if not sources:
         raise ValueError(f"{ctx.data} has no test objects for experiment coverage")
-    needs_model = any(p.startswith("active-hof") for p in cfg.planners)
+    needs_model = any(planner_spec(p).needs_predictor for p in cfg.planners)
     sha = model_identity(ctx.model) if needs_model else None
     units = make_units(ctx, cfg, sources, sha)
     results = ctx.sweep(episode_unit, units, "coverage")

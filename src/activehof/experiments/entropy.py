@@ -37,7 +37,7 @@ from activehof.experiments.common import (
     write_outputs,
 )
 from activehof.experiments.runner import Unit
-from activehof.experiments.tables import PAPER, Table, fmt, fmt_pair
+from activehof.experiments.tables import PAPER, Table, fmt, fmt_pair, fmt_paper
 from activehof.geometry.voxels import VoxelGrid, binary_entropy, voting_probability, voxelize_labels
 
 NAME = "entropy"
@@ -90,13 +90,13 @@ def reconstruct_views(source: dict, cfg: dict, model: str, device: str, start_de
 def _reconstruct(key: str) -> dict:
     source, cfg, model, device, start_deg = json.loads(key)
     from activehof.capture.camera_sim import SimulatedCamera
-    from activehof.data.render import object_viewspace
     from activehof.geometry.camera import Intrinsics
     from activehof.geometry.visibility import point_visibility
+    from activehof.objects.mesh import viewspace_around
 
     mesh = source_from_dict(source).make_mesh()
     intr = Intrinsics.square(cfg["size"])
-    space = object_viewspace(mesh, intr)
+    space = viewspace_around(mesh, intr)
     k_max = max(cfg["views"])
     az = np.radians(start_deg + cfg["step_deg"] * np.arange(k_max))
     poses = space.poses(space.points_from_angles(az, np.full(k_max, np.radians(
@@ -180,12 +180,12 @@ def summarize(results: list[dict], cfg: EntropyConfig) -> dict:
 def make_table(summary: dict, n_units: int) -> Table:
     rows = []
     for s in summary.values():
-        paper = PAPER["I"].get((s["resolution"], s["k"]))
+        # the paper's (mean, std) of the entire map and of its visible voxels, if it has them
+        paper_entire, paper_visible = PAPER["I"].get((s["resolution"], s["k"]), (None, None))
         rows.append([str(s["resolution"]), str(s["k"]),
                      fmt_pair(s["entire_mean"], s["entire_std"], 4, 3),
                      fmt_pair(s["visible_mean"], s["visible_std"], 4, 3),
-                     fmt_pair(*paper[0], 4, 2) if paper else "—",
-                     fmt_pair(*paper[1], 4, 2) if paper else "—"])
+                     fmt_paper(paper_entire, 4, 2), fmt_paper(paper_visible, 4, 2)])
     return Table("I", "Mean / std of voxel entropy (bits) over the entire reconstruction vs its "
                       "visible voxels",
                  ["Dim.", "# views", "Entire (ours)", "Visible (ours)", "Entire (paper)",

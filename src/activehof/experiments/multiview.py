@@ -18,10 +18,9 @@ from activehof.data.sources import round_robin
 from activehof.experiments import coverage
 from activehof.experiments.common import (
     Context,
-    EpisodeSettings,
+    SweepSettings,
     failures_of,
     figure_path,
-    first_reach,
     mean_std,
     model_identity,
     predictor,
@@ -34,14 +33,15 @@ from activehof.experiments.common import (
     write_outputs,
 )
 from activehof.experiments.runner import Unit
-from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
+from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair, fmt_paper
+from activehof.planning.episode import first_reach
 
 NAME = "multiview"
 MODES = {"active-hof-static": "static", "active-hof": "dynamic"}
 
 
 @dataclass(frozen=True)
-class MultiviewConfig(EpisodeSettings):
+class MultiviewConfig(SweepSettings):
     views: tuple[int, ...] = tuple(range(1, 12))
     """Numbers of input views k for the IoU tables (1..4: Table III, 5..11: Table IV)."""
     points: int | None = None
@@ -104,8 +104,7 @@ def iou_tables(per_k: dict) -> list[Table]:
             ["", *[f"k = {k}" for k in low]],
             [["ours", *[fmt_pair(per_k[str(k)]["iou"], per_k[str(k)]["iou_std"], 3, 2)
                         for k in low]],
-             ["paper", *[fmt_pair(*PAPER["III"][k], 3, 2) if k in PAPER["III"] else MISSING
-                         for k in low]]],
+             ["paper", *[fmt_paper(PAPER["III"].get(k), 3, 2) for k in low]]],
             [f"ours over {per_k[str(low[0])]['n']} test objects; IoU of 32^3 voxels over the "
              "true points' bounding cube (activehof eval recon)."]))
     if high:
@@ -157,8 +156,7 @@ def static_dynamic_table(summary: dict, cfg: MultiviewConfig) -> Table:
                 text += f" ({s[mode]['unreached']}/{s[mode]['n']} capped)"
             cells.append(text)
         rows.append([f"{round(100 * alpha)}%", *cells,
-                     *[fmt_pair(*paper[m], 2, 3) if m in paper else MISSING
-                       for m in ("static", "dynamic")],
+                     *[fmt_paper(paper.get(m), 2, 3) for m in ("static", "dynamic")],
                      *[fmt(s[m]["true_coverage"]) for m in ("static", "dynamic")]])
     return Table("V", "Views to cover a share of the predicted object surface, static vs "
                       "dynamic reconstruction",

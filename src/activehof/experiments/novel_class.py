@@ -22,10 +22,9 @@ import numpy as np
 from activehof.experiments import multiview
 from activehof.experiments.common import (
     Context,
-    EpisodeSettings,
+    SweepSettings,
     failures_of,
     figure_path,
-    first_reach,
     model_identity,
     pyplot,
     require_data,
@@ -35,10 +34,11 @@ from activehof.experiments.common import (
     with_dataset_size,
     write_outputs,
 )
-from activehof.experiments.coverage import episode_params, episode_unit
+from activehof.experiments.episodes import episode_params, episode_unit
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
 from activehof.io import atomic_write_json, read_json
+from activehof.planning.episode import first_reach
 
 NAME = "novel-class"
 CLASSES = ("mug", "shoe")
@@ -47,7 +47,7 @@ TEST_CLASS = "mug"
 
 
 @dataclass(frozen=True)
-class NovelClassConfig(EpisodeSettings):
+class NovelClassConfig(SweepSettings):
     mug_model: str | None = None
     """A model trained on mugs only (None: train one)."""
     shoe_model: str | None = None

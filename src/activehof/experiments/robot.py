@@ -13,6 +13,7 @@ true coverage at the stop.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,11 @@ from activehof.experiments.common import (
 )
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt
+from activehof.planning.registry import planner_spec
+
+if TYPE_CHECKING:  # activehof.robot needs Pinocchio: imported where a unit runs
+    from activehof.capture.sensor import Observation
+    from activehof.robot.cell import RobotCell
 
 NAME = "robot"
 SHOE_TYPES = {"heel": "train", "sneaker": "train", "derby": "train", "boot": "test",
@@ -43,8 +49,6 @@ GENERATED_SEED = 1000
 """Seed of the procedural shoe of a type the dataset's split lacks."""
 
 
-ROBOT_PLANNERS = ("active-hof", "active-hof-depth")
-"""Planners the robot experiment runs: Algorithm 1, or the prediction corrected by the depth."""
 
 
 @dataclass(frozen=True)
@@ -67,13 +71,14 @@ class RobotConfig:
     motion_weight: float = 0.0
     """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
     planner: str = "active-hof"
-    """"active-hof" (Algorithm 1) or "active-hof-depth" (the prediction corrected by the
-    cell's noisy depth, docs/planning.md)."""
+    """Any registered planner that a robot can run, i.e. one that does not plan on the true
+    surface: "active-hof" (Algorithm 1), "active-hof-depth" (the prediction corrected by the
+    cell's noisy depth, docs/planning.md), "info-gain", ..."""
 
     def __post_init__(self) -> None:
-        if self.planner not in ROBOT_PLANNERS:
-            raise ValueError(f"the robot experiment runs {' or '.join(ROBOT_PLANNERS)}, got "
-                             f"{self.planner!r}")
+        if planner_spec(self.planner).needs_ground_truth:
+            raise ValueError(f"planner {self.planner!r} plans on the true surface, which a robot "
+                             "does not have; choose a planner that sees only the images")
 
 
 def default_config(quick: bool) -> RobotConfig:
@@ -117,24 +122,29 @@ def shoe_mesh(shoe: dict):
 class SegmentationAudit:
     """A Sensor wrapping the cell that records each view's segmentation IoU (vs the render)."""
 
-    def __init__(self, cell):
+    def __init__(self, cell: RobotCell) -> None:
         self.cell, self.intrinsics = cell, cell.intrinsics
         self.ious: list[float] = []
 
-    def capture(self, camera_to_world: np.ndarray):
+    def capture(self, camera_to_world: np.ndarray) -> Observation:
         from activehof.robot import mask_iou
 
         obs = self.cell.capture(camera_to_world)
-        self.ious.append(mask_iou(obs.mask, self.cell.last_true_mask))
+        true_mask = self.cell.last_true_mask
+        if true_mask is None:  # every capture of the cell renders its true mask
+            raise RuntimeError("the robot cell kept no true mask of its capture")
+        self.ious.append(mask_iou(obs.mask, true_mask))
         return obs
 
 
 def robot_unit(params: dict) -> dict:
     """One episode: a shoe at one yaw, one first view / candidate seed."""
-    from activehof.data.render import object_viewspace
     from activehof.geometry.camera import Intrinsics
-    from activehof.objects.mesh import sample_surface
+    from activehof.objects.mesh import sample_surface, viewspace_around
     from activehof.planning import (
+        CoverageGains,
+        EpisodeSettings,
+        EpisodeViews,
         GroundTruth,
         ResampledCandidates,
         candidate_count,
@@ -147,24 +157,29 @@ def robot_unit(params: dict) -> dict:
     cfg, seed = params["config"], params["seed"]
     mesh = shoe_mesh(params["shoe"])
     intr = Intrinsics.square(cfg["size"])
-    space = object_viewspace(mesh, intr)
+    space = viewspace_around(mesh, intr)
     cell = RobotCell(mesh, CellConfig(object_yaw_deg=params["yaw_deg"]), intrinsics=intr,
                      depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
     sensor = SegmentationAudit(cell)
     candidates = ReachableCandidates(
         ResampledCandidates(space, candidate_count(space, cfg["candidates"]), seed), cell)
-    first = first_reachable_pose(space, cell, seed)
-    planner = make_planner(cfg["planner"], space, alpha=cfg["alpha"],
-                           seed=seed, resolution=cfg["resolution"],
-                           predictor=predictor(params["model"], params["device"]))
+    views = EpisodeViews(first_reachable_pose(space, cell, seed), candidates)
+    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
+                               seed=seed, resolution=cfg["resolution"])
+    net = (predictor(params["model"], params["device"])
+           if planner_spec(cfg["planner"]).needs_predictor else None)
+    planner = make_planner(cfg["planner"], space, settings, net)
     if cfg.get("motion_weight"):
         from activehof.robot.motion_planner import MotionAwarePlanner
 
+        if not isinstance(planner, CoverageGains):
+            raise TypeError(f"--motion-weight trades newly covered voxels against arm motion; "
+                            f"the planner {cfg['planner']!r} does not score candidates by "
+                            "coverage (CoverageGains)")
         planner = MotionAwarePlanner(planner, cell, cfg["motion_weight"])
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
     cell.reset_motion()
-    record = run_episode(planner, sensor, first, candidates, cfg["alpha"], cfg["max_views"],
-                         "own", truth)
+    record = run_episode(planner, sensor, views, settings, truth)
     offered = sum(e.candidates for e in candidates.log)
     return {"views": record.views, "stopped_by": record.stopped_by,
             "reached": record.stopped_by == "own", "coverage_pred": record.coverage_pred,
@@ -280,7 +295,7 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     dataset = require_data(ctx, "experiment robot")
     cfg = with_dataset_size(cfg, dataset)
     shoes = pick_shoes(dataset)
-    sha = model_identity(ctx.model)
+    sha = model_identity(ctx.model) if planner_spec(cfg.planner).needs_predictor else None
     config = asdict(cfg)
     units = [Unit(f"{sh['type']}__{sh['object_id']}__{cfg.planner}__y{int(yaw) % 360:03d}"
                   f"__s{seed}", {

@@ -62,6 +62,16 @@ def fmt_pair(mean: float | None, std: float | None, digits: int = 2,
     return f"{fmt(mean, digits)} / {fmt(std, digits if std_digits is None else std_digits)}"
 
 
+def fmt_paper(pair: tuple[float, float] | None, digits: int = 2,
+              std_digits: int | None = None) -> str:
+    """A ``(mean, std)`` pair of :data:`PAPER` as :func:`fmt_pair` writes it; the missing mark
+    for None (a cell the paper does not have)."""
+    if pair is None:
+        return MISSING
+    mean, std = pair
+    return fmt_pair(mean, std, digits, std_digits)
+
+
 @dataclass
 class Table:
     """One result table: ``rows`` are lists of cell strings as long as ``header``."""

@@ -13,9 +13,12 @@ Shapes use N for points, V for viewpoints, H/W for image rows/columns.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 # Intel RealSense D435 colour stream at 640x480 (typical factory calibration).
 D435_WIDTH, D435_HEIGHT, D435_FOCAL = 640, 480, 615.0
@@ -55,11 +58,11 @@ class Intrinsics:
         return crop.resized(size, size)
 
     @classmethod
-    def from_dict(cls, data: dict) -> Intrinsics:
+    def from_dict(cls, data: Mapping[str, Any]) -> Intrinsics:
         return cls(int(data["width"]), int(data["height"]), float(data["fx"]), float(data["fy"]),
                    float(data["cx"]), float(data["cy"]))
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     def resized(self, width: int, height: int) -> Intrinsics:
@@ -68,7 +71,7 @@ class Intrinsics:
         return Intrinsics(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy)
 
     @property
-    def matrix(self) -> np.ndarray:
+    def matrix(self) -> NDArray[np.float64]:
         """The 3x3 calibration matrix K."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
@@ -78,14 +81,15 @@ class Intrinsics:
         return (float(np.arctan(self.width / (2 * self.fx))),
                 float(np.arctan(self.height / (2 * self.fy))))
 
-    def ray_directions(self, supersample: int = 1) -> np.ndarray:
+    def ray_directions(self, supersample: int = 1) -> NDArray[np.float64]:
         """Unit ray directions in the camera frame, shape (H*s, W*s, 3), for every (sub)pixel."""
         s = supersample
         u = (np.arange(self.width * s) + 0.5) / s
         v = (np.arange(self.height * s) + 0.5) / s
         uu, vv = np.meshgrid(u, v)
         d = np.stack([(uu - self.cx) / self.fx, (vv - self.cy) / self.fy, np.ones_like(uu)], -1)
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        unit: NDArray[np.float64] = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        return unit
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
@@ -141,33 +145,85 @@ def rotate_vectors(vectors: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     10x slower here (49 ms vs 5 ms for 65k vectors) than this.
     """
     v = np.asarray(vectors, dtype=float)
-    return v[:, :1] * rotation[:, 0] + v[:, 1:2] * rotation[:, 1] + v[:, 2:3] * rotation[:, 2]
+    out: np.ndarray = (v[:, :1] * rotation[:, 0] + v[:, 1:2] * rotation[:, 1]
+                       + v[:, 2:3] * rotation[:, 2])
+    return out
 
 
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 transform to (N, 3) points."""
-    return rotate_vectors(points, transform[:3, :3]) + transform[:3, 3]
+    out: np.ndarray = rotate_vectors(points, transform[:3, :3]) + transform[:3, 3]
+    return out
+
+
+def _pinhole(x: np.ndarray, y: np.ndarray, z: np.ndarray, intrinsics: Intrinsics
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame coordinates (any shape) -> (uv (..., 2) pixels, z-depth): the one pinhole
+    model every projection of the project goes through."""
+    safe = np.where(np.abs(z) < 1e-12, 1e-12, z)
+    uv = np.stack([intrinsics.fx * x / safe + intrinsics.cx,
+                   intrinsics.fy * y / safe + intrinsics.cy], axis=-1)
+    return uv, z
 
 
 def project(points_world: np.ndarray, camera_to_world: np.ndarray,
             intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
-    """Project (N, 3) world points into a camera.
+    """Project (N, 3) world points into one camera (4, 4); :class:`Cameras` for many.
 
     Returns (uv (N, 2) in pixels, depth (N,) = camera-frame z in metres). Points behind the
     camera get depth <= 0; their uv is not meaningful.
     """
     p_cam = transform_points(world_to_camera(camera_to_world), np.asarray(points_world, float))
-    z = p_cam[:, 2]
-    safe = np.where(np.abs(z) < 1e-12, 1e-12, z)
-    uv = np.stack([intrinsics.fx * p_cam[:, 0] / safe + intrinsics.cx,
-                   intrinsics.fy * p_cam[:, 1] / safe + intrinsics.cy], axis=1)
-    return uv, z
+    return _pinhole(p_cam[:, 0], p_cam[:, 1], p_cam[:, 2], intrinsics)
 
 
-def in_image(uv: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
-    """Boolean (N,): in front of the camera and inside the image bounds."""
-    return ((depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < intrinsics.width)
-            & (uv[:, 1] >= 0) & (uv[:, 1] < intrinsics.height))
+def in_image(uv: np.ndarray, depth: np.ndarray, intrinsics: Intrinsics) -> NDArray[np.bool_]:
+    """Boolean (...,): in front of the camera and inside the image bounds; uv (..., 2)."""
+    inside: NDArray[np.bool_] = ((depth > 0) & (uv[..., 0] >= 0)
+                                 & (uv[..., 0] < intrinsics.width)
+                                 & (uv[..., 1] >= 0) & (uv[..., 1] < intrinsics.height))
+    return inside
+
+
+def as_poses(camera_to_world: np.ndarray) -> NDArray[np.float64]:
+    """(4, 4) or (V, 4, 4) poses as a float64 (V, 4, 4) array (ValueError otherwise)."""
+    poses = np.asarray(camera_to_world, dtype=np.float64)
+    if poses.shape == (4, 4):
+        poses = poses[None]
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"camera_to_world must be (4, 4) or (V, 4, 4) poses, got {poses.shape}")
+    return poses
+
+
+@dataclass(frozen=True)
+class Cameras:
+    """V cameras sharing one intrinsics: the batched projection (visibility, carving, hulls)."""
+
+    intrinsics: Intrinsics
+    camera_to_world: np.ndarray
+    """(V, 4, 4) poses; a single (4, 4) pose is taken as V = 1."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "camera_to_world", as_poses(self.camera_to_world))
+
+    def __len__(self) -> int:
+        return len(self.camera_to_world)
+
+    @property
+    def centers(self) -> np.ndarray:
+        """(V, 3) camera centres, world frame."""
+        return camera_centers(self.camera_to_world)
+
+    def project(self, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world points into every camera: (uv (V, N, 2) pixels, depth (V, N))."""
+        w2c = world_to_camera(self.camera_to_world)
+        p_cam = np.matmul(w2c[:, :3, :3], np.asarray(points_world, float).T) + w2c[:, :3, 3:]
+        return _pinhole(p_cam[:, 0], p_cam[:, 1], p_cam[:, 2], self.intrinsics)
+
+    def sees(self, points_world: np.ndarray) -> NDArray[np.bool_]:
+        """(V, N) bool: each point is in front of each camera and projects inside its image."""
+        uv, z = self.project(points_world)
+        return in_image(uv, z, self.intrinsics)
 
 
 def unproject(uv: np.ndarray, depth: np.ndarray, camera_to_world: np.ndarray,

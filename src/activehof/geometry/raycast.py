@@ -8,12 +8,16 @@ RaycastingScene (1.7 vs 2.3 ms for 16k rays on a 16k-face scan) and installs wit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 import trimesh
+from numpy.typing import NDArray
 
 
-def _embree():
+def _embree() -> tuple[ModuleType, Any]:
+    """embreex's scene module and its TriangleMesh class (embreex has no type information)."""
     try:
         from embreex import rtcore_scene
         from embreex.mesh_construction import TriangleMesh
@@ -37,14 +41,14 @@ class RayHits:
     """(R, 3) unit geometric normal of the hit face (as stored, not flipped to the ray)."""
 
     @property
-    def hit(self) -> np.ndarray:
+    def hit(self) -> NDArray[np.bool_]:
         return self.triangle >= 0
 
 
 class MeshRaycaster:
     """A ray-casting scene for one triangle mesh."""
 
-    def __init__(self, mesh: trimesh.Trimesh):
+    def __init__(self, mesh: trimesh.Trimesh) -> None:
         rtcore_scene, triangle_mesh = _embree()
         self.mesh = mesh
         # Embree works in float32: rays are cast in a frame centred on the mesh, so that an
@@ -56,11 +60,15 @@ class MeshRaycaster:
                                                         np.float32))
         self._face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
 
-    def _run(self, origins: np.ndarray, directions: np.ndarray, output: int):
+    def _run(self, origins: np.ndarray, directions: np.ndarray, output: int
+             ) -> dict[str, np.ndarray]:
+        """Embree's raw result: with output=1 float32 "u", "v", "tfar", "Ng" and int32
+        "primID", "geomID" arrays, one entry per ray."""
         local = np.asarray(origins, np.float64).reshape(-1, 3) - self._offset
         o = np.ascontiguousarray(local, np.float32)
         d = np.ascontiguousarray(np.asarray(directions, np.float32).reshape(-1, 3))
-        return self._scene.run(o, d, output=output)
+        result: dict[str, np.ndarray] = self._scene.run(o, d, output=output)
+        return result
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> RayHits:
         """Cast rays (R, 3) origins along (R, 3) unit directions; returns the first hits."""

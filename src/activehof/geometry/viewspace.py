@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from activehof.geometry.camera import Intrinsics, look_at
 
@@ -87,14 +88,16 @@ class ViewSpace:
         el = np.arcsin(np.clip(d[:, 2] / np.linalg.norm(d, axis=1), -1, 1))
         return az, el
 
-    def contains(self, centers: np.ndarray, tol: float = 1e-6) -> np.ndarray:
+    def contains(self, centers: np.ndarray, tol: float = 1e-6) -> NDArray[np.bool_]:
         """Boolean (V,): the centres lie on the cap (radius and elevation range)."""
         d = np.atleast_2d(centers) - np.asarray(self.center)
         r = np.linalg.norm(d, axis=1)
         _, el = self.angles(centers)
         el = np.degrees(el)
-        return ((np.abs(r - self.radius) <= tol * max(1.0, self.radius))
-                & (el >= self.min_elevation_deg - 1e-6) & (el <= self.max_elevation_deg + 1e-6))
+        on_cap: NDArray[np.bool_] = ((np.abs(r - self.radius) <= tol * max(1.0, self.radius))
+                                     & (el >= self.min_elevation_deg - 1e-6)
+                                     & (el <= self.max_elevation_deg + 1e-6))
+        return on_cap
 
     def poses(self, centers: np.ndarray) -> np.ndarray:
         """Look-at camera_to_world poses (V, 4, 4) for centres (V, 3)."""
@@ -137,7 +140,13 @@ class ViewSpace:
         return np.concatenate(centers)
 
 
-def fit_radius(bounds_radius: float, intrinsics: Intrinsics, margin: float = 1.25) -> float:
+FRAMING_MARGIN = 1.25
+"""How much larger than the object's bounding sphere the sphere is that the narrower half field
+of view of every camera of W just fits (the default view-space radius rule)."""
+
+
+def fit_radius(bounds_radius: float, intrinsics: Intrinsics,
+               margin: float = FRAMING_MARGIN) -> float:
     """Camera distance at which a sphere of ``bounds_radius`` fills the image with a margin.
 
     The rule behind every default radius in activehof: the object's bounding sphere, grown by

@@ -17,13 +17,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal, TypeAlias, TypeVar
 
 import numba
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, cKDTree
 
-from activehof.geometry.camera import Intrinsics, look_at, world_to_camera
+from activehof.geometry.camera import Cameras, Intrinsics, as_poses, look_at, world_to_camera
 from activehof.geometry.raycast import MeshRaycaster
 
 # Rays per raycaster call: 4M rays are 96 MB of float32 origins and directions.
@@ -41,44 +42,6 @@ def _as_points(points: np.ndarray) -> np.ndarray:
     return p
 
 
-def _as_poses(camera_to_world: np.ndarray) -> np.ndarray:
-    t = np.asarray(camera_to_world, dtype=np.float64)
-    if t.shape == (4, 4):
-        t = t[None]
-    if t.ndim != 3 or t.shape[1:] != (4, 4):
-        raise ValueError(f"camera_to_world must be (4, 4) or (V, 4, 4) poses, got {t.shape}")
-    return t
-
-
-def project_all(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Project (N, 3) points into V cameras (V, 4, 4) at once.
-
-    Returns (uv (V, N, 2) pixels, depth (V, N) camera-frame z). Points behind a camera have
-    depth <= 0 and meaningless uv.
-    """
-    p_cam = _camera_points(_as_points(points), _as_poses(camera_to_world))
-    z = p_cam[:, 2]
-    safe = np.where(np.abs(z) < 1e-12, 1e-12, z)
-    uv = np.stack([intrinsics.fx * p_cam[:, 0] / safe + intrinsics.cx,
-                   intrinsics.fy * p_cam[:, 1] / safe + intrinsics.cy], axis=-1)
-    return uv, z
-
-
-def in_image_all(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics
-                 ) -> np.ndarray:
-    """(V, N) bool: each point is in front of each camera and projects inside its image."""
-    uv, z = project_all(points, camera_to_world, intrinsics)
-    return ((z > 0) & (uv[..., 0] >= 0) & (uv[..., 0] < intrinsics.width)
-            & (uv[..., 1] >= 0) & (uv[..., 1] < intrinsics.height))
-
-
-def _camera_points(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """(V, 3, N) points in each camera frame."""
-    w2c = world_to_camera(poses)
-    return np.matmul(w2c[:, :3, :3], points.T) + w2c[:, :3, 3:]
-
-
 def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_world: np.ndarray,
                      intrinsics: Intrinsics | None = None, tol: float | None = None
                      ) -> np.ndarray:
@@ -91,7 +54,7 @@ def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_wor
     go through the scene in chunks of 4M rays.
     """
     p = _as_points(points)
-    poses = _as_poses(camera_to_world)
+    poses = as_poses(camera_to_world)
     if tol is None:
         tol = _EXACT_TOL_FRACTION * float(np.linalg.norm(np.ptp(raycaster.mesh.vertices, axis=0)))
     centers = poses[:, :3, 3]
@@ -104,9 +67,9 @@ def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_wor
     t_hit = np.concatenate([raycaster.first_hit_distance(origins[i:i + _RAY_CHUNK],
                                                          dirs[i:i + _RAY_CHUNK])
                             for i in range(0, len(dirs), _RAY_CHUNK)])
-    visible = (t_hit >= dist - tol).reshape(len(poses), len(p))
+    visible: NDArray[np.bool_] = (t_hit >= dist - tol).reshape(len(poses), len(p))
     if intrinsics is not None:
-        visible &= in_image_all(p, poses, intrinsics)
+        visible &= Cameras(intrinsics, poses).sees(p)
     return visible
 
 
@@ -223,7 +186,8 @@ def _smallest_eigenvector(c: np.ndarray) -> np.ndarray:
     axis = np.zeros(3)
     axis[np.argmin(np.abs(row))] = 1.0
     v = np.cross(row, axis)
-    return v / np.sqrt(v @ v)
+    unit: np.ndarray = v / np.sqrt(v @ v)
+    return unit
 
 
 @dataclass(frozen=True)
@@ -252,18 +216,23 @@ class FastVisibilityConfig:
 
 # fast_visibility reuses the geometry of the last point set it saw: the planner scores past,
 # reference and candidate views of one prediction in separate calls.
-_GEOMETRY_CACHE: dict[tuple, tuple[float, np.ndarray]] = {}
-_ORIENT_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+# Cache keys: (shape, 16-byte BLAKE2b digest of the bytes) of each array.
+_Key: TypeAlias = tuple[tuple[tuple[int, ...], bytes], ...]
+_GEOMETRY_CACHE: dict[_Key, tuple[float, np.ndarray]] = {}
+_ORIENT_CACHE: dict[_Key, tuple[np.ndarray, np.ndarray]] = {}
 # Views of the orientation vote: a Fibonacci sphere this many bounding radii from the points.
 _ORIENT_VIEWS, _ORIENT_DISTANCE = 64, 3.0
 
 
-def _digest(*arrays: np.ndarray) -> tuple:
+def _digest(*arrays: np.ndarray) -> _Key:
     return tuple((a.shape, hashlib.blake2b(a.tobytes(), digest_size=16).digest())
                  for a in arrays)
 
 
-def _remember(cache: dict, key: tuple, value):
+_V = TypeVar("_V")
+
+
+def _remember(cache: dict[_Key, _V], key: _Key, value: _V) -> _V:
     cache.clear()
     cache[key] = value
     return value
@@ -328,7 +297,7 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, spacing: float,
 
 def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
                     config: FastVisibilityConfig | None = None, spacing: float | None = None,
-                    normals: np.ndarray | None = None, **overrides) -> np.ndarray:
+                    normals: np.ndarray | None = None, **overrides: Any) -> np.ndarray:
     """(V, N) bool visibility of a point set from all V cameras in one batched z-buffer pass.
 
     points: (N, 3) world; camera_to_world: (V, 4, 4). A compiled kernel (numba, parallel over
@@ -353,7 +322,7 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
         raise ValueError(f"fast_visibility needs pixel > 0, radius >= 0 and max_resolution >= 2, "
                          f"got {cfg.pixel}, {cfg.radius}, {cfg.max_resolution}")
     p = _as_points(points)
-    poses = _as_poses(camera_to_world)
+    poses = as_poses(camera_to_world)
     if spacing is None or normals is None:
         s, n = _surface_geometry(p)
     s = s if spacing is None else float(spacing)
@@ -398,8 +367,10 @@ _FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
-def _splat_kernel(p, n, cull, w2c, centres, window, spacing, pixel, radius, depth_tol, slope,
-                  max_tol, max_resolution, visible, cos):
+def _splat_kernel(p: np.ndarray, n: np.ndarray, cull: np.ndarray, w2c: np.ndarray,
+                  centres: np.ndarray, window: np.ndarray, spacing: float, pixel: float,
+                  radius: int, depth_tol: float, slope: float, max_tol: float,
+                  max_resolution: int, visible: np.ndarray, cos: np.ndarray) -> None:
     """Fill visible (V, N) and cos(normal, ray) (V, N; 0 where not visible), one view per task.
 
     p, n: (3, N) float32; cull: (N,) bool, hide the point when its normal faces away from the
@@ -450,16 +421,17 @@ def _splat_kernel(p, n, cull, w2c, centres, window, spacing, pixel, radius, dept
             continue
         # 3. `pixel` spacings per pixel at the mean depth, at most max_resolution pixels
         # across, and a border of `radius` pixels for the min filter; scatter-min the depths
-        extent = max(x_hi - x_lo, y_hi - y_lo, 1e-9)
-        scale = max(depth_sum / count, 1e-9) / (pixel * spacing)
+        # (float() and int() below are the promotions numba makes anyway, written out)
+        extent = max(float(x_hi - x_lo), float(y_hi - y_lo), 1e-9)
+        scale = max(float(depth_sum / count), 1e-9) / (pixel * spacing)
         side = int(min(extent * scale + 1.0, max_resolution))
-        scale = f32(min(scale, (side - 1e-3) / extent))
+        scale32 = f32(min(scale, (side - 1e-3) / extent))
         padded = side + 2 * radius
         buffer = np.full(padded * padded, _FAR, np.float32)
         pix = np.empty(n_points, np.int32)
         for i in range(n_points):
-            u = min(max(np.int32((xs[i] - x_lo) * scale), 0), side - 1)
-            w = min(max(np.int32((ys[i] - y_lo) * scale), 0), side - 1)
+            u = min(max(int(np.int32((xs[i] - x_lo) * scale32)), 0), side - 1)
+            w = min(max(int(np.int32((ys[i] - y_lo) * scale32)), 0), side - 1)
             pix[i] = (w + radius) * padded + u + radius
         for i in range(n_points):
             buffer[pix[i]] = min(buffer[pix[i]], depth[i])
@@ -488,7 +460,7 @@ def _splat_kernel(p, n, cull, w2c, centres, window, spacing, pixel, radius, dept
 
 
 def point_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
-                     method: Literal["fast", "hpr"] = "fast", **opts) -> np.ndarray:
+                     method: Literal["fast", "hpr"] = "fast", **opts: Any) -> np.ndarray:
     """(V, N) bool visibility of points (N, 3) from poses (V, 4, 4) without a mesh.
 
     method "fast": :func:`fast_visibility` (options passed on); "hpr": :func:`hpr_visibility`
@@ -497,7 +469,8 @@ def point_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics
     if method == "fast":
         return fast_visibility(points, camera_to_world, intrinsics, **opts)
     if method == "hpr":
-        poses = _as_poses(camera_to_world)
-        return hpr_visibility(points, poses[:, :3, 3], **opts) & in_image_all(points, poses,
-                                                                              intrinsics)
+        poses = as_poses(camera_to_world)
+        visible: np.ndarray = (hpr_visibility(points, poses[:, :3, 3], **opts)
+                               & Cameras(intrinsics, poses).sees(_as_points(points)))
+        return visible
     raise ValueError(f"unknown visibility method {method!r}; use 'fast' or 'hpr'")

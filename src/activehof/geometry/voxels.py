@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 # voxel_keys packs three signed voxel indices into one int64, 21 bits each.
 _KEY_BITS = 21
@@ -96,12 +97,14 @@ class VoxelGrid:
         """Edge lengths (3,) of the whole grid in metres."""
         return np.asarray(self.dims) * self.voxel_size
 
-    def indices(self, points: np.ndarray) -> np.ndarray:
+    def indices(self, points: np.ndarray) -> NDArray[np.int64]:
         """Integer voxel coordinates (N, 3) of points; may lie outside ``[0, dims)``."""
         p = _as_points(points)
-        return np.floor((p - np.asarray(self.origin)) / self.voxel_size).astype(np.int64)
+        ijk: NDArray[np.int64] = np.floor((p - np.asarray(self.origin))
+                                          / self.voxel_size).astype(np.int64)
+        return ijk
 
-    def flat_index(self, points: np.ndarray) -> np.ndarray:
+    def flat_index(self, points: np.ndarray) -> NDArray[np.int64]:
         """(N,) int64 C-order flat voxel id of each point, -1 for points outside the grid."""
         ijk = self.indices(points)
         inside = np.all((ijk >= 0) & (ijk < np.asarray(self.dims)), axis=1)
@@ -110,14 +113,16 @@ class VoxelGrid:
             out[inside] = np.ravel_multi_index(tuple(ijk[inside].T), self.dims)
         return out
 
-    def centers(self, flat_ids: np.ndarray | None = None) -> np.ndarray:
+    def centers(self, flat_ids: np.ndarray | None = None) -> NDArray[np.float64]:
         """World centres (M, 3) of the given flat voxel ids (all voxels when None)."""
         ids = np.arange(self.size) if flat_ids is None else np.asarray(flat_ids, dtype=np.int64)
         ijk = np.stack(np.unravel_index(ids, self.dims), axis=1)
-        return np.asarray(self.origin) + (ijk + 0.5) * self.voxel_size
+        out: NDArray[np.float64] = np.asarray(self.origin) + (ijk + 0.5) * self.voxel_size
+        return out
 
 
-def voxel_keys(points: np.ndarray, voxel_size: float, origin: np.ndarray) -> np.ndarray:
+def voxel_keys(points: np.ndarray, voxel_size: float, origin: np.ndarray
+               ) -> NDArray[np.int64]:
     """(N,) int64 keys of the unbounded voxel grid of ``voxel_size`` anchored at ``origin``.
 
     Equal keys mean the same voxel. Unlike :meth:`VoxelGrid.flat_index` nothing is clipped: the
@@ -131,7 +136,8 @@ def voxel_keys(points: np.ndarray, voxel_size: float, origin: np.ndarray) -> np.
         raise ValueError(f"points lie more than 2**20 voxels of {voxel_size} m from the origin; "
                          "use a larger voxel_size or drop the outliers")
     u = (ijk.astype(np.int64) + _KEY_OFFSET)
-    return (u[:, 0] << (2 * _KEY_BITS)) | (u[:, 1] << _KEY_BITS) | u[:, 2]
+    keys: NDArray[np.int64] = (u[:, 0] << (2 * _KEY_BITS)) | (u[:, 1] << _KEY_BITS) | u[:, 2]
+    return keys
 
 
 def voxelize_labels(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid

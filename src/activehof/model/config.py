@@ -49,7 +49,11 @@ class ModelConfig:
     def __post_init__(self) -> None:
         self.g2_hidden = tuple(int(h) for h in self.g2_hidden)
         self.f_hidden = tuple(int(h) for h in self.f_hidden)
-        self.output_offset_m = tuple(float(v) for v in self.output_offset_m)
+        if len(self.output_offset_m) != 3:
+            raise ValueError(f"output_offset_m must be a point (x, y, z) in metres, got "
+                             f"{self.output_offset_m!r}")
+        x, y, z = (float(v) for v in self.output_offset_m)
+        self.output_offset_m = (x, y, z)
         if self.encoder not in ENCODERS:
             raise ValueError(f"unknown encoder {self.encoder!r}; choose one of {ENCODERS}")
         if self.mode not in MODES:

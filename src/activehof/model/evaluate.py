@@ -24,7 +24,7 @@ from activehof.io import atomic_write_bytes, atomic_write_json
 from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
-from activehof.planning.depth_fusion import fuse_points
+from activehof.reconstruction.depth_fusion import fuse_points
 
 METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
 
@@ -38,11 +38,11 @@ def parse_views(spec: str) -> list[int]:
             ranges.append((int(lo), int(hi) if dots else int(lo)))
     except ValueError as exc:
         raise ValueError(f"cannot read --views {spec!r}: use e.g. 1..11 or 1,2,4") from exc
-    for lo, hi in ranges:
-        if hi < lo:
-            raise ValueError(f"--views {spec!r}: the range {lo}..{hi} is empty; write the "
-                             f"smaller number first ({hi}..{lo})")
-    ks = {k for lo, hi in ranges for k in range(lo, hi + 1)}
+    for first, last in ranges:
+        if last < first:
+            raise ValueError(f"--views {spec!r}: the range {first}..{last} is empty; write the "
+                             f"smaller number first ({last}..{first})")
+    ks = {k for first, last in ranges for k in range(first, last + 1)}
     if not ks or min(ks) < 1:
         raise ValueError(f"--views {spec!r} must name numbers of views >= 1")
     return sorted(ks)
@@ -60,9 +60,9 @@ def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, k
 
     Returns ({k: predicted points (N, 3)}, true points (M, 3), the view indices fed in order).
     N defaults to M. With ``depth`` the prediction is corrected by the views' depth images
-    (:func:`activehof.planning.depth_fusion.fuse_points`: the measured points plus the predicted
-    points no image shows to be empty). Raises ValueError if the object has fewer views than
-    max(ks).
+    (:func:`activehof.reconstruction.depth_fusion.fuse_points`: the measured points plus the
+    predicted points no image shows to be empty). Raises ValueError if the object has fewer
+    views than max(ks).
     """
     views = dataset.views(object_id)
     if max(ks) > len(views):

@@ -36,6 +36,14 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def _output_layer(mlp: nn.Sequential) -> nn.Linear:
+    """The last layer of an :func:`_mlp` (a Linear layer: the ReLUs are between layers)."""
+    layer = mlp[-1]
+    if not isinstance(layer, nn.Linear):
+        raise TypeError(f"the MLP ends in {type(layer).__name__}, not a Linear layer")
+    return layer
+
+
 def rotation_z(yaw: torch.Tensor) -> torch.Tensor:
     """(...,) angles in radians -> (..., 3, 3) rotations about +z."""
     c, s = torch.cos(yaw), torch.sin(yaw)
@@ -64,6 +72,11 @@ def reference_yaw(camera_to_world: torch.Tensor, valid: torch.Tensor) -> torch.T
 class MultiHOF(nn.Module):
     """Multi-view Higher Order Function network (see the module docstring)."""
 
+    mean: torch.Tensor
+    """(1, 3, 1, 1) input normalisation mean (a non-persistent buffer)."""
+    std: torch.Tensor
+    """(1, 3, 1, 1) input normalisation std (a non-persistent buffer)."""
+
     def __init__(self, config: ModelConfig):
         super().__init__()
         self.config = config
@@ -83,9 +96,10 @@ class MultiHOF(nn.Module):
         # theta = theta0 + g2(z): theta0 is a learned base function (nn.Linear's default init);
         # g2 starts small so that training begins from one shared smooth blob.
         self.theta0 = nn.Parameter(self._init_theta())
+        head = _output_layer(self.g2)
         with torch.no_grad():
-            self.g2[-1].weight.mul_(0.1)
-            self.g2[-1].bias.zero_()
+            head.weight.mul_(0.1)
+            head.bias.zero_()
 
     def _init_theta(self) -> torch.Tensor:
         parts = []

@@ -185,7 +185,7 @@ def _validate(model: MultiHOF, sampler: KViewSampler | None, max_views: int,
 
 def plot_log(run: Path) -> None:
     """RUN/log.jsonl -> RUN/loss.png (training loss and validation Chamfer per step)."""
-    from activehof.viz.figures import pyplot, save_figure
+    from activehof.plotting import pyplot, save_figure
 
     plt = pyplot()
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines() if line]
@@ -243,6 +243,44 @@ def _check_resume_overrides(saved: ModelConfig, tsaved: TrainConfig,
                              "new run with another --out")
 
 
+def _run_configs(run: Path, ds: Dataset, preset: str, seed: int | None, resume: bool,
+                 overrides: dict | None) -> tuple[ModelConfig, TrainConfig]:
+    """The run's configuration: the saved one on resume (refusing overrides that would change
+    it), else the preset's with the overrides and the dataset's field of view."""
+    if resume:
+        if not (run / "state.json").exists():
+            raise ValueError(f"{run} has no state.json to resume from; start without --resume")
+        saved = read_json(run / "config.json", "training run config")
+        mcfg = model_config_from_dict(saved["model"])
+        tcfg = train_config_from_dict(saved["train"])
+        _check_resume_overrides(mcfg, tcfg, overrides)
+        return mcfg, tcfg
+    if (run / "state.json").exists():
+        raise ValueError(f"{run} already holds a training run; pass --resume to continue it "
+                         "or choose another --out")
+    mcfg, tcfg = _configs(preset, {**(overrides or {}), "seed": seed})
+    if mcfg.fov_x_deg <= 0:
+        mcfg.fov_x_deg, mcfg.fov_y_deg = field_of_view_deg(ds.intrinsics)
+    return mcfg, tcfg
+
+
+@dataclasses.dataclass
+class _Loop:
+    """Everything the optimisation loop of one process reads."""
+
+    run: Path
+    model: MultiHOF
+    net: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    sampler: KViewSampler
+    val_sampler: KViewSampler | None
+    tcfg: TrainConfig
+    dev: torch.device
+    rank: int
+    world: int
+    per_epoch: int
+
+
 def train(data: str | Path, out: str | Path, preset: str = "default", steps: int | None = None,
           epochs: float | None = None, seed: int | None = None, device: str = "auto",
           resume: bool = False, overrides: dict | None = None,
@@ -254,22 +292,8 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
     """
     run = Path(out)
     ds = Dataset(data)
-    dist = _init_distributed()
-    rank, world = dist
-    if resume:
-        if not (run / "state.json").exists():
-            raise ValueError(f"{run} has no state.json to resume from; start without --resume")
-        saved = read_json(run / "config.json", "training run config")
-        mcfg = model_config_from_dict(saved["model"])
-        tcfg = train_config_from_dict(saved["train"])
-        _check_resume_overrides(mcfg, tcfg, overrides)
-    else:
-        if (run / "state.json").exists():
-            raise ValueError(f"{run} already holds a training run; pass --resume to continue it "
-                             "or choose another --out")
-        mcfg, tcfg = _configs(preset, {**(overrides or {}), "seed": seed})
-        if mcfg.fov_x_deg <= 0:
-            mcfg.fov_x_deg, mcfg.fov_y_deg = field_of_view_deg(ds.intrinsics)
+    rank, world = _init_distributed()
+    mcfg, tcfg = _run_configs(run, ds, preset, seed, resume, overrides)
     train_ids, val_ids = split_train_val(ds.object_ids("train"), tcfg.val_fraction, tcfg.seed)
     if not train_ids:
         raise ValueError(f"{ds.root} has no objects in split 'train'")
@@ -299,45 +323,58 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
             "data": str(ds.root.resolve()), "train_ids": train_ids, "val_ids": val_ids})
         atomic_write_bytes(run / "log.jsonl", kept_log.encode())
     objects = load_objects(ds, train_ids, mcfg, progress and rank == 0)
-    sampler = KViewSampler(objects, tcfg, mcfg, augment=True)
     val_sampler = (KViewSampler(load_objects(ds, val_ids, mcfg, False), tcfg, mcfg, False)
                    if val_ids and rank == 0 else None)
-    net = model
+    net: torch.nn.Module = model
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
             model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    loop = _Loop(run, model, net, optimizer, KViewSampler(objects, tcfg, mcfg, augment=True),
+                 val_sampler, tcfg, dev, rank, world, per_epoch)
+    val, rates = _optimise(loop, start, resolve_precision(tcfg.precision, dev), progress)
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return TrainResult(run, max(start, tcfg.steps), val,
+                       float(np.median(rates)) if rates else 0.0)
 
-    precision = resolve_precision(tcfg.precision, dev)
+
+def _optimise(loop: _Loop, start: int, precision: str, progress: bool
+              ) -> tuple[float | None, list[float]]:
+    """Steps start..tcfg.steps: log every step, validate and checkpoint every val_every.
+
+    Returns (the last validation Chamfer or None, samples per second of every step).
+    """
+    tcfg, model, optimizer, run = loop.tcfg, loop.model, loop.optimizer, loop.run
     model.train()
     rates: list[float] = []
     val = None
-    scale2 = mcfg.output_scale_m ** 2
-    local = slice(rank, None, world)
+    scale2 = model.config.output_scale_m ** 2
+    local = slice(loop.rank, None, loop.world)
 
     def make_batch(step: int) -> Batch:
-        idx = step_indices(step, len(objects), tcfg.batch_size, tcfg.seed)
-        b = sampler.batch(idx, np.random.default_rng([tcfg.seed, 2, step]))
+        idx = step_indices(step, len(loop.sampler.objects), tcfg.batch_size, tcfg.seed)
+        b = loop.sampler.batch(idx, np.random.default_rng([tcfg.seed, 2, step]))
         return Batch(b.images[local], b.camera_to_world[local], b.valid[local], b.target[local],
-                     b.x[local]).to(dev)
+                     b.x[local]).to(loop.dev)
 
     steps = range(start, tcfg.steps)
-    bar = tqdm(steps, desc="train", disable=not progress or rank != 0, initial=start,
+    bar = tqdm(steps, desc="train", disable=not progress or loop.rank != 0, initial=start,
                total=tcfg.steps)
     t0 = time.perf_counter()
     for step, batch in zip(bar, prefetched(make_batch, steps, tcfg.prefetch), strict=True):
         for group in optimizer.param_groups:
             group["lr"] = lr_at(step, tcfg.steps, tcfg)
-        loss = train_step(net, model, optimizer, batch, precision)
-        if world > 1:  # log the loss of the whole batch, not of rank 0's share
+        loss = train_step(loop.net, model, optimizer, batch, precision)
+        if loop.world > 1:  # log the loss of the whole batch, not of rank 0's share
             torch.distributed.all_reduce(loss)
-            loss /= world
+            loss /= loop.world
         now = time.perf_counter()
         rate = tcfg.batch_size / (now - t0)  # includes any wait for the prefetched batch
         t0 = now
         rates.append(rate)
-        if rank != 0:
+        if loop.rank != 0:
             continue
-        row = {"step": step, "epoch": step / per_epoch, "loss": loss.item() * scale2,
+        row = {"step": step, "epoch": step / loop.per_epoch, "loss": loss.item() * scale2,
                "lr": optimizer.param_groups[0]["lr"], "samples_per_s": rate}
         if step == start:
             row["precision"] = precision
@@ -345,7 +382,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         done = step + 1
         if done % tcfg.val_every == 0 or done == tcfg.steps:
             t_val = time.perf_counter()
-            val = _validate(model, val_sampler, tcfg.max_views, dev, precision)
+            val = _validate(model, loop.val_sampler, tcfg.max_views, loop.dev, precision)
             row["val_chamfer_l2"] = val
         with open(run / "log.jsonl", "a") as fh:
             fh.write(json.dumps(row) + "\n")
@@ -354,10 +391,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
             save_training_state(run, model, optimizer, {"step": done, "val_chamfer_l2": val})
             plot_log(run)
             t0 += time.perf_counter() - t_val  # validation and checkpoints are not step time
-    if world > 1:
-        torch.distributed.destroy_process_group()
-    return TrainResult(run, max(start, tcfg.steps), val,
-                       float(np.median(rates)) if rates else 0.0)
+    return val, rates
 
 
 def _init_distributed() -> tuple[int, int]:

@@ -8,9 +8,13 @@ vertex/material colours are kept on ``mesh.visual``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
+
+from activehof.geometry.camera import Intrinsics
+from activehof.geometry.viewspace import ViewSpace, fit_radius
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # Objects a wrist camera inspects: between 5 mm and 3 m across once in metres.
@@ -46,7 +50,9 @@ def load_mesh(path: str | Path, units: str = "m", scale: float = 1.0) -> trimesh
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geoms:
             raise MeshError(f"{path} holds no triangle mesh")
-        mesh = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
+        # trimesh types concatenate() as returning any Geometry; of Trimeshes it makes a Trimesh
+        mesh = geoms[0] if len(geoms) == 1 else cast(trimesh.Trimesh,
+                                                     trimesh.util.concatenate(geoms))
     elif isinstance(loaded, trimesh.Trimesh):
         mesh = loaded
     else:
@@ -91,6 +97,18 @@ def bounding_radius(mesh: trimesh.Trimesh, center: np.ndarray) -> float:
 def object_center(mesh: trimesh.Trimesh) -> np.ndarray:
     """The point cameras look at: the centre of the mesh's bounding box, (3,)."""
     return np.asarray(mesh.bounds.mean(axis=0))
+
+
+def viewspace_around(mesh: trimesh.Trimesh, intrinsics: Intrinsics,
+                     radius: float | None = None) -> ViewSpace:
+    """The view space of a mesh (the one rule for datasets, planning and the robot cell): the
+    hemisphere around the mesh's bounding-box centre, resting on the mesh's lowest point (a mesh
+    may lie far from the origin), radius by default ``fit_radius`` of its bounding radius."""
+    center = object_center(mesh)
+    if radius is None:
+        radius = fit_radius(bounding_radius(mesh, center), intrinsics)
+    return ViewSpace((float(center[0]), float(center[1]), float(center[2])), float(radius),
+                     ground_z=float(mesh.bounds[0, 2]))
 
 
 def sample_surface(mesh: trimesh.Trimesh, count: int, seed: int = 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import colorsys
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.ndimage import map_coordinates
 
 PATTERNS = ("solid", "two_tone", "stripes", "noise", "logo")
@@ -98,22 +99,22 @@ def logo_mask(uv: np.ndarray, shape: str) -> np.ndarray:
     raise ValueError(f"unknown logo shape {shape!r}; use one of {LOGO_SHAPES}")
 
 
-def stamp_logo(points: np.ndarray, normals: np.ndarray, center: np.ndarray, u_axis: np.ndarray,
-               facing: np.ndarray, size: float, shape: str) -> np.ndarray:
+def stamp_logo(points: np.ndarray, normals: np.ndarray, center: np.ndarray, u_axis: ArrayLike,
+               facing: ArrayLike, size: float, shape: str) -> np.ndarray:
     """Mask (N,) of vertices covered by a logo projected along ``facing`` onto a plane.
 
     points/normals: (N, 3). ``center`` (3,) is the logo's middle, ``u_axis`` (3,) its
     horizontal direction and ``facing`` (3,) the outward direction it is projected along
     (only surfaces facing that way get it); ``size`` is its half width in metres.
     """
-    facing = np.asarray(facing, float) / np.linalg.norm(facing)
-    u_axis = np.asarray(u_axis, float)
-    u_axis = u_axis - facing * (u_axis @ facing)
-    u_axis /= np.linalg.norm(u_axis)
-    v_axis = np.cross(facing, u_axis)
+    face = np.asarray(facing, float) / np.linalg.norm(facing)
+    u_dir = np.asarray(u_axis, float)
+    u_dir = u_dir - face * (u_dir @ face)
+    u_dir /= np.linalg.norm(u_dir)
+    v_dir = np.cross(face, u_dir)
     rel = np.asarray(points, float) - center
-    uv = np.stack([rel @ u_axis, rel @ v_axis], -1) / size
-    return logo_mask(uv, shape) & (np.asarray(normals) @ facing > 0.35)
+    uv = np.stack([rel @ u_dir, rel @ v_dir], -1) / size
+    return logo_mask(uv, shape) & (np.asarray(normals) @ face > 0.35)
 
 
 def paint(points: np.ndarray, base: np.ndarray, rng: np.random.Generator, pattern: str,

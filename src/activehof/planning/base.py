@@ -18,7 +18,8 @@ import numpy as np
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
-from activehof.geometry.viewspace import ViewSpace
+from activehof.geometry.viewspace import FRAMING_MARGIN, ViewSpace
+from activehof.planning.snapshot import PlannerSnapshot
 
 
 class UnreachableCoverageError(ValueError):
@@ -60,6 +61,43 @@ class Planner(Protocol):
 
     def predicted_coverage(self) -> float | None:
         """The planner's own coverage estimate in [0, 1] after the views so far, or None."""
+        ...
+
+
+@runtime_checkable
+class ScoresCandidates(Protocol):
+    """A planner that scores every candidate of a ``next_view`` call (shown by the viewers)."""
+
+    last_gains: np.ndarray | None
+    """(n,) the score of each candidate of the last ``next_view`` (None before it)."""
+
+
+@runtime_checkable
+class CoverageGains(ScoresCandidates, Protocol):
+    """A planner whose scores are newly covered voxels, comparable as fractions of |X|
+    (what the motion-aware wrapper trades against arm motion)."""
+
+    def gain_fractions(self) -> np.ndarray:
+        """(n,) the last candidates' gains divided by |X|."""
+        ...
+
+
+@runtime_checkable
+class EstimatesViewsLeft(Protocol):
+    """A planner with its own estimate of how many views it still needs (the cover planners:
+    the size of the cover it is executing)."""
+
+    def views_left(self) -> int | None:
+        """Views still to take to reach its target, the next one included (None: no estimate)."""
+        ...
+
+
+@runtime_checkable
+class Snapshots(Protocol):
+    """A planner that can show what it believes after each view (the episode viewers)."""
+
+    def snapshot(self) -> PlannerSnapshot | None:
+        """P and its covered / uncovered voxels now, or None before ``reset``."""
         ...
 
 
@@ -123,14 +161,27 @@ def candidate_count(viewspace: ViewSpace, n: int | None = None,
     return viewspace.epsilon_net_count(eps)
 
 
+def first_view_rng(seed: int) -> np.random.Generator:
+    """The random stream an episode's first view is drawn from: (seed, step 0), next to the
+    candidate streams (seed, k) of :class:`ResampledCandidates`. Every way of drawing a first
+    view (the view space, a fixed candidate set, a robot's reachable views) uses it."""
+    return np.random.default_rng([int(seed), 0])
+
+
 def first_view(viewspace: ViewSpace, seed: int) -> np.ndarray:
     """The episode's first pose (4, 4): one uniform sample of the view space, fixed by ``seed``."""
-    rng = np.random.default_rng([int(seed), 0])
-    return viewspace.poses(viewspace.sample_uniform(1, rng))[0]
+    pose: np.ndarray = viewspace.poses(viewspace.sample_uniform(1, first_view_rng(seed)))[0]
+    return pose
+
+
+def first_of(poses: np.ndarray, seed: int) -> np.ndarray:
+    """The first view (4, 4) among fixed poses (n, 4, 4): one of them, drawn by ``seed``."""
+    pose: np.ndarray = poses[first_view_rng(seed).integers(len(poses))]
+    return pose
 
 
 def view_space_half_extent(viewspace: ViewSpace, intrinsics: Intrinsics,
-                           margin: float = 1.25) -> float:
+                           margin: float = FRAMING_MARGIN) -> float:
     """Radius of the largest object the view space frames: the inverse of ``fit_radius``.
 
     ``fit_radius`` places cameras at r = margin * R / sin(half_fov), so an object the view
@@ -152,7 +203,7 @@ def check_object_in_view_space(mesh_bounds_radius: float, viewspace: ViewSpace,
             f"the object (bounding radius {mesh_bounds_radius:.3f} m around the view-space "
             f"centre) does not fit the view space: from radius {viewspace.radius:.3f} m the "
             f"camera cannot see all of it. Use a radius above {need:.3f} m (the default rule "
-            f"fit_radius gives {1.25 * need:.3f} m)")
+            f"fit_radius gives {FRAMING_MARGIN * need:.3f} m)")
 
 
 def least_crowded(candidate_directions: np.ndarray, taken_directions: np.ndarray) -> int:

@@ -18,7 +18,7 @@ class RandomPlanner:
 
     def __init__(self, seed: int = 0):
         self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
+        self._rng: np.random.Generator | None = None
 
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)
@@ -28,6 +28,8 @@ class RandomPlanner:
         require_object_in_view(observation)
 
     def next_view(self, candidates: np.ndarray) -> int:
+        if self._rng is None:
+            raise RuntimeError("random: call reset(first_observation) before next_view")
         return int(self._rng.integers(len(check_candidates(candidates))))
 
     def predicted_coverage(self) -> float | None:
@@ -42,13 +44,14 @@ class UniformSpreadPlanner:
 
     name = "uniform"
 
-    def __init__(self, center: np.ndarray):
+    def __init__(self, center: np.ndarray | tuple[float, float, float]):
         self.center = np.asarray(center, dtype=np.float64).reshape(3)
         self.directions: list[np.ndarray] = []
 
     def _direction(self, pose: np.ndarray) -> np.ndarray:
-        d = np.asarray(pose)[..., :3, 3] - self.center
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        d: np.ndarray = np.asarray(pose)[..., :3, 3] - self.center
+        unit: np.ndarray = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        return unit
 
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 from scipy import sparse
@@ -29,15 +30,16 @@ VISIBILITY_METHODS = ("fast", "hpr", "exact")
 
 
 def make_visibility(method: str, intrinsics: Intrinsics,
-                    raycaster: MeshRaycaster | None = None, **opts) -> Visibility:
+                    raycaster: MeshRaycaster | None = None, **opts: Any) -> Visibility:
     """A visibility function for ``method``: "fast" (batched z-buffer, the default), "hpr"
     (Katz et al. 2007, the paper's choice) or "exact" (ray casting against a mesh's
     ``raycaster``: the true mesh for ground-truth points, or the depth-corrected mesh of
     Active-HOF with depth). Points outside the image count as unseen.
     """
-    if method in ("fast", "hpr"):
-        return lambda points, poses: point_visibility(points, poses, intrinsics, method=method,
-                                                      **opts)
+    if method == "fast" or method == "hpr":
+        point_method: Literal["fast", "hpr"] = "fast" if method == "fast" else "hpr"
+        return lambda points, poses: point_visibility(points, poses, intrinsics,
+                                                      method=point_method, **opts)
     if method == "exact":
         if raycaster is None:
             raise ValueError("exact visibility needs a mesh to cast rays against (a "
@@ -110,9 +112,10 @@ class CoverageState:
         if len(voxels) == 0:
             raise ValueError("no point lies inside the voxel grid; build the grid around the "
                              "points (VoxelGrid.bounding_cube)")
-        target = np.ones(len(voxels), dtype=bool)
+        target: np.ndarray = np.ones(len(voxels), dtype=bool)
         if reference_visibility is not None:
-            target = majority_visible(reference_visibility, inverse, len(voxels)).any(axis=0)
+            target = np.asarray(majority_visible(reference_visibility, inverse,
+                                                 len(voxels)).any(axis=0))
         state = cls(grid, voxels, inverse, target, np.zeros(len(voxels), dtype=bool))
         if past_visibility is not None and len(past_visibility):
             state.add(past_visibility)
@@ -144,5 +147,10 @@ class CoverageState:
 
     def gains(self, visible: np.ndarray) -> np.ndarray:
         """(n,) int: |X_V' ∩ (X − X_V^{1:k})| for each candidate's visibility (n, N)."""
-        new = self.view_voxels(visible) & (self.target & ~self.covered)[None, :]
-        return new.sum(axis=1)
+        return self.gains_of(self.view_voxels(visible))
+
+    def gains_of(self, view_voxels: np.ndarray) -> np.ndarray:
+        """(n,) int: the newly covered target voxels of each view's voxels X_V (n, M)."""
+        new = view_voxels & (self.target & ~self.covered)[None, :]
+        counts: np.ndarray = new.sum(axis=1)
+        return counts

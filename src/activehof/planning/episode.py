@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -20,8 +21,11 @@ from tqdm import tqdm
 from activehof.capture.sensor import Observation, Sensor, require_object_in_view
 from activehof.planning.base import (
     CandidateSource,
+    EstimatesViewsLeft,
     FixedCandidates,
     Planner,
+    ScoresCandidates,
+    Snapshots,
     UnreachableCoverageError,
     check_alpha,
 )
@@ -29,6 +33,69 @@ from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.snapshot import PlannerSnapshot
 
 STOP_RULES = ("own", "true")
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """How one planning episode runs: its target, stopping rule, candidates and planner
+    settings. Validated on construction (an alpha outside (0, 1] raises
+    :class:`UnreachableCoverageError`)."""
+
+    alpha: float = 0.9
+    """Coverage target in (0, 1]."""
+    max_views: int = 20
+    """Hard limit of views (the paper's 20)."""
+    stop: str = "own"
+    """"own": the planner's own estimate reaches alpha (planners without one stop on the true
+    coverage); "true": the true coverage reaches alpha (needs a ground truth)."""
+    seed: int = 0
+    """Fixes the first view, the candidates of every step and the planners' random choices."""
+    candidates: int | None = None
+    """Candidates per step (None: the ε-net count for ``epsilon``)."""
+    epsilon: float | None = None
+    """ε-net: smallest visibility region as a fraction of W's area (None: 0.05, 60 views)."""
+    fixed_candidates: bool = False
+    """One candidate set for the whole episode (always so for planners that need it)."""
+    visibility: str = "fast"
+    """Point visibility of Active-HOF: "fast" (z-buffer) or "hpr" (Katz et al.)."""
+    resolution: int = 24
+    """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
+    ig_metric: str = "rear-side-entropy"
+    """Information metric of the info-gain planner."""
+    cover_order: str = "gain"
+    """Which view of their cover the cover planners visit next: "gain" (the largest new
+    coverage) or "tour" (the first of a short tour from the current camera)."""
+    cover_time_limit: float = 1.0
+    """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
+    progress: bool = False
+    """A progress bar per episode."""
+    snapshots: bool = False
+    """Keep each step's belief (``EpisodeStep.snapshot``) for the episode viewers."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", check_alpha(self.alpha))
+        if self.stop not in STOP_RULES:
+            raise ValueError(f"unknown stopping rule {self.stop!r}; use one of {STOP_RULES}")
+        if self.max_views < 1:
+            raise ValueError(f"max_views must be >= 1, got {self.max_views}")
+
+
+@dataclass(frozen=True)
+class EpisodeViews:
+    """Where an episode's views come from: the given first pose (4, 4) and the candidate
+    source asked for the candidates (n, 4, 4) of the k-th chosen view (k = 1, 2, ...)."""
+
+    first: np.ndarray
+    candidates: CandidateSource
+
+
+def first_reach(curve: list[float] | None, alpha: float) -> int | None:
+    """Number of views after which a per-view coverage ``curve`` first reaches ``alpha``
+    (None: never)."""
+    for k, value in enumerate(curve or [], start=1):
+        if value is not None and value >= alpha - 1e-12:
+            return k
+    return None
 
 
 @dataclass
@@ -47,6 +114,9 @@ class EpisodeStep:
     """Planner time for this view: choosing it (next_view) plus taking it in (reset/update)."""
     capture_seconds: float
     """Time the sensor took to capture the image."""
+    views_left: int | None = None
+    """The planner's own estimate, when choosing this view, of the views still needed (this one
+    included): the cover planners' cover size; None for the others and the first view."""
     snapshot: PlannerSnapshot | None = None
     """The planner's belief after this view, with the candidates and gains it was chosen from
     (``run_episode(..., snapshots=True)`` and a planner with ``snapshot()``; else None)."""
@@ -76,15 +146,15 @@ class EpisodeRecord:
 
     @property
     def coverage_true(self) -> list[float] | None:
-        if any(s.coverage_true is None for s in self.steps):
-            return None
-        return [float(s.coverage_true) for s in self.steps]
+        """True coverage after each view (None without a ground truth)."""
+        values = [s.coverage_true for s in self.steps]
+        return None if None in values else [float(v) for v in values if v is not None]
 
     @property
     def coverage_pred(self) -> list[float] | None:
-        if any(s.coverage_pred is None for s in self.steps):
-            return None
-        return [float(s.coverage_pred) for s in self.steps]
+        """The planner's own estimate after each view (None for planners without one)."""
+        values = [s.coverage_pred for s in self.steps]
+        return None if None in values else [float(v) for v in values if v is not None]
 
     @property
     def seconds(self) -> float:
@@ -93,12 +163,9 @@ class EpisodeRecord:
 
     def views_to(self, alpha: float) -> int | None:
         """Views needed until the true coverage first reached alpha, or None if it never did."""
-        for k, value in enumerate(self.coverage_true or [], start=1):
-            if value >= alpha - 1e-12:
-                return k
-        return None
+        return first_reach(self.coverage_true, alpha)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON (poses as nested lists)."""
         return {
             "planner": self.planner, "alpha": self.alpha, "max_views": self.max_views,
@@ -107,7 +174,8 @@ class EpisodeRecord:
             "seconds": self.seconds,
             "steps": [{"index": s.index, "pose": s.pose.tolist(),
                        "coverage_pred": s.coverage_pred, "coverage_true": s.coverage_true,
-                       "seconds": s.seconds, "capture_seconds": s.capture_seconds}
+                       "seconds": s.seconds, "capture_seconds": s.capture_seconds,
+                       "views_left": s.views_left}
                       for s in self.steps],
         }
 
@@ -115,7 +183,7 @@ class EpisodeRecord:
 def _stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | None:
     step = record.steps[-1]
     if record.stop == "own" and planner_has_estimate:
-        if step.coverage_pred >= record.alpha:
+        if step.coverage_pred is not None and step.coverage_pred >= record.alpha:
             return "own"
     elif step.coverage_true is not None and step.coverage_true >= record.alpha:
         return "true"
@@ -124,75 +192,87 @@ def _stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | Non
     return None
 
 
-def run_episode(planner: Planner, sensor: Sensor, first_pose: np.ndarray,
-                candidates: CandidateSource, alpha: float, max_views: int = 20,
-                stop: str = "own", ground_truth: GroundTruth | None = None,
-                progress: bool = False, snapshots: bool = False) -> EpisodeRecord:
-    """Drive ``planner`` with ``sensor`` from ``first_pose`` (4, 4) until a stopping rule fires.
-
-    snapshots: keep the planner's belief of every step (``EpisodeStep.snapshot``) for the
-    episode viewers.
-
-    candidates(k) gives the candidate poses (n, 4, 4) for the k-th chosen view (k = 1, 2, ...).
-    Raises UnreachableCoverageError for alpha outside (0, 1] or, with fixed candidates and a
-    ground truth, an alpha that not even all candidates together reach; EmptyMaskError when an
-    image does not show the object.
-    """
-    alpha = check_alpha(alpha)
-    if stop not in STOP_RULES:
-        raise ValueError(f"unknown stopping rule {stop!r}; use one of {STOP_RULES}")
-    if max_views < 1:
-        raise ValueError(f"max_views must be >= 1, got {max_views}")
-    if stop == "true" and ground_truth is None:
+def _check_reachable(views: EpisodeViews, settings: EpisodeSettings,
+                     ground_truth: GroundTruth | None) -> None:
+    if settings.stop != "true":
+        return
+    if ground_truth is None:
         raise ValueError("stop='true' needs a ground truth to measure the true coverage")
-    if stop == "true" and isinstance(candidates, FixedCandidates):
-        best = ground_truth.max_coverage(candidates.poses, first_pose)
-        if best < alpha:
+    if isinstance(views.candidates, FixedCandidates):
+        best = ground_truth.max_coverage(views.candidates.poses, views.first)
+        if best < settings.alpha:
             raise UnreachableCoverageError(
-                f"coverage {alpha:.3f} is unreachable: all candidate views together cover "
-                f"{best:.3f} of the visible surface; lower alpha or use more candidates")
-    record = EpisodeRecord(planner.name, alpha, int(max_views), stop)
-    seen = None
-    bar = tqdm(total=max_views, desc=planner.name, unit="view", disable=not progress,
-               leave=False)
+                f"coverage {settings.alpha:.3f} is unreachable: all candidate views together "
+                f"cover {best:.3f} of the visible surface; lower alpha or use more candidates")
 
-    def take(pose: np.ndarray, index: int, choose_seconds: float, first: bool,
-             cands: np.ndarray | None = None) -> str | None:
-        nonlocal seen
+
+def _snapshot(planner: Planner, cands: np.ndarray | None) -> PlannerSnapshot | None:
+    """The planner's belief now, with the candidates and scores it chose from."""
+    snap = planner.snapshot() if isinstance(planner, Snapshots) else None
+    if snap is not None and cands is not None:
+        gains = planner.last_gains if isinstance(planner, ScoresCandidates) else None
+        snap.candidates = cands[:, :3, 3].copy()
+        snap.gains = None if gains is None else np.asarray(gains, float).copy()
+    return snap
+
+
+class _TrueCoverage:
+    """The union of the true surface points the views so far saw."""
+
+    def __init__(self, ground_truth: GroundTruth | None):
+        self.ground_truth = ground_truth
+        self.seen: np.ndarray | None = None
+
+    def add(self, pose: np.ndarray) -> float | None:
+        if self.ground_truth is None:
+            return None
+        vis = self.ground_truth.visibility(pose[None])[0]
+        self.seen = vis if self.seen is None else self.seen | vis
+        return float(self.seen.mean())
+
+
+def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
+                settings: EpisodeSettings | None = None,
+                ground_truth: GroundTruth | None = None) -> EpisodeRecord:
+    """Drive ``planner`` with ``sensor`` from ``views.first`` until a stopping rule fires.
+
+    Raises UnreachableCoverageError when, with fixed candidates, the true stopping rule and a
+    ground truth, not even all candidates together reach alpha; EmptyMaskError when an image
+    does not show the object.
+    """
+    settings = settings or EpisodeSettings()
+    _check_reachable(views, settings, ground_truth)
+    record = EpisodeRecord(planner.name, settings.alpha, int(settings.max_views), settings.stop)
+    truth = _TrueCoverage(ground_truth)
+    bar = tqdm(total=settings.max_views, desc=planner.name, unit="view",
+               disable=not settings.progress, leave=False)
+
+    def take(pose: np.ndarray, index: int, choose_seconds: float,
+             cands: np.ndarray | None = None, views_left: int | None = None) -> str | None:
         t0 = time.perf_counter()
         obs = sensor.capture(pose)
         capture_s = time.perf_counter() - t0
         require_object_in_view(obs)
         t0 = time.perf_counter()
-        planner.reset(obs) if first else planner.update(obs)
+        planner.reset(obs) if cands is None else planner.update(obs)
         plan_s = time.perf_counter() - t0 + choose_seconds
-        true = None
-        if ground_truth is not None:
-            vis = ground_truth.visibility(pose[None])[0]
-            seen = vis if seen is None else seen | vis
-            true = float(seen.mean())
-        snap = None
-        if snapshots and callable(getattr(planner, "snapshot", None)):
-            snap = planner.snapshot()
-            if snap is not None and cands is not None:
-                gains = getattr(planner, "last_gains", None)
-                snap.candidates = cands[:, :3, 3].copy()
-                snap.gains = None if gains is None else np.asarray(gains, float).copy()
+        true = truth.add(pose)
+        snap = _snapshot(planner, cands) if settings.snapshots else None
         record.steps.append(EpisodeStep(np.asarray(pose, float), index,
                                         planner.predicted_coverage(), true, plan_s, capture_s,
-                                        snap))
+                                        views_left, snap))
         record.observations.append(obs)
         bar.update(1)
         return _stop_reason(record, record.steps[-1].coverage_pred is not None)
 
     try:
-        reason = take(np.asarray(first_pose, float), -1, 0.0, first=True)
+        reason = take(np.asarray(views.first, float), -1, 0.0)
         while reason is None:
-            cands = candidates(record.views)
+            cands = views.candidates(record.views)
             t0 = time.perf_counter()
             index = planner.next_view(cands)
-            reason = take(cands[index], index, time.perf_counter() - t0, first=False,
-                          cands=cands)
+            left = planner.views_left() if isinstance(planner, EstimatesViewsLeft) else None
+            reason = take(cands[index], index, time.perf_counter() - t0, cands, left)
     finally:
         bar.close()
     record.stopped_by = reason

@@ -62,7 +62,8 @@ class GroundTruth:
     def coverage_curve(self, camera_to_world: np.ndarray) -> np.ndarray:
         """(V,) coverage after the first 1, 2, ..., V poses."""
         vis = self.visibility(camera_to_world)
-        return np.logical_or.accumulate(vis, axis=0).mean(axis=1)
+        curve: np.ndarray = np.logical_or.accumulate(vis, axis=0).mean(axis=1)
+        return curve
 
     def max_coverage(self, candidates: np.ndarray, first: np.ndarray | None = None) -> float:
         """Coverage of all candidate poses (n, 4, 4) together (plus ``first``): the most any

@@ -96,7 +96,8 @@ def march(grid: VoxelGrid, origins: np.ndarray, directions: np.ndarray, t_max: n
     repeat = np.zeros_like(inside_ray)
     repeat[:, 1:] = ids[:, 1:] == ids[:, :-1]
     ids[repeat] = -1
-    return ids
+    out: np.ndarray = ids
+    return out
 
 
 class LogOddsGrid:
@@ -173,7 +174,7 @@ class LogOddsGrid:
         occupied = known & (p > self.config.p_occupied)
         # Each ray ends at (and includes) its first occupied voxel.
         s = np.arange(ids.shape[1])[None, :]
-        has_end = occupied.any(axis=1)
+        has_end: np.ndarray = np.asarray(occupied.any(axis=1))
         end = np.where(has_end, np.argmax(occupied, axis=1), ids.shape[1])
         traversed = valid & (s <= end[:, None])
         free_prob = np.where(traversed, 1.0 - p, 1.0)
@@ -249,7 +250,9 @@ class InfoGainPlanner:
         if self.map is None:
             raise RuntimeError("info-gain: call reset(first_observation) before next_view")
         candidates = check_candidates(candidates)
-        self.last_gains = np.array([self.map.gain(pose, self._ray_intrinsics, self.metric)
+        rays = self._ray_intrinsics
+        assert rays is not None  # set with the map in reset
+        self.last_gains = np.array([self.map.gain(pose, rays, self.metric)
                                     for pose in candidates])
         return int(np.argmax(self.last_gains))
 

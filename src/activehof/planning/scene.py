@@ -13,21 +13,24 @@ import trimesh
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.capture.noise import DepthNoise
+from activehof.capture.sensor import Reseedable, Sensor
 from activehof.geometry.camera import Intrinsics
-from activehof.geometry.viewspace import ViewSpace, fit_radius
-from activehof.objects.mesh import bounding_radius, object_center, validate_mesh
-from activehof.planning.active_hof import PredictorLike
+from activehof.geometry.viewspace import ViewSpace
+from activehof.objects.mesh import bounding_radius, validate_mesh, viewspace_around
 from activehof.planning.base import (
+    CandidateSource,
     FixedCandidates,
     Planner,
     ResampledCandidates,
     candidate_count,
     check_object_in_view_space,
+    first_of,
     first_view,
 )
-from activehof.planning.episode import EpisodeRecord, run_episode
-from activehof.planning.factory import make_planner
+from activehof.planning.belief import PredictorLike
+from activehof.planning.episode import EpisodeRecord, EpisodeSettings, EpisodeViews, run_episode
 from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.registry import PlannerSpec, make_planner, planner_spec
 
 
 @dataclass
@@ -37,63 +40,60 @@ class PlanningScene:
     mesh: trimesh.Trimesh
     intrinsics: Intrinsics
     viewspace: ViewSpace
-    sensor: SimulatedCamera
+    sensor: Sensor
+    """The simulated camera by default; any :class:`Sensor` (a robot cell, a replayed
+    capture). If it is :class:`Reseedable`, every episode restarts its noise from its seed."""
     ground_truth: GroundTruth
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, size: int = 128, radius: float | None = None,
                   gt_points: int = 8192, gt_reference: int = 512, seed: int = 0,
                   depth_noise: DepthNoise | None = None) -> PlanningScene:
-        """W centred on the mesh's bounding-box centre; radius by default
-        ``fit_radius(bounding radius, intrinsics)`` = 1.25 R / sin(half fov) (the object's
-        bounding sphere, grown by 1.25, fills the narrower half field of view). depth_noise:
-        the camera's depth noise (None: exact depth).
+        """W by :func:`~activehof.objects.mesh.viewspace_around` (centred on the mesh's
+        bounding box, radius by default ``FRAMING_MARGIN`` R / sin(half fov): the object's
+        bounding sphere, grown by that margin, fills the narrower half field of view).
+        depth_noise: the camera's depth noise (None: exact depth).
         Raises ValueError if the mesh does not fit the view space."""
         validate_mesh(mesh)
         intrinsics = Intrinsics.square(size)
-        center = object_center(mesh)
-        r_bound = bounding_radius(mesh, center)
-        radius = fit_radius(r_bound, intrinsics) if radius is None else float(radius)
-        # The object rests on its lowest point wherever it is (a mesh may lie far from the
-        # origin): the predictor works in the frame of that ground plane.
-        viewspace = ViewSpace(tuple(float(v) for v in center), radius,
-                              ground_z=float(mesh.bounds[0, 2]))
+        viewspace = viewspace_around(mesh, intrinsics, radius)
+        r_bound = bounding_radius(mesh, np.asarray(viewspace.center))
         check_object_in_view_space(r_bound, viewspace, intrinsics)
         sensor = SimulatedCamera(mesh, intrinsics, depth_noise=depth_noise, seed=seed)
         truth = GroundTruth(mesh, viewspace, intrinsics, gt_points, gt_reference, seed)
         return cls(mesh, intrinsics, viewspace, sensor, truth)
 
 
-def plan(scene: PlanningScene, planner_name: str, alpha: float = 0.9, max_views: int = 20,
-         seed: int = 0, candidates: int | None = None, epsilon: float | None = None,
-         fixed_candidates: bool = False, stop: str = "own", visibility: str = "fast",
-         resolution: int = 24, ig_metric: str = "rear-side-entropy",
-         predictor: PredictorLike | None = None, progress: bool = False,
-         snapshots: bool = False, candidate_poses: np.ndarray | None = None
-         ) -> tuple[EpisodeRecord, Planner]:
-    """Run one episode of ``planner_name`` on the scene; returns the record and the planner.
+def episode_views(scene: PlanningScene, spec: PlannerSpec, settings: EpisodeSettings,
+                  candidate_poses: np.ndarray | None = None) -> EpisodeViews:
+    """The first view and the candidate source of an episode on the scene.
 
-    The first view and every candidate set are deterministic functions of ``seed``. Candidates
-    are resampled at every step unless ``fixed_candidates`` (always fixed for set-cover, which
-    plans once over one set). snapshots: keep each step's belief (for the episode page).
-    candidate_poses: (n, 4, 4) the only views there are (a replayed capture): every step
-    chooses among them and the first view is one of them, drawn by ``seed``.
+    Both are deterministic functions of ``settings.seed``. Candidates are resampled at every
+    step unless ``settings.fixed_candidates`` or the planner needs one fixed set.
+    candidate_poses: (n, 4, 4) the only views there are (a replayed capture): every step chooses
+    among them and the first view is one of them, drawn by the seed.
     """
     if candidate_poses is not None:
-        source = FixedCandidates(candidate_poses)
-        first = source.poses[np.random.default_rng([int(seed), 0]).integers(len(source.poses))]
-    else:
-        n = candidate_count(scene.viewspace, candidates, epsilon)
-        source = ResampledCandidates(scene.viewspace, n, seed)
-        if fixed_candidates or planner_name == "set-cover":
-            source = FixedCandidates(source(1))
-        first = first_view(scene.viewspace, seed)
-    # The scene (and its camera) may serve many episodes: restart the depth noise so this one
+        fixed = FixedCandidates(candidate_poses)
+        return EpisodeViews(first_of(fixed.poses, settings.seed), fixed)
+    n = candidate_count(scene.viewspace, settings.candidates, settings.epsilon)
+    source: CandidateSource = ResampledCandidates(scene.viewspace, n, settings.seed)
+    if settings.fixed_candidates or spec.fixed_candidates:
+        source = FixedCandidates(source(1))
+    return EpisodeViews(first_view(scene.viewspace, settings.seed), source)
+
+
+def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = None,
+         predictor: PredictorLike | None = None, candidate_poses: np.ndarray | None = None
+         ) -> tuple[EpisodeRecord, Planner]:
+    """Run one episode of the registered ``planner`` on the scene; returns the record and the
+    planner (for its reconstruction and belief). candidate_poses: see :func:`episode_views`."""
+    settings = settings or EpisodeSettings()
+    spec = planner_spec(planner)
+    views = episode_views(scene, spec, settings, candidate_poses)
+    # The scene (and its camera) may serve many episodes: restart the sensor's noise so this one
     # depends on its seed only, not on what ran before it.
-    scene.sensor.reseed(seed)
-    planner = make_planner(planner_name, scene.viewspace, alpha=alpha, seed=seed,
-                           predictor=predictor, ground_truth=scene.ground_truth,
-                           visibility=visibility, resolution=resolution, ig_metric=ig_metric)
-    record = run_episode(planner, scene.sensor, first, source,
-                         alpha, max_views, stop, scene.ground_truth, progress, snapshots)
-    return record, planner
+    if isinstance(scene.sensor, Reseedable):
+        scene.sensor.reseed(settings.seed)
+    built = make_planner(planner, scene.viewspace, settings, predictor, scene.ground_truth)
+    return run_episode(built, scene.sensor, views, settings, scene.ground_truth), built

@@ -4,27 +4,100 @@ Partial set cover as an integer program (scipy.optimize.milp, HiGHS inside): a b
 candidate view, a binary y_m per voxel of the true surface, y_m <= sum of the x_j whose view sees
 voxel m, sum y >= alpha |X|, the first view fixed to 1 (it is already taken); minimise sum x.
 Voxels and visibility are exactly the oracle's, on the same candidates, so the oracle's greedy
-count can never be below this one.
+count can never be below this one. :class:`SetCoverChoice` is the choice rule that plays the
+cover back in a :class:`~activehof.planning.greedy.CoveragePlanner` on the true surface.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
 from scipy.optimize import Bounds, LinearConstraint, milp
 
-from activehof.capture.sensor import Observation
-from activehof.planning.base import UnreachableCoverageError, check_alpha, check_candidates
-from activehof.planning.ground_truth import GroundTruth
-from activehof.planning.oracle import OraclePlanner
+from activehof.planning.base import UnreachableCoverageError, check_alpha
+from activehof.planning.greedy import CoveragePlanner, GreedyChoice
 
 
 def required_count(alpha: float, n_elements: int) -> int:
     """Elements to cover for a fraction alpha: ceil(alpha * n), robust to rounding."""
     return min(n_elements, math.ceil(alpha * n_elements - 1e-9))
+
+
+@dataclass(frozen=True)
+class CoverSolution:
+    """A partial set cover: the chosen views and how they were found."""
+
+    views: list[int]
+    """Chosen view indices, sorted."""
+    optimal: bool
+    """HiGHS proved the set minimal (False: the time limit hit first, the best cover found)."""
+    seconds: float
+    """Solve time."""
+
+
+def greedy_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = ()) -> list[int]:
+    """Views chosen by largest marginal gain until ``need`` elements are covered (the classic
+    ln(M)-approximation; the incumbent bound of the exact solve). Assumes the need is
+    reachable."""
+    sees = np.asarray(sees, bool)
+    chosen = list(required)
+    covered = sees[chosen].any(axis=0) if chosen else np.zeros(sees.shape[1], bool)
+    while int(covered.sum()) < need:
+        gains = (sees & ~covered).sum(axis=1)
+        gains[chosen] = -1
+        best = int(np.argmax(gains))
+        chosen.append(best)
+        covered |= sees[best]
+    return sorted(chosen)
+
+
+def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (),
+                        time_limit: float = 60.0, reduce: bool = True) -> CoverSolution:
+    """The fewest views (rows of sees (n, M) bool) that together cover ``need`` elements.
+
+    An integer program (scipy.optimize.milp, HiGHS): binary x_j per view, binary y_m per
+    element, y_m <= sum of the x_j that see m, sum y >= need, the ``required`` views fixed to 1,
+    minimise sum x. reduce: elements seen by exactly the same views become one element weighted
+    by their count, and sum x is bounded by the greedy cover's size (the same optimum, a much
+    smaller program; False = the plain program, whose choice among equally small covers the
+    set-cover baseline's recorded episodes pin). When the time limit ends the solve, the best
+    cover HiGHS found is returned (``optimal`` False), else the greedy one. Raises
+    :class:`UnreachableCoverageError` when all views together cover fewer than ``need``.
+    """
+    t0 = time.perf_counter()
+    sees = np.asarray(sees, dtype=bool)
+    n = len(sees)
+    reachable = int(sees.any(axis=0).sum())
+    if reachable < need:
+        raise UnreachableCoverageError(
+            f"coverage is unreachable: all {n} candidate views together see {reachable} of the "
+            f"{need} elements needed; lower alpha or add candidates")
+    greedy = greedy_partial_cover(sees, need, required)
+    columns, weights = sees.T, np.ones(sees.shape[1])
+    if reduce:
+        columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
+        weights = counts.astype(float)
+    m = len(columns)
+    cost = np.concatenate([np.ones(n), np.zeros(m)])
+    link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
+    total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
+    size = sparse.csr_matrix(np.concatenate([np.ones(n), np.zeros(m)])[None, :])
+    constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
+    if reduce:
+        constraints.append(LinearConstraint(size, 0, len(greedy)))
+    lower = np.zeros(n + m)
+    lower[list(required)] = 1.0
+    result = milp(cost, constraints=constraints, integrality=np.ones(n + m),
+                  bounds=Bounds(lower, np.ones(n + m)), options={"time_limit": time_limit})
+    if result.x is None:
+        return CoverSolution(greedy, False, time.perf_counter() - t0)
+    chosen = sorted(int(j) for j in np.nonzero(result.x[:n] > 0.5)[0])
+    return CoverSolution(chosen, result.status == 0, time.perf_counter() - t0)
 
 
 def min_partial_cover(sees: np.ndarray, alpha: float, required: Sequence[int] = (),
@@ -45,19 +118,11 @@ def min_partial_cover(sees: np.ndarray, alpha: float, required: Sequence[int] = 
         raise UnreachableCoverageError(
             f"coverage {alpha:.3f} is unreachable: all {n} candidate views together see "
             f"{reachable / max(m, 1):.3f} of the surface; lower alpha or add candidates")
-    # Variables: x (n views) then y (m elements).
-    cost = np.concatenate([np.ones(n), np.zeros(m)])
-    link = sparse.hstack([-sparse.csr_matrix(sees.T.astype(float)), sparse.identity(m)])
-    total = sparse.csr_matrix(np.concatenate([np.zeros(n), np.ones(m)])[None, :])
-    constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
-    lower = np.zeros(n + m)
-    lower[list(required)] = 1.0
-    result = milp(cost, constraints=constraints, integrality=np.ones(n + m),
-                  bounds=Bounds(lower, np.ones(n + m)), options={"time_limit": time_limit})
-    if result.status != 0 or result.x is None:
-        raise RuntimeError(f"set cover: HiGHS found no proven optimum ({result.message}); "
+    solution = solve_partial_cover(sees, need, required, time_limit, reduce=False)
+    if not solution.optimal:
+        raise RuntimeError(f"set cover: HiGHS found no proven optimum within {time_limit} s; "
                            "use fewer candidates or a coarser voxel grid")
-    return sorted(int(j) for j in np.nonzero(result.x[:n] > 0.5)[0])
+    return solution.views
 
 
 def greedy_order(sees: np.ndarray, chosen: Sequence[int], start: Sequence[int]) -> list[int]:
@@ -72,44 +137,38 @@ def greedy_order(sees: np.ndarray, chosen: Sequence[int], start: Sequence[int]) 
     return order
 
 
-class SetCoverPlanner(OraclePlanner):
-    """Plays back the exact minimum view set for alpha over a fixed candidate set.
+class SetCoverChoice:
+    """Plays back the exact minimum view set reaching ``alpha`` over a fixed candidate set.
 
-    The plan is solved at the first ``next_view`` call over [first view] + candidates; every
-    later call must pass the same candidates. Once the plan is used up (the voxel coverage has
-    reached alpha) it continues greedily, like the oracle.
+    The cover is solved at the first ``choose`` over [first view] + candidates (every later call
+    must pass the same candidates) and played largest-gain first; once it is used up (the voxel
+    coverage has reached alpha) the greedy rule takes over.
     """
 
-    name = "set-cover"
-
-    def __init__(self, ground_truth: GroundTruth, alpha: float, resolution: int = 24,
-                 visibility: str = "exact", time_limit: float = 60.0):
-        super().__init__(ground_truth, resolution, visibility)
-        self.alpha = check_alpha(alpha)
-        self.time_limit = time_limit
+    def __init__(self, alpha: float, time_limit: float = 60.0):
+        self.alpha, self.time_limit = check_alpha(alpha), float(time_limit)
+        self.fallback = GreedyChoice()
         self.plan: list[int] | None = None
         self._candidates: np.ndarray | None = None
 
-    def reset(self, observation: Observation) -> None:
-        super().reset(observation)
+    def reset(self) -> None:
         self.plan, self._candidates = None, None
 
-    def next_view(self, candidates: np.ndarray) -> int:
-        if self.state is None:
-            raise RuntimeError("set-cover: call reset(first_observation) before next_view")
-        candidates = check_candidates(candidates)
+    def choose(self, planner: CoveragePlanner, candidates: np.ndarray,
+               gains: np.ndarray) -> int:
         if self._candidates is None:
-            self._solve(candidates)
+            self._solve(planner, candidates)
         elif not np.array_equal(candidates, self._candidates):
             raise ValueError("set-cover plans once over a fixed candidate set; pass the same "
                              "candidates every step (FixedCandidates)")
         if self.plan:
             return self.plan.pop(0)
-        return super().next_view(candidates)
+        return self.fallback.choose(planner, candidates, gains)
 
-    def _solve(self, candidates: np.ndarray) -> None:
-        poses = np.concatenate([self.poses[0][None], candidates])
-        sees = self.state.view_voxels(self._visibility(self.points, poses)) & self.state.target
+    def _solve(self, planner: CoveragePlanner, candidates: np.ndarray) -> None:
+        state = planner.coverage()
+        poses = np.concatenate([planner.poses[0][None], candidates])
+        sees = state.view_voxels(planner.belief.visibility()(planner.points, poses)) & state.target
         chosen = min_partial_cover(sees, self.alpha, required=[0], time_limit=self.time_limit)
         self.plan = [j - 1 for j in greedy_order(sees, chosen, start=[0])]
         self._candidates = candidates.copy()

@@ -193,10 +193,10 @@ class ArmModel:
         """
         q = self._check_q(q)
         pin.framesForwardKinematics(self.model, self.data, q)
-        nodes = [self.data.oMi[j].translation for j in range(2, self.model.njoints)]
-        nodes += [self.data.oMf[self.flange_frame].translation,
-                  self.data.oMf[self.camera_frame].translation]
-        nodes = np.array(nodes)
+        origins = [self.data.oMi[j].translation for j in range(2, self.model.njoints)]
+        origins += [self.data.oMf[self.flange_frame].translation,
+                    self.data.oMf[self.camera_frame].translation]
+        nodes = np.array(origins)
         t = np.linspace(0.0, 1.0, per_segment + 1)[:-1]
         seg = nodes[:-1, None, :] + t[None, :, None] * (nodes[1:] - nodes[:-1])[:, None, :]
         return np.concatenate([seg.reshape(-1, 3), nodes[-1:]])
@@ -241,6 +241,9 @@ class ArmModel:
         rng = np.random.default_rng(cfg.seed)
         candidates = np.concatenate([given, self.nominal,
                                      self.random_configurations(cfg.restarts, rng)])
+        if len(candidates) == 0:
+            raise ValueError("IK has no seed to start from: pass seeds, give the arm nominal "
+                             "configurations or set IKConfig.restarts >= 1")
         best: IKResult | None = None
         for k, seed in enumerate(candidates, start=1):
             result = self.ik_from_seed(target, seed, cfg, frame)
@@ -249,6 +252,8 @@ class ArmModel:
                 return result
             if best is None or result.pos_err + result.rot_err < best.pos_err + best.rot_err:
                 best = result
+        if best is None:  # unreachable: candidates is not empty, so the loop ran
+            raise RuntimeError("IK tried no seed")
         best.seeds_tried = len(candidates)
         return best
 

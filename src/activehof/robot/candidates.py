@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from activehof.geometry.viewspace import ViewSpace
+from activehof.planning.base import first_view_rng
 from activehof.robot.adapter import RobotSensor, UnreachablePoseError
 
 
@@ -72,8 +73,7 @@ def first_reachable_pose(viewspace: ViewSpace, sensor: RobotSensor, seed: int = 
     Every view space pose looks at the view space's centre, so this is the paper's start: "the
     camera pointing toward the origin of the object". Returns (4, 4).
     """
-    rng = np.random.default_rng([int(seed), 0])
-    poses = viewspace.poses(viewspace.sample_uniform(tries, rng))
+    poses = viewspace.poses(viewspace.sample_uniform(tries, first_view_rng(seed)))
     for pose in poses:
         if sensor.reachable(pose[None]).mask[0]:
             return pose

@@ -122,19 +122,20 @@ class RobotCell(RobotSensor):
         base_to_world = self.config.base_to_world()
         world_to_base = np.linalg.inv(base_to_world)
         center = object_center(mesh)
+        x, y, z = world_to_base[:3, :3] @ center + world_to_base[:3, 3]
         workspace = Workspace(
             table_z=float(self.config.object_position[2]),
             clearance=self.config.table_clearance,
-            keep_out_center=tuple(float(x) for x in world_to_base[:3, :3] @ center
-                                  + world_to_base[:3, 3]),
+            keep_out_center=(float(x), float(y), float(z)),
             keep_out_radius=bounding_radius(mesh, center) + self.config.keep_out_margin)
         camera = SimulatedCamera(mesh, intrinsics, supersample=supersample, table=True,
                                  depth_noise=depth_noise, seed=seed)
         adapter = SimulatedArm(arm, camera, base_to_world, np.asarray(self.config.start_joints))
         super().__init__(adapter, arm, base_to_world, workspace, ik, segmentation, motion_norm,
                          nearest)
+        self._simulated = adapter  # ``adapter``, typed as the simulation (last_true_mask)
 
     @property
     def last_true_mask(self) -> np.ndarray | None:
         """The rendered (true) object mask of the last capture, (H, W) bool."""
-        return self.adapter.last_true_mask
+        return self._simulated.last_true_mask

@@ -1,26 +1,38 @@
 """A planner wrapper that trades coverage gain against arm motion: utility = gain - w * cost.
 
 As in ig_active_reconstruction (its weighted linear utility) and MA-SCVP: the wrapped planner
-scores the candidates (its ``last_gains`` after ``next_view``: newly covered voxels for
-Active-HOF and the oracle), gains are normalised to a fraction of the target voxels |X|, the
-sensor prices each candidate's move (joint-space path length, radians), and the candidate of
-highest utility is taken. Weight 0 gives the wrapped planner's own choice back.
+scores the candidates (a :class:`~activehof.planning.base.CoverageGains` planner: newly
+covered voxels for Active-HOF and the oracle), gains are normalised to a fraction of the target
+voxels |X|, the sensor prices each candidate's move (joint-space path length, radians), and the
+candidate of highest utility is taken. Weight 0 gives the wrapped planner's own choice back.
 """
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
 from activehof.capture.sensor import Observation
+from activehof.planning.base import CoverageGains, Planner
 from activehof.robot.motion import utility
 
 
-class MotionAwarePlanner:
-    """Wrap a greedy coverage planner (one exposing ``last_gains`` and ``state``)."""
+class CoveragePlannerLike(Planner, CoverageGains, Protocol):
+    """A :class:`Planner` whose candidate scores are :class:`CoverageGains` (what the wrapper
+    needs: the planner's choice and its gains as fractions of |X|)."""
 
-    def __init__(self, planner, sensor, weight: float):
+
+class MotionAwarePlanner:
+    """Wrap a coverage planner (one whose candidate scores are :class:`CoverageGains`)."""
+
+    def __init__(self, planner: CoveragePlannerLike, sensor, weight: float):
         if weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {weight}")
+        if not isinstance(planner, CoverageGains):
+            raise TypeError(f"the motion-aware wrapper trades newly covered voxels against "
+                            f"motion; {type(planner).__name__} does not "
+                            "score candidates by coverage (CoverageGains)")
         self.planner, self.sensor, self.weight = planner, sensor, float(weight)
         self.name = f"{planner.name}+motion"
         self.last_utility: np.ndarray | None = None
@@ -36,10 +48,8 @@ class MotionAwarePlanner:
         choice = self.planner.next_view(candidates)
         if self.weight == 0:
             return choice
-        gains = np.asarray(self.planner.last_gains, float)
-        target = max(int(self.planner.state.target.sum()), 1)
         costs = self.sensor.candidate_costs(candidates)
-        self.last_utility = utility(gains / target, costs, self.weight)
+        self.last_utility = utility(self.planner.gain_fractions(), costs, self.weight)
         if not np.isfinite(self.last_utility).any():  # nothing reachable: keep the planner's
             return choice
         return int(np.argmax(self.last_utility))

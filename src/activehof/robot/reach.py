@@ -80,7 +80,7 @@ class ReachResult:
 
     def summary(self) -> dict:
         """Counts per outcome, plus the mean IK time per pose in milliseconds."""
-        out = {r: int((self.reason == r).sum()) for r in REASONS}
+        out: dict[str, float] = {r: int((self.reason == r).sum()) for r in REASONS}
         out["ms_per_pose"] = 1e3 * self.seconds / max(1, len(self.mask))
         return out
 

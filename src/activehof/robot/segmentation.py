@@ -162,6 +162,8 @@ def segment_table_object(depth: np.ndarray, intrinsics: Intrinsics,
     if camera_to_world is not None:
         up = np.asarray(camera_to_world, float)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     plane = fit_table_plane(pts[valid], cfg, up)
+    if plane.normal is None:  # fit_table_plane raises rather than return an unfitted plane
+        raise RuntimeError("fit_table_plane returned a plane without a normal")
     height = np.where(valid, plane.signed_distance(pts.reshape(-1, 3)).reshape(depth.shape), 0)
     table = valid & (np.abs(height) <= cfg.plane_threshold)
     above = valid & (height > cfg.plane_threshold)

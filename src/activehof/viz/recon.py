@@ -41,7 +41,7 @@ def _scatter(ax, points: np.ndarray, limits: tuple[np.ndarray, float], color: st
 
 def reconstruction_figure(rows: list[ReconstructionRow], path: str | Path) -> None:
     """Write a PNG: one row per object — inputs, prediction, truth (shared axes per row)."""
-    from activehof.viz.figures import pyplot, save_figure
+    from activehof.plotting import pyplot, save_figure
 
     plt = pyplot()
     n_images = max(len(r.images) for r in rows)

@@ -24,8 +24,9 @@ def contact_sheet(images: list[np.ndarray], labels: list[str] | None = None, col
     tiles = [_as_rgb(im) for im in images]
     cell_h = max(t.shape[0] for t in tiles)
     cell_w = max(t.shape[1] for t in tiles)
-    font = ImageFont.load_default(size=max(10, min(16, cell_w // 12)))
-    label_h = 0 if labels is None else int(font.size * 1.5)
+    font_size = max(10, min(16, cell_w // 12))
+    font = ImageFont.load_default(size=font_size)
+    label_h = 0 if labels is None else int(font_size * 1.5)
     columns = min(columns, len(tiles))
     rows = -(-len(tiles) // columns)
     sheet = Image.new("RGB", (columns * (cell_w + pad) + pad,
@@ -40,7 +41,7 @@ def contact_sheet(images: list[np.ndarray], labels: list[str] | None = None, col
         if labels is not None:
             text = _fit(draw, labels[i], font, cell_w)
             width = draw.textlength(text, font=font)
-            draw.text((x0 + (cell_w - width) / 2, y0 + cell_h + 0.2 * font.size), text,
+            draw.text((x0 + (cell_w - width) / 2, y0 + cell_h + 0.2 * font_size), text,
                       fill=(20, 20, 20), font=font)
     return np.asarray(sheet)
 

@@ -19,6 +19,7 @@ big-toe side at +y), then marching cubes; a left shoe is the exact mirror image.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
@@ -72,8 +73,9 @@ class Design:
 def _design(kind: str, length: float, heel_style: str, rng: np.random.Generator) -> Design:
     s = length / 0.27  # heights scale with the shoe
     j = lambda lo, hi: float(rng.uniform(lo, hi))  # noqa: E731 - a short jitter helper
-    common = dict(kind=kind, length=length, heel_style=heel_style, tongue=False, laces=0,
-                  straps=0, shaft=0.0, boot_style="", seat=0.0, shank=0.0, heel_block=0.0)
+    common: dict[str, Any] = dict(kind=kind, length=length, heel_style=heel_style, tongue=False,
+                                  laces=0, straps=0, shaft=0.0, boot_style="", seat=0.0,
+                                  shank=0.0, heel_block=0.0)
     if kind == "heel":
         seat = j(0.05, 0.10) * min(1.0, s)
         return Design(**{**common, "seat": seat}, width=length * j(0.33, 0.36),
@@ -391,7 +393,8 @@ def _paint(field: ShoeField, mesh, pattern: str, rng: np.random.Generator,
     if d.straps:
         colors[field.straps(x, y, z) < 0.8 * voxel] = accent
     if pattern == "logo" or d.kind in ("sneaker", "runner"):
-        center = np.array([0.5 * d.length, -0.4 * d.width, field.sole_top(0.5 * d.length) + 0.025])
+        sole_top = field.sole_top(np.array([0.5 * d.length]))[0]
+        center = np.array([0.5 * d.length, -0.4 * d.width, sole_top + 0.025])
         mask = tx.stamp_logo(v, mesh.vertex_normals, center, [1.0, 0, 0], [0, -1.0, 0],
                              0.02 * d.length / 0.27 * 1.4,
                              str(rng.choice(["swoosh", "star", "circle", "chevron", "triangle"])))

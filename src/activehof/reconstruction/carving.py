@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy import ndimage
 
 from activehof.capture.sensor import Observation
@@ -31,7 +32,7 @@ _SIX_NEIGHBOURS = ndimage.generate_binary_structure(3, 1)
 
 
 def observed_free(centers: np.ndarray, observation: Observation, tolerance: float,
-                  mask_margin: int = 1) -> np.ndarray:
+                  mask_margin: int = 1) -> NDArray[np.bool_]:
     """(N,) bool: centres (N, 3) that ``observation`` shows to be empty space.
 
     tolerance: metres in front of the measured depth within which a centre is not carved (the
@@ -65,7 +66,7 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
 
 
 def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: float,
-          mask_margin: int = 1) -> np.ndarray:
+          mask_margin: int = 1) -> NDArray[np.bool_]:
     """(N,) bool: the points (N, 3) that no observation shows to be empty (the ones kept)."""
     keep = np.ones(len(points), dtype=bool)
     for observation in observations:
@@ -74,7 +75,7 @@ def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: fl
     return keep
 
 
-def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> np.ndarray:
+def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> NDArray[np.bool_]:
     """The solid (D, D, D) bool enclosed by a voxelized surface (D, D, D) bool.
 
     Small gaps between sampled surface points are closed first (a dilation by ``closing``
@@ -92,4 +93,5 @@ def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> np.ndarray:
     if closing:
         filled = ndimage.binary_erosion(filled, _SIX_NEIGHBOURS, iterations=closing,
                                         border_value=0)
-    return (filled[pad:-pad, pad:-pad, pad:-pad] | occupied)
+    solid: NDArray[np.bool_] = filled[pad:-pad, pad:-pad, pad:-pad] | occupied
+    return solid

@@ -6,7 +6,8 @@ the object covered after a few views and never plans a view into the cavity. The
 also measures depth, so the prediction is corrected with it:
 
 1. the predicted surface is voxelized and filled into a solid S;
-2. every voxel that an image shows to be empty is carved from S (:mod:`activehof.geometry.carving`);
+2. every voxel that an image shows to be empty is carved from S
+   (:mod:`activehof.reconstruction.carving`);
 3. every voxel holding a measured surface point is added: B = (S minus free) plus observed,
    with enclosed pockets filled (no camera outside could see them);
 4. the surface of B is extracted as a mesh (marching cubes).
@@ -33,8 +34,8 @@ from skimage.measure import marching_cubes
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import backproject_depth
-from activehof.geometry.carving import carve, solid_from_surface
 from activehof.geometry.voxels import VoxelGrid, occupancy
+from activehof.reconstruction.carving import carve, solid_from_surface
 
 
 @dataclass(frozen=True)

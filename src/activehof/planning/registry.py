@@ -1,0 +1,186 @@
+"""Every planner by name: one table from a name to how it is built and what it needs.
+
+The CLI's ``--planner`` choices and help, :func:`make_planner`, the experiments (labels, which
+episodes need the model and its digest, which are solved per coverage level) and the docs'
+planner table all read :data:`REGISTRY`. Adding a planner = a module that builds it + one
+:class:`PlannerSpec` passed to :func:`register_planner`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from activehof.geometry.viewspace import ViewSpace
+from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
+from activehof.planning.base import Planner
+from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
+from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
+from activehof.planning.cover import ReplannedCoverChoice
+from activehof.planning.episode import EpisodeSettings
+from activehof.planning.greedy import CoveragePlanner, CoverageSettings
+from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.info_gain import InfoGainPlanner
+from activehof.planning.set_cover import SetCoverChoice
+from activehof.reconstruction.depth_fusion import DepthFusionConfig
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    """What a planner may be built from; each spec says which parts it needs."""
+
+    name: str
+    viewspace: ViewSpace
+    settings: EpisodeSettings
+    predictor: PredictorLike | None = None
+    ground_truth: GroundTruth | None = None
+
+    def require_predictor(self) -> PredictorLike:
+        if self.predictor is None:
+            raise ValueError(f"planner {self.name!r} needs a predictor (activehof.model)")
+        return self.predictor
+
+    def require_ground_truth(self) -> GroundTruth:
+        if self.ground_truth is None:
+            raise ValueError(f"planner {self.name!r} plans on the true surface: give a "
+                             "ground_truth")
+        return self.ground_truth
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """One registered planner."""
+
+    name: str
+    """The name of ``activehof plan --planner`` and of episode records."""
+    label: str
+    """Its column label in the experiments' tables."""
+    summary: str
+    """One line for ``--help`` and the docs' planner table."""
+    build: Callable[[PlannerInputs], Planner]
+    needs_predictor: bool = False
+    """Plans on a Multi-HOF prediction (the model enters the experiments' unit digests)."""
+    needs_ground_truth: bool = False
+    """Plans on the true surface (a baseline that no real robot can run)."""
+    reads_depth: bool = False
+    """Reads the depth images (besides the masked RGB)."""
+    fixed_candidates: bool = False
+    """Plans once over one fixed candidate set, so episodes must offer the same set each step."""
+    alpha_dependent: bool = False
+    """Its choices depend on the coverage target (experiments run one episode per level)."""
+
+
+REGISTRY: dict[str, PlannerSpec] = {}
+
+
+def register_planner(spec: PlannerSpec) -> PlannerSpec:
+    """Add a planner to :data:`REGISTRY` (a name may be registered once)."""
+    if spec.name in REGISTRY:
+        raise ValueError(f"a planner called {spec.name!r} is already registered")
+    REGISTRY[spec.name] = spec
+    return spec
+
+
+def planner_spec(name: str) -> PlannerSpec:
+    """The spec of a registered planner; a clear error lists the names there are."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(REGISTRY)}")
+    return REGISTRY[name]
+
+
+def make_planner(name: str, viewspace: ViewSpace, settings: EpisodeSettings | None = None,
+                 predictor: PredictorLike | None = None,
+                 ground_truth: GroundTruth | None = None) -> Planner:
+    """The planner called ``name``, built for ``settings`` (its alpha, seed, visibility,
+    resolution and info-gain metric). Learned planners need a ``predictor``, ground-truth
+    baselines a ``ground_truth``; a missing part raises ValueError naming it."""
+    spec = planner_spec(name)
+    return spec.build(PlannerInputs(name, viewspace, settings or EpisodeSettings(), predictor,
+                                    ground_truth))
+
+
+def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: float,
+                cover: bool = False) -> Callable[[PlannerInputs], Planner]:
+    def build(inputs: PlannerInputs) -> Planner:
+        s = inputs.settings
+        config = ActiveHOFConfig(dynamic=dynamic, resolution=s.resolution,
+                                 visibility=s.visibility, seed=s.seed, explore_after=s.alpha,
+                                 tie_tolerance=tie_tolerance, depth_fusion=fusion)
+        choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order) if cover
+                  else None)
+        return active_hof_planner(inputs.require_predictor(), inputs.viewspace, config,
+                                  inputs.name, choice)
+    return build
+
+
+def _on_true_surface(set_cover: bool) -> Callable[[PlannerInputs], Planner]:
+    def build(inputs: PlannerInputs) -> Planner:
+        s = inputs.settings
+        return CoveragePlanner(inputs.name, TrueSurfaceBelief(inputs.require_ground_truth()),
+                               SetCoverChoice(s.alpha) if set_cover else None,
+                               CoverageSettings(s.resolution))
+    return build
+
+
+# The spread rule past the own estimate (tie tolerance 0.05) helps a prediction that misses the
+# cavity; the depth-corrected shape knows what is unexplained, and exact greedy did better with
+# it (docs/planning.md, "Active-HOF with depth").
+register_planner(PlannerSpec(
+    "active-hof", "Active-HOF (pred. points)",
+    "Algorithm 1 on the prediction from the masked RGB images, re-predicted every view",
+    _active_hof(True, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True))
+register_planner(PlannerSpec(
+    "active-hof-static", "Active-HOF static",
+    "Algorithm 1 on the prediction from the first image only",
+    _active_hof(False, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True))
+register_planner(PlannerSpec(
+    "active-hof-depth", "Active-HOF + depth",
+    "Algorithm 1 on the prediction corrected by the measured depth",
+    _active_hof(True, DepthFusionConfig(), 0.0), needs_predictor=True, reads_depth=True))
+register_planner(PlannerSpec(
+    "active-hof-cover", "Active-HOF cover",
+    "the minimum set cover of the rest of the prediction, re-solved every view",
+    _active_hof(True, None, 0.0, cover=True), needs_predictor=True, fixed_candidates=True,
+    alpha_dependent=True))
+register_planner(PlannerSpec(
+    "active-hof-depth-cover", "Active-HOF + depth cover",
+    "the minimum set cover of the rest of the depth-corrected prediction, re-solved every view",
+    _active_hof(True, DepthFusionConfig(), 0.0, cover=True), needs_predictor=True,
+    reads_depth=True, fixed_candidates=True, alpha_dependent=True))
+register_planner(PlannerSpec(
+    "oracle", "Vis. max. (GT points)",
+    "the same greedy coverage on the true surface, exact ray casting",
+    _on_true_surface(False), needs_ground_truth=True))
+register_planner(PlannerSpec(
+    "set-cover", "Set cover (optimal, GT)",
+    "the exact minimum number of views on the true surface (integer program)",
+    _on_true_surface(True), needs_ground_truth=True, fixed_candidates=True,
+    alpha_dependent=True))
+register_planner(PlannerSpec(
+    "info-gain", "Info. max. (depth)",
+    "information gain on a log-odds voxel grid fed with the depth images",
+    lambda inputs: InfoGainPlanner(inputs.viewspace, metric=inputs.settings.ig_metric),
+    reads_depth=True))
+register_planner(PlannerSpec(
+    "random", "Random", "a uniformly random candidate each step",
+    lambda inputs: RandomPlanner(inputs.settings.seed)))
+register_planner(PlannerSpec(
+    "uniform", "Uniform spread", "the candidate farthest from every view taken (spread over W)",
+    lambda inputs: UniformSpreadPlanner(inputs.viewspace.center)))
+
+
+def planner_names() -> tuple[str, ...]:
+    """Every registered planner's name, in registration order."""
+    return tuple(REGISTRY)
+
+
+def planner_table() -> str:
+    """The registered planners as a Markdown table (docs/planning.md holds exactly this; a test
+    keeps the two equal)."""
+    def mark(flag: bool) -> str:
+        return "yes" if flag else ""
+
+    rows = ["| planner | what it does | model | true mesh | depth |", "|---|---|---|---|---|"]
+    rows += [f"| `{s.name}` | {s.summary} | {mark(s.needs_predictor)} | "
+             f"{mark(s.needs_ground_truth)} | {mark(s.reads_depth)} |" for s in REGISTRY.values()]
+    return "\n".join(rows) + "\n"

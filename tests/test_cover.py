@@ -1,0 +1,152 @@
+"""The replanned cover planners: exact partial covers, their fallbacks, tours, and episodes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from activehof.objects.mesh import sample_surface
+from activehof.planning import (
+    CoveragePlanner,
+    EpisodeSettings,
+    EpisodeViews,
+    FixedCandidates,
+    ResampledCandidates,
+    TrueSurfaceBelief,
+    UnreachableCoverageError,
+    first_view,
+    make_planner,
+    run_episode,
+)
+from activehof.planning.cover import ReplannedCoverChoice, short_tour
+from activehof.planning.scene import PlanningScene, plan
+from activehof.planning.set_cover import (
+    greedy_partial_cover,
+    min_partial_cover,
+    required_count,
+    solve_partial_cover,
+)
+
+# The textbook case where greedy is not optimal: S0 covers 4 of 6, S1 and S2 cover all 6.
+SETS = np.array([[1, 1, 1, 1, 0, 0],
+                 [1, 0, 1, 0, 1, 0],
+                 [0, 1, 0, 1, 0, 1]], bool)
+
+
+def test_exact_cover_beats_greedy_where_greedy_is_myopic():
+    assert greedy_partial_cover(SETS, 6) == [0, 1, 2]
+    solution = solve_partial_cover(SETS, 6)
+    assert solution.views == [1, 2] and solution.optimal
+    assert solve_partial_cover(SETS, 6, reduce=False).views == [1, 2]
+    assert solve_partial_cover(SETS, 4).views == [0]
+    assert solve_partial_cover(SETS, 6, required=[0]).views == [0, 1, 2]
+    with pytest.raises(UnreachableCoverageError):
+        solve_partial_cover(SETS[:1], 5)
+
+
+def test_a_time_limited_solve_still_returns_a_valid_cover():
+    sees = np.random.default_rng(0).random((120, 1500)) < 0.04
+    need = int(0.95 * sees.any(axis=0).sum())
+    solution = solve_partial_cover(sees, need, time_limit=0.05)
+    assert sees[solution.views].any(axis=0).sum() >= need
+    assert len(solution.views) <= len(greedy_partial_cover(sees, need))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 9))
+def test_short_tour_is_a_permutation_no_longer_than_nearest_neighbour(seed, n):
+    rng = np.random.default_rng(seed)
+    dirs = rng.normal(size=(n, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    start = np.array([0.0, 0.0, 1.0])
+    order = short_tour(start, dirs)
+    assert sorted(order) == list(range(n))
+
+    def length(path):
+        pts = np.concatenate([start[None], dirs[path]])
+        return np.arccos(np.clip((pts[:-1] * pts[1:]).sum(1), -1, 1)).sum()
+
+    nn, left = [], list(range(n))
+    here = start
+    while left:
+        j = min(left, key=lambda i: np.arccos(np.clip(here @ dirs[i], -1, 1)))
+        nn.append(j)
+        left.remove(j)
+        here = dirs[j]
+    assert length(order) <= length(nn) + 1e-9
+
+
+def test_short_tour_walks_a_great_circle_in_order():
+    angles = np.radians([40, 10, 30, 20])
+    dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros(4)], axis=1)
+    assert short_tour(np.array([1.0, 0.0, 0.0]), dirs) == [1, 3, 2, 0]
+
+
+def _scene(mesh: trimesh.Trimesh, size: int = 40) -> PlanningScene:
+    return PlanningScene.from_mesh(mesh, size=size, gt_points=1500, gt_reference=96)
+
+
+def cube() -> trimesh.Trimesh:
+    mesh = trimesh.creation.box(extents=(0.08, 0.08, 0.08))
+    return mesh.apply_translation([0, 0, 0.04])
+
+
+def plate() -> trimesh.Trimesh:
+    """A thin upright plate: each face is seen from its own side only."""
+    mesh = trimesh.creation.box(extents=(0.10, 0.01, 0.08))
+    return mesh.apply_translation([0, 0, 0.04])
+
+
+@pytest.mark.parametrize("make_mesh", [cube, plate])
+def test_cover_planner_on_the_true_surface_reaches_the_optimum(make_mesh):
+    scene = _scene(make_mesh())
+    candidates = FixedCandidates(ResampledCandidates(scene.viewspace, 24, seed=1)(1))
+    first = first_view(scene.viewspace, 0)
+    alpha = 0.9
+    settings_ = EpisodeSettings(alpha=alpha, max_views=12)
+    views = EpisodeViews(first, candidates)
+    cover = CoveragePlanner("cover", TrueSurfaceBelief(scene.ground_truth),
+                            ReplannedCoverChoice(alpha))
+    record = run_episode(cover, scene.sensor, views, settings_)
+    # The optimum on the same voxels, visibility and candidates, the first view given.
+    cover.reset(scene.sensor.capture(first))
+    state = cover.coverage()
+    poses = np.concatenate([first[None], candidates.poses])
+    sees = state.view_voxels(cover.belief.visibility()(cover.points, poses))[:, state.target]
+    optimum = min_partial_cover(sees, alpha, required=[0])
+    assert record.stopped_by == "own" and record.views == len(optimum)
+    assert record.steps[1].views_left == len(optimum) - 1  # the first cover is the optimum
+    greedy = make_planner("oracle", scene.viewspace, ground_truth=scene.ground_truth)
+    assert run_episode(greedy, scene.sensor, views, settings_).views >= record.views
+
+
+def test_cover_planners_run_on_a_prediction_and_estimate_the_views_left():
+    mesh = cube()
+    scene = _scene(mesh, size=96)  # depth fusion needs the pixels: at 40 px it carves too little
+
+    class Surface:
+        num_views = 0
+
+        def reset(self, origin=None):
+            self.num_views = 0
+
+        def add(self, observation):
+            self.num_views += 1
+
+        def sample(self, n, seed=0):
+            return sample_surface(mesh, n, seed=seed)[0]
+
+    for name in ("active-hof-cover", "active-hof-depth-cover"):
+        record, planner = plan(scene, name, EpisodeSettings(alpha=0.9, candidates=40,
+                                                            cover_order="tour"), Surface())
+        left = [s.views_left for s in record.steps[1:]]
+        assert record.steps[0].views_left is None and all(v is not None for v in left)
+        assert record.stopped_by == "own" and record.coverage_pred[-1] >= 0.9 - 1e-9
+        assert all(isinstance(v, int) and v >= 1 for v in left)
+        assert required_count(0.9, planner.coverage().num_target) <= (
+            planner.coverage().num_covered)
+    with pytest.raises(ValueError, match="cover order"):
+        ReplannedCoverChoice(0.9, order="random")
