@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from conftest import ShrunkSurface
 
-from activehof.objects.mesh import sample_surface
 from activehof.planning import (
     REGISTRY,
     EpisodeSettings,
@@ -25,24 +25,6 @@ from activehof.planning.scene import PlanningScene, plan
 STEPS = 3
 
 
-class ShrinkingSurface:
-    """A predictor stand-in: the true surface, shrunk towards its centre for the first views."""
-
-    def __init__(self, mesh: trimesh.Trimesh):
-        self.mesh, self.num_views = mesh, 0
-
-    def reset(self, origin=None) -> None:
-        self.num_views = 0
-
-    def add(self, observation) -> None:
-        self.num_views += 1
-
-    def sample(self, n: int, seed: int = 0) -> np.ndarray:
-        points = sample_surface(self.mesh, n, seed=seed)[0]
-        center = self.mesh.bounds.mean(axis=0)
-        return center + (points - center) * min(1.0, 0.7 + 0.1 * self.num_views)
-
-
 @pytest.fixture(scope="module")
 def scene() -> PlanningScene:
     mesh = trimesh.creation.box(extents=(0.10, 0.07, 0.05))
@@ -52,7 +34,7 @@ def scene() -> PlanningScene:
 
 def build(scene: PlanningScene, name: str, seed: int = 0):
     return make_planner(name, scene.viewspace, EpisodeSettings(alpha=0.9, seed=seed),
-                        ShrinkingSurface(scene.mesh), scene.ground_truth)
+                        ShrunkSurface(scene.mesh), scene.ground_truth)
 
 
 def candidate_source(scene: PlanningScene, name: str):
@@ -94,7 +76,7 @@ def test_a_second_reset_replays_the_first(scene, name):
 @pytest.mark.parametrize("name", tuple(REGISTRY))
 def test_same_seed_same_episode(scene, name):
     settings = EpisodeSettings(alpha=0.9, max_views=STEPS + 1, seed=2, candidates=12)
-    runs = [plan(scene, name, settings, ShrinkingSurface(scene.mesh))[0] for _ in range(2)]
+    runs = [plan(scene, name, settings, ShrunkSurface(scene.mesh))[0] for _ in range(2)]
     assert [s.index for s in runs[0].steps] == [s.index for s in runs[1].steps]
     np.testing.assert_array_equal(runs[0].poses, runs[1].poses)
     assert runs[0].coverage_true == runs[1].coverage_true

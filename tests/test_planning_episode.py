@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from conftest import ShrunkSurface
 
 from activehof.capture.sensor import EmptyMaskError, Observation
 from activehof.cli import main
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
-from activehof.objects.mesh import sample_surface
 from activehof.planning import (
     REGISTRY,
     ActiveHOFConfig,
@@ -36,25 +36,6 @@ from activehof.planning.scene import PlanningScene, plan
 SIZE = 48
 
 
-class SurfacePredictor:
-    """A perfect stand-in for activehof.model.Predictor: samples the true surface, shrunk
-    towards the centre until it has seen a few views (so that P changes with every view)."""
-
-    def __init__(self, mesh: trimesh.Trimesh):
-        self.mesh, self.num_views = mesh, 0
-
-    def reset(self, origin=None) -> None:
-        self.num_views = 0
-
-    def add(self, observation: Observation) -> None:
-        self.num_views += 1
-
-    def sample(self, n: int, seed: int = 0) -> np.ndarray:
-        points = sample_surface(self.mesh, n, seed=seed)[0]
-        center = self.mesh.bounds.mean(axis=0)
-        return center + (points - center) * min(1.0, 0.7 + 0.1 * self.num_views)
-
-
 @pytest.fixture(scope="module")
 def scene() -> PlanningScene:
     mesh = trimesh.creation.box(extents=(0.12, 0.08, 0.06))
@@ -64,7 +45,7 @@ def scene() -> PlanningScene:
 
 def small_plan(scene, name, **settings):
     settings.setdefault("candidates", 16)
-    return plan(scene, name, EpisodeSettings(**settings), SurfacePredictor(scene.mesh))
+    return plan(scene, name, EpisodeSettings(**settings), ShrunkSurface(scene.mesh))
 
 
 def set_cover(scene, alpha: float) -> CoveragePlanner:
@@ -119,7 +100,7 @@ def test_episodes_replay_by_seed(scene, name):
 
 
 def test_dynamic_prediction_recomputes_past_coverage(scene):
-    predictor = SurfacePredictor(scene.mesh)
+    predictor = ShrunkSurface(scene.mesh)
     planner = active_hof_planner(predictor, scene.viewspace,
                                  ActiveHOFConfig(n_points=800, reference_views=0))
     vs = scene.viewspace
@@ -134,7 +115,7 @@ def test_dynamic_prediction_recomputes_past_coverage(scene):
 
 
 def test_static_keeps_first_prediction_and_reconstructs_from_all(scene):
-    predictor = SurfacePredictor(scene.mesh)
+    predictor = ShrunkSurface(scene.mesh)
     planner = active_hof_planner(predictor, scene.viewspace,
                                  ActiveHOFConfig(dynamic=False, n_points=500))
     vs = scene.viewspace
@@ -263,7 +244,7 @@ def test_planner_protocol_is_met(scene):
     from activehof.planning.base import Planner
 
     for name in REGISTRY:
-        planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
+        planner = make_planner(name, scene.viewspace, predictor=ShrunkSurface(scene.mesh),
                                ground_truth=scene.ground_truth)
         assert isinstance(planner, Planner), name
 
@@ -273,7 +254,7 @@ def test_empty_mask_rejected_by_planners(scene):
     empty = Observation(np.zeros((8, 8, 3), np.uint8), np.zeros((8, 8), bool),
                         np.zeros((8, 8), np.float32), k, np.eye(4))
     for name in REGISTRY:
-        planner = make_planner(name, scene.viewspace, predictor=SurfacePredictor(scene.mesh),
+        planner = make_planner(name, scene.viewspace, predictor=ShrunkSurface(scene.mesh),
                                ground_truth=scene.ground_truth)
         with pytest.raises(EmptyMaskError):
             planner.reset(empty)

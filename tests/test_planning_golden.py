@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from conftest import ShrunkSurface
 
-from activehof.capture.sensor import Observation
-from activehof.objects.mesh import normalize_mesh, sample_surface
+from activehof.objects.mesh import normalize_mesh
 from activehof.planning.base import UnreachableCoverageError
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.scene import PlanningScene, plan
@@ -34,24 +34,6 @@ PLANNER_NAMES = ("active-hof", "active-hof-static", "active-hof-depth", "oracle"
                  "info-gain", "random", "uniform")
 LEARNED = ("active-hof", "active-hof-static", "active-hof-depth")
 SEEDS = (0, 1)
-
-
-class ShrunkSurface:
-    """A predictor stand-in: the true surface, shrunk towards its centre until a few views."""
-
-    def __init__(self, mesh: trimesh.Trimesh):
-        self.mesh, self.num_views = mesh, 0
-
-    def reset(self, origin=None) -> None:
-        self.num_views = 0
-
-    def add(self, observation: Observation) -> None:
-        self.num_views += 1
-
-    def sample(self, n: int, seed: int = 0) -> np.ndarray:
-        points = sample_surface(self.mesh, n, seed=seed)[0]
-        center = self.mesh.bounds.mean(axis=0)
-        return center + (points - center) * min(1.0, 0.7 + 0.1 * self.num_views)
 
 
 def tiny_network():

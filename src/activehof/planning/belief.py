@@ -115,6 +115,21 @@ def _ready(visibility: Visibility | None) -> Visibility:
     return visibility
 
 
+class _DerivedBelief:
+    """A belief whose P and visibility are computed from the observations (set by reset)."""
+
+    _points: np.ndarray | None = None
+    _visibility: Visibility | None = None
+
+    def points(self) -> np.ndarray:
+        if self._points is None:
+            raise RuntimeError("the belief has no observation yet: call reset(first_observation)")
+        return self._points
+
+    def visibility(self) -> Visibility:
+        return _ready(self._visibility)
+
+
 def _checked_prediction(points: np.ndarray) -> np.ndarray:
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
@@ -123,7 +138,7 @@ def _checked_prediction(points: np.ndarray) -> np.ndarray:
     return points
 
 
-class PredictionBelief:
+class PredictionBelief(_DerivedBelief):
     """P = ``n_points`` points sampled from the predictor (Algorithm 1).
 
     dynamic: re-predict from all images after every view; else plan on the first image's
@@ -141,8 +156,6 @@ class PredictionBelief:
             raise ValueError(f"n_points must be >= 16, got {n_points}")
         self.predictor, self.origin, self.dynamic = predictor, origin, bool(dynamic)
         self.n_points, self.seed, self.method = int(n_points), int(seed), visibility
-        self._points: np.ndarray | None = None
-        self._visibility: Visibility | None = None
         self._unused: list[Observation] = []
 
     def reset(self, observation: Observation) -> None:
@@ -163,14 +176,6 @@ class PredictionBelief:
     def _predict(self) -> np.ndarray:
         return _checked_prediction(self.predictor.sample(self.n_points, seed=self.seed))
 
-    def points(self) -> np.ndarray:
-        if self._points is None:
-            raise RuntimeError("the belief has no observation yet: call reset(first_observation)")
-        return self._points
-
-    def visibility(self) -> Visibility:
-        return _ready(self._visibility)
-
     def reconstruction(self, n: int, seed: int = 0) -> np.ndarray:
         """(n, 3) predicted points from every image so far (static mode gives the predictor
         the later images now; the plan already made keeps using the first prediction)."""
@@ -180,7 +185,7 @@ class PredictionBelief:
         return np.asarray(self.predictor.sample(n, seed=seed))
 
 
-class DepthFusedBelief:
+class DepthFusedBelief(_DerivedBelief):
     """A prediction corrected by the measured depth of every image so far (docs/planning.md).
 
     The wrapped prediction (its own ``n_points`` being ``fusion.predicted_points``) is carved and
@@ -195,8 +200,6 @@ class DepthFusedBelief:
         self.n_points, self.seed = int(n_points), int(seed)
         self._observations: list[Observation] = []
         self._mesh: trimesh.Trimesh | None = None
-        self._points: np.ndarray | None = None
-        self._visibility: Visibility | None = None
 
     def reset(self, observation: Observation) -> None:
         self._observations = [observation]
@@ -214,14 +217,6 @@ class DepthFusedBelief:
         self._visibility = make_visibility("exact", self._observations[0].intrinsics,
                                            MeshRaycaster(self._mesh))
         self._points = sample_surface(self._mesh, self.n_points, seed=self.seed)[0]
-
-    def points(self) -> np.ndarray:
-        if self._points is None:
-            raise RuntimeError("the belief has no observation yet: call reset(first_observation)")
-        return self._points
-
-    def visibility(self) -> Visibility:
-        return _ready(self._visibility)
 
     def mesh(self) -> trimesh.Trimesh | None:
         return self._mesh
