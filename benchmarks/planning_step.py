@@ -23,7 +23,8 @@ coverage of the greedy planner on the true points with each visibility (the pape
     OMP_WAIT_POLICY=PASSIVE python benchmarks/planning_step.py  # full grid
     OMP_WAIT_POLICY=PASSIVE python benchmarks/planning_step.py --quick
 
-The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
+A cover row times the replanned cover (active-hof-cover) beside the greedy step at N = 4096,
+n = 256. The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from activehof.objects.mesh import load_mesh, sample_surface  # noqa: E402
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner  # noqa: E402
 from activehof.planning.base import ResampledCandidates, first_view  # noqa: E402
 from activehof.planning.belief import ShapeBelief, TrueSurfaceBelief  # noqa: E402
+from activehof.planning.cover import ReplannedCoverChoice  # noqa: E402
 from activehof.planning.coverage import (  # noqa: E402
     Visibility,
     majority_visible,
@@ -73,8 +75,8 @@ class TimedStandIn:
     def num_views(self) -> int:
         return self.predictor.num_views
 
-    def reset(self) -> None:
-        self.predictor.reset()
+    def reset(self, origin: np.ndarray | None = None) -> None:
+        self.predictor.reset(origin=origin)
 
     def add(self, observation) -> None:
         t = time.perf_counter()
@@ -126,11 +128,16 @@ class TimedBelief:
 
 
 def time_steps(scene: PlanningScene, predictor: Predictor, surface: np.ndarray, method: str,
-               n_cand: int, steps: int, seed: int = 0) -> dict:
-    """Median wall ms of ``steps`` planner steps (update + next_view) and their parts."""
+               n_cand: int, steps: int, seed: int = 0, cover_alpha: float | None = None) -> dict:
+    """Median wall ms of ``steps`` planner steps (update + next_view) and their parts.
+
+    cover_alpha: plan with the replanned cover (active-hof-cover) to this target instead of the
+    greedy rule; its solve time is then a part of its own (``solve_ms``, within ``other_ms``).
+    """
     standin = TimedStandIn(predictor, surface)
+    choice = None if cover_alpha is None else ReplannedCoverChoice(cover_alpha)
     planner = active_hof_planner(standin, scene.viewspace, ActiveHOFConfig(
-        n_points=len(surface), visibility="hpr" if method == "hpr" else "fast"))
+        n_points=len(surface), visibility="hpr" if method == "hpr" else "fast"), choice=choice)
     exact = (make_visibility("exact", scene.intrinsics, scene.ground_truth.raycaster)
              if method == "exact" else None)
     clock = {"vis": 0.0}
@@ -152,11 +159,17 @@ def time_steps(scene: PlanningScene, predictor: Predictor, surface: np.ndarray, 
         total = time.perf_counter() - t
         totals.append(total)
         other = total - clock["vis"] - sum(standin.seconds.values())
-        parts.append([standin.seconds["encode"], standin.seconds["predict"], clock["vis"], other])
+        solve = choice.last.seconds if choice is not None and choice.last is not None else 0.0
+        parts.append([standin.seconds["encode"], standin.seconds["predict"], clock["vis"], other,
+                      solve])
     med = np.median(np.array(parts), axis=0) * 1e3
-    return {"ms": round(1e3 * float(np.median(totals)), 1), "encode_ms": round(med[0], 1),
-            "predict_ms": round(med[1], 1), "visibility_ms": round(med[2], 1),
-            "other_ms": round(med[3], 1), "steps": steps}
+    out = {"ms": round(1e3 * float(np.median(totals)), 1), "encode_ms": round(med[0], 1),
+           "predict_ms": round(med[1], 1), "visibility_ms": round(med[2], 1),
+           "other_ms": round(med[3], 1), "steps": steps}
+    if choice is not None:
+        out["solve_ms"] = round(med[4], 1)
+        out["solve_ms_max"] = round(1e3 * max(p[4] for p in parts), 1)
+    return out
 
 
 def prf(pred: np.ndarray, true: np.ndarray) -> dict:
@@ -255,6 +268,14 @@ def main() -> None:
               f"{f['precision']:.3f} {f['recall']:.3f} {f['f1']:.3f} {f['voxel']['f1']:6.3f} | "
               f"{h['precision']:.3f} {h['recall']:.3f} {h['f1']:.3f} {h['voxel']['f1']:6.3f} | "
               f"{per_view:>11s}", flush=True)
+    # The replanned cover (issue 15's budget: <= 250 ms per step at n = 256, N = 4096), beside
+    # the greedy step on the same points and candidates; to alpha = 1 (all that the candidates
+    # can see), so that every step solves a cover (past a lower target there is none to solve).
+    surface = sample_surface(mesh, 4096, seed=0)[0]
+    greedy = time_steps(scene, predictor, surface, "fast", 256, args.steps)
+    cover = time_steps(scene, predictor, surface, "fast", 256, args.steps, cover_alpha=1.0)
+    print(f"N = 4096, n = 256: greedy step {greedy['ms']:.1f} ms, cover step {cover['ms']:.1f} "
+          f"ms (solve median {cover['solve_ms']:.1f} ms, max {cover['solve_ms_max']:.1f} ms)")
     n_cand = 256
     views = {m: views_to_90(scene, m, n_cand) for m in ("fast", "hpr", "exact")}
     print(f"views to 90 % true coverage (greedy on the true points, n = {n_cand}): "
@@ -266,6 +287,7 @@ def main() -> None:
                       "reference_ms_median": key["reference"]["ms"],
                       "exact_ms_median": key["exact"]["ms"], "speedup": key["speedup"],
                       "f1": key["fast"]["f1"], "hpr_f1": key["hpr"]["f1"],
+                      "greedy_4096_256": greedy, "cover_4096_256": cover,
                       "views_to_90": views, "rows": rows}))
 
 

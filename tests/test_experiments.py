@@ -157,7 +157,9 @@ def test_ray_gives_the_in_process_results(exp_data, tiny_model, tmp_path):
 
 TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick runs below
     "entropy": {"I": (6, 6)},
-    "coverage": {"II": (3, 10), "II-a": (3, 10), "II-b": (3, 10)},
+    # II-c: 3 levels x 3 pairs; II-d: one row per planner
+    "coverage": {"II": (3, 12), "II-a": (3, 12), "II-b": (3, 12), "II-c": (9, 7),
+                 "II-d": (8, 3)},
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
     "robot": {"VIII": (9, 7)},
@@ -192,7 +194,7 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
     shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
     expected = dict(TABLE_SHAPES[name])
     if name == "coverage" and not REAL_DEV.exists():
-        expected = {"II": (3, 10)}
+        expected = {"II": (3, 12), "II-c": (9, 7), "II-d": (8, 3)}
     assert shapes == expected
     assert (out / "results.csv").read_text().count("\n") >= 2
     md = (out / "tables.md").read_text()
@@ -292,3 +294,19 @@ def test_quick_experiment_without_data_builds_a_cached_default_dataset(tmp_path,
     assert (data / "manifest.json").stat().st_mtime_ns == stamp
     command = json.loads((tmp_path / "b" / "results.json").read_text())["command"]
     assert f"--data {data}" in command
+
+
+def test_robot_motion_comparison_runs_three_variants_on_the_same_episodes(exp_data, tiny_model,
+                                                                           tmp_path):
+    argv = ["experiment", "robot", "--out", str(tmp_path), "--data", str(exp_data), "--model",
+            str(tiny_model), "--quick", "--device", "cpu", "--json", "--motion"]
+    assert main(argv) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["failures"] == [] and data["command"].endswith("--motion")
+    table = next(Table.from_dict(t) for t in data["tables"] if t["id"] == "VIII-b")
+    assert [row[0] for row in table.rows] == ["greedy next-best-view", "motion-aware greedy",
+                                             "cover, short tour"]
+    assert [row[1] for row in table.rows] == ["active-hof", "active-hof+w0.02",
+                                             "active-hof-cover+tour"]
+    assert all(row[2] == "6" for row in table.rows)  # six shoes x one yaw x one first view
+    assert all(float(row[4]) >= 0 and float(row[5]) >= 0 for row in table.rows)

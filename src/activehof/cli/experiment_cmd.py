@@ -89,6 +89,16 @@ OPTIONS: dict[str, list[Option]] = {
               *PLANNING],
 }
 
+SWITCHES: dict[str, list[tuple[str, str, bool, str]]] = {
+    # experiment -> (flag, config field, the value it sets, help)
+    "coverage": [("--depth-noise", "depth_noise", True,
+                  "RealSense-like depth noise instead of exact depth")],
+    "robot": [("--no-noise", "noise", False, "exact depth instead of RealSense-like noise"),
+              ("--motion", "motion", True,
+               "also compare the arm's path of greedy next-best-view, the motion-aware "
+               "wrapper and the replanned cover in a short tour (Table VIII-b)")],
+}
+
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=output_folder, required=True,
@@ -135,12 +145,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         for flag, fld, kind, text in OPTIONS[name]:
             q.add_argument(flag, dest=f"cfg_{fld}", type=kind, default=None, help=text,
                            metavar=flag[2:].upper().replace("-", "_"))
-        if name == "robot":
-            q.add_argument("--no-noise", dest="cfg_noise", action="store_false", default=None,
-                           help="exact depth instead of RealSense-like noise")
-        if name == "coverage":
-            q.add_argument("--depth-noise", dest="cfg_depth_noise", action="store_true",
-                           default=None, help="RealSense-like depth noise instead of exact depth")
+        for flag, fld, value, text in SWITCHES.get(name, []):
+            q.add_argument(flag, dest=f"cfg_{fld}", action="store_const", const=value,
+                           default=None, help=text)
         q.set_defaults(func=run)
     r = ex.add_parser("report", help="gather every experiment into results.md / results.html")
     r.add_argument("--results", type=Path, required=True,
@@ -170,10 +177,8 @@ def command_line(args: argparse.Namespace) -> str:
         if value is not None:
             text = ",".join(str(v) for v in value) if isinstance(value, tuple) else str(value)
             words += [flag, text]
-    if getattr(args, "cfg_noise", None) is False:
-        words.append("--no-noise")
-    if getattr(args, "cfg_depth_noise", None):
-        words.append("--depth-noise")
+    words += [flag for flag, fld, _, _ in SWITCHES.get(args.experiment, [])
+              if getattr(args, f"cfg_{fld}") is not None]
     return shlex.join(words)
 
 

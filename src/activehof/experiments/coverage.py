@@ -40,7 +40,12 @@ from activehof.experiments.tables import PAPER, Table, fmt_pair
 from activehof.planning.registry import planner_spec
 
 NAME = "coverage"
-PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-depth", "set-cover", "random")
+PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-depth", "active-hof-cover",
+            "active-hof-depth-cover", "set-cover", "random")
+PAIRS = (("active-hof-cover", "active-hof"), ("active-hof-depth-cover", "active-hof-depth"),
+         ("set-cover", "oracle"))
+"""Planners compared episode by episode (same object, first view and seed): each cover planner
+with its greedy counterpart, and the exact optimum on the true surface with the greedy oracle."""
 
 
 def planner_label(planner: str) -> str:
@@ -137,6 +142,68 @@ def make_table(summary: dict, cfg: CoverageConfig, label: str, table_id: str = "
                   f"the level within {cfg.max_views} views counts as {cfg.max_views} "
                   "('capped'). Set-cover: the exact minimum over one fixed candidate set; "
                   "'infeasible' = those candidates together cannot reach the level."])
+
+
+def paired(units, results, cfg: CoverageConfig) -> dict:
+    """{alpha: {"a vs b": {n, a, b, diff}}}: mean views of both planners over the episodes (object
+    x seed) that both measure at that level and where neither is infeasible; unreached levels
+    count as the cap, as in Table II."""
+    out: dict = {}
+    for alpha in cfg.alphas:
+        out[str(alpha)] = {}
+        for a, b in PAIRS:
+            if a not in cfg.planners or b not in cfg.planners:
+                continue
+            views: list[dict[tuple[str, int], int]] = [{}, {}]
+            for side, planner in enumerate((a, b)):
+                for u, r in episodes(units, results, alpha, planner):
+                    if not r.get("unreachable"):
+                        v = views_to(u, r, alpha)
+                        key = (u.params["source"]["object_id"], u.params["seed"])
+                        views[side][key] = cfg.max_views if v is None else v
+            both = sorted(set(views[0]) & set(views[1]))
+            if both:
+                va = np.array([views[0][k] for k in both], float)
+                vb = np.array([views[1][k] for k in both], float)
+                out[str(alpha)][f"{a} vs {b}"] = {
+                    "n": len(both), "a": float(va.mean()), "b": float(vb.mean()),
+                    "diff": float((va - vb).mean()), "fewer": int((va < vb).sum()),
+                    "more": int((va > vb).sum())}
+    return out
+
+
+def paired_table(pairs: dict, cfg: CoverageConfig) -> Table:
+    header = ["Coverage", "Pair", "Episodes", "Views (first)", "Views (second)",
+              "Difference", "Fewer / more"]
+    rows = [[f"{round(100 * float(alpha))}%",
+             f"{planner_label(k.split(' vs ')[0])} vs {planner_label(k.split(' vs ')[1])}",
+             str(v["n"]), f"{v['a']:.2f}", f"{v['b']:.2f}", f"{v['diff']:+.2f}",
+             f"{v['fewer']} / {v['more']}"]
+            for alpha, by_pair in pairs.items() for k, v in by_pair.items()]
+    return Table("II-c", "Paired views to coverage: each planner against its counterpart on the "
+                 "same episodes", header, rows,
+                 ["episodes both planners measure at the level, infeasible ones left out; "
+                  f"unreached = {cfg.max_views} views; fewer / more: episodes where the first "
+                  "needs fewer / more views than the second."])
+
+
+def step_times(units, results, cfg: CoverageConfig) -> Table:
+    """Median planner time per view (choosing it and taking it in, solve included)."""
+    rows = []
+    for planner in cfg.planners:
+        per_view = [1e3 * r["seconds"] / r["views"] for u, r in zip(units, results, strict=True)
+                    if u.params["planner"] == planner and r.get("views")]
+        left = [v for u, r in zip(units, results, strict=True)
+                if u.params["planner"] == planner for v in (r.get("views_left") or [])
+                if v is not None]
+        rows.append([planner_label(planner),
+                     f"{np.median(per_view):.0f}" if per_view else "—",
+                     f"{np.mean(left):.2f}" if left else "—"])
+    return Table("II-d", "Planner time per view and the cover planners' own estimate of the "
+                 "views left", ["Planner", "ms per view (median)", "views left (mean, own)"],
+                 rows, ["time on this machine, 2 workers with one torch thread each; views "
+                        "left: the size of the cover a cover planner was executing at each "
+                        "choice."])
 
 
 def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
@@ -240,6 +307,10 @@ def run(ctx: Context, cfg: CoverageConfig | None = None) -> dict:
         for i, g in enumerate(groups):
             summary[g] = summarize(units, results, cfg, g)
             tables.append(make_table(summary[g], cfg, f"{g} objects only", f"II-{'ab'[i]}"))
+    summary["paired"] = paired(units, results, cfg)
+    if any(summary["paired"].values()):
+        tables.append(paired_table(summary["paired"], cfg))
+    tables.append(step_times(units, results, cfg))
     figures = draw_figures(ctx, units, results, cfg)
     return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
                                      "objects": [s.object_id for s, _ in sources]},

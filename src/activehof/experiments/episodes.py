@@ -58,7 +58,8 @@ def episode_unit(params: dict) -> dict:
         return {"unreachable": True, "reason": str(exc), "views": None}
     return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
             "coverage_true": record.coverage_true, "coverage_pred": record.coverage_pred,
-            "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction}
+            "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction,
+            "views_left": [step.views_left for step in record.steps]}
 
 
 def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,

@@ -47,8 +47,9 @@ SHOE_TYPES = {"heel": "train", "sneaker": "train", "derby": "train", "boot": "te
 """The paper's six shoes and the split each came from."""
 GENERATED_SEED = 1000
 """Seed of the procedural shoe of a type the dataset's split lacks."""
-
-
+MOTION_WEIGHT = 0.02
+"""The motion-aware wrapper's weight in the motion comparison when --motion-weight gives none
+(docs/robot.md)."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,10 @@ class RobotConfig:
     """Any registered planner that a robot can run, i.e. one that does not plan on the true
     surface: "active-hof" (Algorithm 1), "active-hof-depth" (the prediction corrected by the
     cell's noisy depth, docs/planning.md), "info-gain", ..."""
+    motion: bool = False
+    """Also compare the arm's path (Table VIII-b) on the same episodes: greedy next-best-view
+    (``planner``), the motion-aware wrapper around it, and the replanned cover of its belief
+    visited in a short tour (``active-hof-cover`` / ``active-hof-depth-cover``)."""
 
     def __post_init__(self) -> None:
         if planner_spec(self.planner).needs_ground_truth:
@@ -145,38 +150,44 @@ def robot_unit(params: dict) -> dict:
         CoverageGains,
         EpisodeSettings,
         EpisodeViews,
+        FixedCandidates,
         GroundTruth,
         ResampledCandidates,
         candidate_count,
         make_planner,
         run_episode,
     )
+    from activehof.planning.base import CandidateSource
     from activehof.robot import CellConfig, ReachableCandidates, RobotCell, first_reachable_pose
     from activehof.robot.cell import REALSENSE_NOISE
 
-    cfg, seed = params["config"], params["seed"]
+    cfg, run, seed = params["config"], params["run"], params["seed"]
+    spec = planner_spec(run["planner"])
     mesh = shoe_mesh(params["shoe"])
     intr = Intrinsics.square(cfg["size"])
     space = viewspace_around(mesh, intr)
     cell = RobotCell(mesh, CellConfig(object_yaw_deg=params["yaw_deg"]), intrinsics=intr,
                      depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
     sensor = SegmentationAudit(cell)
-    candidates = ReachableCandidates(
-        ResampledCandidates(space, candidate_count(space, cfg["candidates"]), seed), cell)
+    count = cfg["candidates"] if cfg["candidates"] is not None else spec.candidates
+    source: CandidateSource = ResampledCandidates(space, candidate_count(space, count), seed)
+    if spec.fixed_candidates:  # a cover is executed from the set it was solved over
+        source = FixedCandidates(source(1))
+    candidates = ReachableCandidates(source, cell)
     views = EpisodeViews(first_reachable_pose(space, cell, seed), candidates)
     settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
-                               seed=seed, resolution=cfg["resolution"])
-    net = (predictor(params["model"], params["device"])
-           if planner_spec(cfg["planner"]).needs_predictor else None)
-    planner = make_planner(cfg["planner"], space, settings, net)
-    if cfg.get("motion_weight"):
+                               seed=seed, resolution=cfg["resolution"],
+                               cover_order=run["cover_order"])
+    net = predictor(params["model"], params["device"]) if spec.needs_predictor else None
+    planner = make_planner(run["planner"], space, settings, net)
+    if run["motion_weight"]:
         from activehof.robot.motion_planner import MotionAwarePlanner
 
         if not isinstance(planner, CoverageGains):
             raise TypeError(f"--motion-weight trades newly covered voxels against arm motion; "
-                            f"the planner {cfg['planner']!r} does not score candidates by "
+                            f"the planner {run['planner']!r} does not score candidates by "
                             "coverage (CoverageGains)")
-        planner = MotionAwarePlanner(planner, cell, cfg["motion_weight"])
+        planner = MotionAwarePlanner(planner, cell, run["motion_weight"])
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
     cell.reset_motion()
     record = run_episode(planner, sensor, views, settings, truth)
@@ -290,29 +301,97 @@ def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[st
     return ["robot_poses.png"]
 
 
+def planner_runs(cfg: RobotConfig) -> dict[str, dict]:
+    """{label: the planner settings of a unit}: the configured planner (Table VIII) and, with
+    ``cfg.motion``, the variants of the motion comparison (Table VIII-b)."""
+    runs = {"configured": {"planner": cfg.planner, "motion_weight": cfg.motion_weight,
+                           "cover_order": "gain"}}
+    if not cfg.motion:
+        return runs
+    cover = planner_spec(cfg.planner).cover_variant
+    if cover is None:
+        raise ValueError(f"the motion comparison needs a planner with a cover variant "
+                         f"(active-hof, active-hof-depth), got {cfg.planner!r}")
+    runs["greedy next-best-view"] = {**runs["configured"], "motion_weight": 0.0}
+    runs["motion-aware greedy"] = {**runs["configured"],
+                                   "motion_weight": cfg.motion_weight or MOTION_WEIGHT}
+    runs["cover, short tour"] = {"planner": cover, "motion_weight": 0.0, "cover_order": "tour"}
+    return runs
+
+
+def _run_tag(run: dict) -> str:
+    tag = run["planner"]
+    if run["motion_weight"]:
+        tag += f"+w{run['motion_weight']:g}"
+    return tag + ("+tour" if run["cover_order"] == "tour" else "")
+
+
+def camera_travel(result: dict) -> float:
+    """Metres the camera centre moved between consecutive views of an episode."""
+    centres = np.asarray(result["poses"])[:, :3, 3]
+    return float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum())
+
+
+def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) -> Table:
+    """Table VIII-b: views and arm path of each variant over the same episodes."""
+    rows = []
+    for label, run in runs.items():
+        if label == "configured":
+            continue
+        rs = [r for u, r in zip(units, results, strict=True)
+              if u.params["run"] == run and "error" not in r]
+        if not rs:
+            continue
+        rows.append([label, _run_tag(run), str(len(rs)),
+                     fmt(mean_std(r["views"] for r in rs)[0], 2),
+                     fmt(mean_std(r["motion_cost"] for r in rs)[0], 2),
+                     fmt(mean_std(camera_travel(r) for r in rs)[0], 2),
+                     f"{sum(r['reached'] for r in rs)}/{len(rs)}",
+                     fmt(mean_std(r["coverage_true"][-1] for r in rs
+                                  if r.get("coverage_true"))[0])])
+    return Table("VIII-b", "Arm motion of greedy next-best-view, the motion-aware wrapper and the "
+                 "replanned cover visited in a short tour (same shoes, yaws, first views)",
+                 ["Variant", "Planner", "Episodes", "Views", "Arm path (rad, L1)",
+                  "Camera travel (m)", "Reached target", "True cov. at stop"], rows,
+                 ["all six shoes pooled; each episode runs until the planner's own estimate "
+                  "reaches the target or the view cap."])
+
+
 def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment robot")
     cfg = with_dataset_size(cfg, dataset)
     shoes = pick_shoes(dataset)
-    sha = model_identity(ctx.model) if planner_spec(cfg.planner).needs_predictor else None
+    runs = planner_runs(cfg)
+    sha = (model_identity(ctx.model)
+           if any(planner_spec(r["planner"]).needs_predictor for r in runs.values()) else None)
     config = asdict(cfg)
-    units = [Unit(f"{sh['type']}__{sh['object_id']}__{cfg.planner}__y{int(yaw) % 360:03d}"
+    distinct = list({_run_tag(r): r for r in runs.values()}.values())
+    units = [Unit(f"{sh['type']}__{sh['object_id']}__{_run_tag(run)}__y{int(yaw) % 360:03d}"
                   f"__s{seed}", {
-        "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "model": ctx.model,
-        "model_sha256": sha, "device": ctx.device})
-        for sh in shoes for yaw in cfg.yaws_deg for seed in range(ctx.n_seeds(cfg.seeds))]
+        "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "run": run,
+        "model": ctx.model, "model_sha256": sha, "device": ctx.device})
+        for run in distinct for sh in shoes for yaw in cfg.yaws_deg
+        for seed in range(ctx.n_seeds(cfg.seeds))]
     results = ctx.sweep(robot_unit, units, "robot")
     rows = [{"type": u.params["shoe"]["type"], "object": u.params["shoe"]["object_id"],
-             "split": u.params["shoe"]["split"], "yaw_deg": u.params["yaw_deg"],
+             "split": u.params["shoe"]["split"], "planner": _run_tag(u.params["run"]),
+             "yaw_deg": u.params["yaw_deg"],
              "seed": u.params["seed"], "views": r.get("views"), "reached": r.get("reached"),
              "unreachable": r.get("unreachable"), "offered": r.get("offered"),
              "motion_cost": r.get("motion_cost"),
              "seg_iou": mean_std(r.get("seg_iou", []))[0],
              "coverage_true": (r.get("coverage_true") or [None])[-1], "error": r.get("error")}
             for u, r in zip(units, results, strict=True)]
-    summary = summarize(units, results)
+    main = [(u, r) for u, r in zip(units, results, strict=True)
+            if u.params["run"] == runs["configured"]]
+    main_units, main_results = [u for u, _ in main], [r for _, r in main]
+    summary = summarize(main_units, main_results)
+    tables = [make_table(summary, shoes, cfg)]
+    if cfg.motion:
+        tables.append(motion_table(units, results, runs))
     return write_outputs(ctx, NAME, {**config, "seeds": ctx.n_seeds(cfg.seeds),
                                      "shoes": shoes},
-                         rows, summary, [make_table(summary, shoes, cfg)], findings(summary),
-                         draw_figure(ctx, units, results), failures_of(units, results))
+                         rows, summary, tables, findings(summary),
+                         draw_figure(ctx, main_units, main_results),
+                         failures_of(units, results))

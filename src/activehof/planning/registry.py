@@ -68,6 +68,10 @@ class PlannerSpec:
     """Plans once over one fixed candidate set, so episodes must offer the same set each step."""
     alpha_dependent: bool = False
     """Its choices depend on the coverage target (experiments run one episode per level)."""
+    candidates: int | None = None
+    """Candidates per step when the episode's settings give no count (None: the ε-net's)."""
+    cover_variant: str | None = None
+    """The registered planner that plans the whole cover on the same belief (None: none)."""
 
 
 REGISTRY: dict[str, PlannerSpec] = {}
@@ -122,13 +126,18 @@ def _on_true_surface(set_cover: bool) -> Callable[[PlannerInputs], Planner]:
     return build
 
 
+COVER_CANDIDATES = 256
+"""The cover planners solve over one fixed set this dense (issue 15: a cover is executed from
+the views it was solved over, so the one set must offer what fresh samples would)."""
+
 # The spread rule past the own estimate (tie tolerance 0.05) helps a prediction that misses the
 # cavity; the depth-corrected shape knows what is unexplained, and exact greedy did better with
 # it (docs/planning.md, "Active-HOF with depth").
 register_planner(PlannerSpec(
     "active-hof", "Active-HOF (pred. points)",
     "Algorithm 1 on the prediction from the masked RGB images, re-predicted every view",
-    _active_hof(True, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True))
+    _active_hof(True, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
+    cover_variant="active-hof-cover"))
 register_planner(PlannerSpec(
     "active-hof-static", "Active-HOF static",
     "Algorithm 1 on the prediction from the first image only",
@@ -136,17 +145,18 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "active-hof-depth", "Active-HOF + depth",
     "Algorithm 1 on the prediction corrected by the measured depth",
-    _active_hof(True, DepthFusionConfig(), 0.0), needs_predictor=True, reads_depth=True))
+    _active_hof(True, DepthFusionConfig(), 0.0), needs_predictor=True, reads_depth=True,
+    cover_variant="active-hof-depth-cover"))
 register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
     _active_hof(True, None, 0.0, cover=True), needs_predictor=True, fixed_candidates=True,
-    alpha_dependent=True))
+    alpha_dependent=True, candidates=COVER_CANDIDATES))
 register_planner(PlannerSpec(
     "active-hof-depth-cover", "Active-HOF + depth cover",
     "the minimum set cover of the rest of the depth-corrected prediction, re-solved every view",
     _active_hof(True, DepthFusionConfig(), 0.0, cover=True), needs_predictor=True,
-    reads_depth=True, fixed_candidates=True, alpha_dependent=True))
+    reads_depth=True, fixed_candidates=True, alpha_dependent=True, candidates=COVER_CANDIDATES))
 register_planner(PlannerSpec(
     "oracle", "Vis. max. (GT points)",
     "the same greedy coverage on the true surface, exact ray casting",

@@ -69,14 +69,19 @@ def episode_views(scene: PlanningScene, spec: PlannerSpec, settings: EpisodeSett
     """The first view and the candidate source of an episode on the scene.
 
     Both are deterministic functions of ``settings.seed``. Candidates are resampled at every
-    step unless ``settings.fixed_candidates`` or the planner needs one fixed set.
+    step unless ``settings.fixed_candidates`` or the planner needs one fixed set; their count is
+    the settings' (``candidates`` or ``epsilon``), else the planner's own default, else the
+    ε-net's.
     candidate_poses: (n, 4, 4) the only views there are (a replayed capture): every step chooses
     among them and the first view is one of them, drawn by the seed.
     """
     if candidate_poses is not None:
         fixed = FixedCandidates(candidate_poses)
         return EpisodeViews(first_of(fixed.poses, settings.seed), fixed)
-    n = candidate_count(scene.viewspace, settings.candidates, settings.epsilon)
+    count = settings.candidates
+    if count is None and settings.epsilon is None:
+        count = spec.candidates  # the planner's own default (None: the ε-net count)
+    n = candidate_count(scene.viewspace, count, settings.epsilon)
     source: CandidateSource = ResampledCandidates(scene.viewspace, n, settings.seed)
     if settings.fixed_candidates or spec.fixed_candidates:
         source = FixedCandidates(source(1))
