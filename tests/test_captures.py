@@ -242,6 +242,14 @@ def test_replay_chooses_among_the_captured_views(imported, tmp_path, capsys, pla
     assert set(result["views_to"]) == {"70%", "80%", "90%"}
     assert (result["depth"] is not None) == (planner == "active-hof-depth")
     assert (out / "episode.html").is_file()
+    recon = result["reconstruction_vs_hull"]
+    if planner.startswith("active-hof"):  # learned planners reconstruct from the real frames
+        assert recon == json.loads((out / "reconstruction.json").read_text())
+        assert recon["frames"] == result["views"] and 0 <= recon["iou"] <= 1
+        assert 0 <= recon["fscore"] <= 1 and recon["chamfer_l1"] > 0
+        assert (out / "reconstruction.png").stat().st_size > 1000
+    else:
+        assert recon is None and not (out / "reconstruction.json").exists()
 
 
 def test_replay_refuses_a_folder_that_is_not_an_import(tmp_path, capsys):

@@ -21,7 +21,9 @@ from activehof.capture.sensor import Observation
 from activehof.captures.formats import CaptureError
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
-from activehof.io import read_json
+from activehof.io import atomic_write_json, read_json
+from activehof.objects.mesh import sample_surface
+from activehof.planning.episode import EpisodeRecord
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.scene import PlanningScene
 
@@ -123,3 +125,26 @@ def replay_scene(views: CapturedViews, rendered_depth: bool, gt_points: int = 81
     sensor = CapturedViewsSensor(views, mesh if rendered_depth else None)
     truth = GroundTruth(mesh, viewspace, views.intrinsics, gt_points, 512, seed)
     return PlanningScene(mesh, views.intrinsics, viewspace, sensor, truth)
+
+
+def reconstruction_report(record: EpisodeRecord, points: np.ndarray, hull: trimesh.Trimesh,
+                          out: Path, n_reference: int = 8192, seed: int = 0) -> dict:
+    """Compare a reconstruction from the replayed real frames with the visual hull.
+
+    Writes ``OUT/reconstruction.json`` (the metrics of ``activehof eval``: IoU of 32^3 voxels,
+    Chamfer-L1/L2, F-score@1 %, against ``n_reference`` points sampled on the hull) and
+    ``OUT/reconstruction.png`` (the masked frames fed in beside the predicted and the hull's
+    points). Returns the metrics with the number of frames.
+    """
+    from activehof.model.evaluate import reconstruction_metrics
+    from activehof.viz.recon import ReconstructionRow, reconstruction_figure
+
+    reference = sample_surface(hull, n_reference, seed=seed)[0]
+    metrics = {"frames": record.views, **reconstruction_metrics(points, reference)}
+    atomic_write_json(out / "reconstruction.json", metrics)
+    images = [obs.masked_rgb for obs in record.observations[:6]]  # the first six frames fed in
+    note = (f"{record.views} real frames: IoU {metrics['iou']:.3f}, "
+            f"F@1% {metrics['fscore']:.3f}, Chamfer-L1 {1e3 * metrics['chamfer_l1']:.1f} mm")
+    reconstruction_figure([ReconstructionRow(record.planner, images, points, reference, note)],
+                          out / "reconstruction.png")
+    return metrics

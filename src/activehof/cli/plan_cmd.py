@@ -71,6 +71,9 @@ def register(subparsers) -> None:
     p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
                    help="information metric of the info-gain planner")
     p.add_argument("--resolution", type=positive_int, default=24, help="coverage voxels per edge")
+    p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
+                   help="cover planners: visit the view of the cover with the largest new "
+                        "coverage (gain) or the first of a short tour from the camera (tour)")
     p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
     p.add_argument("--recon-points", type=positive_int, default=DEFAULT_RECON_POINTS,
                    help="points of the final reconstruction (PLY)")
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         alpha=args.coverage, max_views=args.max_views, stop=args.stop, seed=args.seed,
         candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
         visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
-        progress=True, snapshots=True)
+        cover_order=args.cover_order, progress=True, snapshots=True)
     predictor = load_planner_predictor(args.planner, args.model)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)
@@ -154,11 +157,12 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(["view", "index", "coverage_pred", "coverage_true", "seconds",
-                     "capture_seconds"])
+                     "capture_seconds", "views_left"])
     for k, s in enumerate(record.steps):
         writer.writerow([k, s.index, "" if s.coverage_pred is None else f"{s.coverage_pred:.6f}",
                          "" if s.coverage_true is None else f"{s.coverage_true:.6f}",
-                         f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}"])
+                         f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}",
+                         "" if s.views_left is None else s.views_left])
     atomic_write_bytes(out / "coverage.csv", text.getvalue().encode())
     from activehof.planning.belief import MeshBelief, Reconstructing
     from activehof.planning.greedy import CoveragePlanner

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import cast
+
+import numpy as np
 
 from activehof.cli.common import (
     coverage_fraction,
@@ -47,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from activehof.captures.replay import CapturedViews, replay_scene
+    from activehof.captures.replay import CapturedViews, reconstruction_report, replay_scene
     from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
     from activehof.planning.episode import EpisodeSettings
     from activehof.planning.registry import planner_spec
@@ -64,6 +67,15 @@ def run(args: argparse.Namespace) -> int:
     record, planner = plan(scene, args.planner, settings, predictor, views.camera_to_world)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, seed=args.seed)
+    recon_metrics = None
+    if recon is not None:  # planners with a predictor: their reconstruction against the hull
+        import trimesh
+
+        # write_episode wrote it as a point-cloud PLY.
+        cloud = cast(trimesh.PointCloud, trimesh.load(recon, process=False))
+        points = np.asarray(cloud.vertices)
+        recon_metrics = reconstruction_report(record, points, scene.mesh, args.out,
+                                              seed=args.seed)
     plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
     html = args.html or args.out / "episode.html"
     write_episode_page(html, [PageEpisode(record.planner, record)], scene.mesh,
@@ -73,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
                "ground_truth": "visual hull (externally visible surface)",
                "depth": "rendered from the visual hull" if rendered_depth else None,
                "views_to": {f"{a:.0%}": record.views_to(a) for a in (0.7, 0.8, 0.9)},
-               "out": str(args.out), "reconstruction": recon, "html": str(html)}
+               "out": str(args.out), "reconstruction": recon,
+               "reconstruction_vs_hull": recon_metrics, "html": str(html)}
     summary.pop("steps")
     if args.json:
         print_json(summary)
@@ -82,4 +95,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{record.planner}: {record.views} views, true coverage {true} of the hull, "
               f"stopped by {record.stopped_by}; "
               f"views to 70/80/90 %: {list(summary['views_to'].values())} -> {args.out}")
+        if recon_metrics is not None:
+            print(f"reconstruction from {record.views} real frames against the hull: IoU "
+                  f"{recon_metrics['iou']:.3f}, F-score@1% {recon_metrics['fscore']:.3f}, "
+                  f"Chamfer-L1 {1e3 * recon_metrics['chamfer_l1']:.1f} mm")
     return 0

@@ -90,15 +90,18 @@ def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: 
     """Metric rows (object, k, IoU, Chamfer-L1/L2, F-score, precision, recall, tau) per k."""
     preds, true, _ = reconstruct_object(predictor, dataset, object_id, ks, n_points, seed,
                                         depth)
-    rows = []
-    for k, pred in preds.items():
-        m = point_metrics(pred, true)
-        rows.append({"object": object_id, "k": k,
-                     "iou": occupancy_iou(pred, true, iou_resolution),
-                     "chamfer_l1": m.chamfer_l1, "chamfer_l2": m.chamfer_l2,
-                     "fscore": m.fscore, "precision": m.precision, "recall": m.recall,
-                     "tau": m.tau})
-    return rows
+    return [{"object": object_id, "k": k, **reconstruction_metrics(pred, true, iou_resolution)}
+            for k, pred in preds.items()]
+
+
+def reconstruction_metrics(pred: np.ndarray, true: np.ndarray, iou_resolution: int = 32
+                           ) -> dict[str, float]:
+    """IoU (voxels over the true points' bounding cube), Chamfer-L1/L2, F-score@1 % (with its
+    precision, recall and threshold tau) of predicted points (N, 3) against true ones (M, 3)."""
+    m = point_metrics(pred, true)
+    return {"iou": occupancy_iou(pred, true, iou_resolution), "chamfer_l1": m.chamfer_l1,
+            "chamfer_l2": m.chamfer_l2, "fscore": m.fscore, "precision": m.precision,
+            "recall": m.recall, "tau": m.tau}
 
 
 def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str = "test",
