@@ -64,16 +64,19 @@ class ReplannedCoverChoice:
 
     alpha: the coverage target; time_limit: seconds per solve (then the best cover found, or the
     greedy one); order: "gain" or "tour" (module docstring). When the belief's X is already
-    covered to alpha (or nothing the candidates see is left), the greedy rule chooses.
+    covered to alpha (or nothing the candidates see is left) but the episode goes on,
+    ``fallback`` chooses: the greedy rule of the greedy counterpart (Active-HOF's spreads
+    near-ties there, docs/planning.md), exact greedy by default.
     """
 
-    def __init__(self, alpha: float, time_limit: float = 1.0, order: str = "gain"):
+    def __init__(self, alpha: float, time_limit: float = 1.0, order: str = "gain",
+                 fallback: GreedyChoice | None = None):
         if order not in COVER_ORDERS:
             raise ValueError(f"unknown cover order {order!r}; use one of {COVER_ORDERS}")
         if time_limit <= 0:
             raise ValueError(f"the solve time limit must be > 0 seconds, got {time_limit}")
         self.alpha, self.time_limit, self.order = check_alpha(alpha), float(time_limit), order
-        self.fallback = GreedyChoice()
+        self.fallback = fallback or GreedyChoice()
         self.last: CoverSolution | None = None
         """The cover solved at the last choice (None: none was needed or none exists)."""
 

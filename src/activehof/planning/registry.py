@@ -18,7 +18,7 @@ from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
 from activehof.planning.cover import ReplannedCoverChoice
 from activehof.planning.episode import EpisodeSettings
-from activehof.planning.greedy import CoveragePlanner, CoverageSettings
+from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.set_cover import SetCoverChoice
@@ -110,8 +110,9 @@ def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: 
         config = ActiveHOFConfig(dynamic=dynamic, resolution=s.resolution,
                                  visibility=s.visibility, seed=s.seed, explore_after=s.alpha,
                                  tie_tolerance=tie_tolerance, depth_fusion=fusion)
-        choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order) if cover
-                  else None)
+        # Past its own target the cover planner chooses as its greedy counterpart does.
+        choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order,
+                                       GreedyChoice(tie_tolerance, s.alpha)) if cover else None)
         return active_hof_planner(inputs.require_predictor(), inputs.viewspace, config,
                                   inputs.name, choice)
     return build
@@ -150,7 +151,8 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
-    _active_hof(True, None, 0.0, cover=True), needs_predictor=True, fixed_candidates=True,
+    _active_hof(True, None, ActiveHOFConfig.tie_tolerance, cover=True), needs_predictor=True,
+    fixed_candidates=True,
     alpha_dependent=True, candidates=COVER_CANDIDATES))
 register_planner(PlannerSpec(
     "active-hof-depth-cover", "Active-HOF + depth cover",
