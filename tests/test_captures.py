@@ -167,15 +167,16 @@ def test_import_puts_a_y_up_capture_upright_on_z0_and_carves_its_hull(tmp_path, 
     estimated = import_capture(src, "middlebury", tmp_path / "est", hull_resolution=16,
                                progress=False)
     assert np.degrees(np.arccos(estimated["up_in_source"][1])) < 15
-    # ... and given, exact: the box (0.10 x 0.08, 0.06 tall) stands on z = 0.
+    # ... and given, exact: the box (0.10 x 0.08, 0.06 tall) stands on z = 0. The rendered
+    # masks are exact, so any one view may carve (--carve-fraction 0).
     assert main(["import", str(src), "--format", "middlebury", "--out", str(out), "--up", "+y",
-                 "--hull-resolution", "48", "--json"]) == 0
+                 "--hull-resolution", "48", "--carve-fraction", "0", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     voxel = summary["hull"]["voxel_m"]
     extent = np.array(summary["hull"]["extent_m"])
-    # No camera is below the horizon, so silhouettes bound the base loosely from below: a
-    # visual hull is never smaller than the object, and here a little taller.
-    assert 0.06 - voxel <= extent[2] <= 0.075
+    # No camera is below the horizon and 24 views carve coarsely, so silhouettes bound the
+    # base loosely from below: a visual hull is never smaller than the object, here taller.
+    assert 0.06 - voxel <= extent[2] <= 0.08
     assert sorted(extent[:2]) == pytest.approx([0.08, 0.10], abs=2 * voxel)
     assert summary["mask_hull_iou"]["mean"] > 0.7
     views = np.load(out / "views.npz")
@@ -255,3 +256,27 @@ def test_replay_chooses_among_the_captured_views(imported, tmp_path, capsys, pla
 def test_replay_refuses_a_folder_that_is_not_an_import(tmp_path, capsys):
     assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "not an imported capture" in capsys.readouterr().err
+
+
+def test_a_mask_that_misses_part_of_the_object_in_one_view_carves_only_without_tolerance():
+    from activehof.captures.hull import visual_hull
+    from activehof.geometry.voxels import VoxelGrid
+
+    box = trimesh.creation.box((0.06, 0.06, 0.08))
+    box.apply_translation([0, 0, 0.04])
+    k = Intrinsics(64, 64, 80.0, 80.0, 32.0, 32.0)
+    camera = SimulatedCamera(box, k)
+    rng = np.random.default_rng(0)
+    az, el = rng.uniform(0, 2 * np.pi, 20), rng.uniform(0.2, 1.2, 20)
+    eyes = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1) * 0.4
+    poses = look_at(eyes + [0, 0, 0.04], np.array([0.0, 0.0, 0.04]))
+    masks = [camera.capture(p).mask for p in poses]
+    masks[0] = masks[0].copy()
+    masks[0][:32] = False  # one shadowed view: its mask loses the top half of the object
+    grid = VoxelGrid.cube(np.array([0.0, 0.0, 0.04]), 0.12, 24)
+    heights = {}
+    for fraction in (0.0, 0.1):
+        hull = visual_hull(masks, [k] * 20, poses, grid, carve_fraction=fraction)
+        heights[fraction] = hull[:, 2].max() - hull[:, 2].min()
+    assert heights[0.1] >= 0.08 - grid.voxel_size  # one wrong view among 20 does not carve
+    assert heights[0.0] < heights[0.1] - 2 * grid.voxel_size  # any one view does

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from activehof.captures.formats import CaptureError, read_capture, rigid
 from activehof.captures.frame import align, roll_to_upright, roll_view
-from activehof.captures.hull import carve_hull
+from activehof.captures.hull import CARVE_FRACTION, carve_hull
 from activehof.captures.masks import BackgroundMaskConfig, dark_background_mask
 from activehof.geometry.camera import Intrinsics, in_image, project
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_bytes, atomic_write_json
@@ -63,7 +63,8 @@ def hull_iou(hull: np.ndarray, voxel: float, mask: np.ndarray, k: Intrinsics,
 def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None = None,
                    masks: str | Path | None = None,
                    mask_config: BackgroundMaskConfig | None = None,
-                   hull_resolution: int = 64, progress: bool = True) -> dict:
+                   hull_resolution: int = 64, progress: bool = True,
+                   carve_fraction: float = CARVE_FRACTION) -> dict:
     """Import a capture (see the module docstring); returns the summary written as capture.json.
 
     masks: a folder of mask images named like the images, or None to segment a dark background.
@@ -74,6 +75,10 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
     alignment = align(poses, up)
     poses = alignment.transform @ poses
     images, mask_list, intr, rolls = [], [], [], []
+    # The hull is carved from the views as captured: a rolled image's corners come from outside
+    # the original frame, and its mask there (background) would carve away whatever of the
+    # object projects into them (the temple's roof lost 3 cm that way).
+    captured_masks, captured_poses = [], poses.copy()
     cfg = mask_config or BackgroundMaskConfig()
     for i, path in enumerate(tqdm(raw.images, desc="images", disable=not progress, leave=False)):
         rgb = _load_rgb(path)
@@ -83,6 +88,7 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
         mask = (_load_mask(Path(masks), path, rgb.shape[:2]) if masks is not None
                 else dark_background_mask(rgb, cfg))
         k = raw.intrinsics[i]
+        captured_masks.append(np.ascontiguousarray(mask))
         angle = roll_to_upright(poses[i])
         if abs(angle) > np.radians(0.5):
             rgb, mask, poses[i] = roll_view(rgb, mask, poses[i], k, angle)
@@ -92,7 +98,8 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
         intr.append(k)
     if len({im.shape for im in images}) != 1:
         raise CaptureError("the capture's images differ in size; resize them to one size first")
-    hull, grid = carve_hull(mask_list, intr, poses, np.zeros(3), hull_resolution)
+    hull, grid = carve_hull(captured_masks, intr, captured_poses, np.zeros(3), hull_resolution,
+                            carve_fraction)
     if len(hull) == 0:
         raise CaptureError("the visual hull is empty: the masks and the poses disagree (check "
                            "--format, --up and the masks in contact-sheet.png)")
@@ -102,7 +109,7 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
     poses = shift @ poses
     hull = hull + shift[:3, 3]
     ious = [hull_iou(hull, grid.voxel_size, m, k, p)
-            for m, k, p in zip(mask_list, intr, poses, strict=True)]
+            for m, k, p in zip(captured_masks, intr, shift @ captured_poses, strict=True)]
     out = Path(out)
     for i, (rgb, mask) in enumerate(zip(images, mask_list, strict=True)):
         atomic_save_png(out / f"rgb_{i:03d}.png", rgb)
@@ -120,7 +127,8 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
         "source_to_world": (shift @ alignment.transform).tolist(), "unit_m": raw.unit_m,
         "optical_axes_rms_m": alignment.centre_rms_m, "roll_to_upright_deg": rolls,
         "masks": str(masks) if masks is not None else {"dark_background": cfg.to_dict()},
-        "hull": {"resolution": hull_resolution, "voxel_m": grid.voxel_size,
+        "hull": {"resolution": hull_resolution, "carve_fraction": carve_fraction,
+                 "voxel_m": grid.voxel_size,
                  "voxels": len(hull), "extent_m": (hi - lo).tolist()},
         "mask_hull_iou": {"mean": float(np.mean(ious)), "min": float(np.min(ious)),
                           "per_view": ious},

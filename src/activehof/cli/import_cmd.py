@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from activehof.cli.common import at_least, output_folder, print_json
+from activehof.cli.common import at_least, fraction_below_one, output_folder, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     from activehof.captures.formats import FORMATS
     from activehof.captures.frame import AXES
+    from activehof.captures.hull import CARVE_FRACTION
 
     p = sub.add_parser(
         "import", help="import a posed capture (transforms.json, COLMAP, BOP, Middlebury)",
@@ -32,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "Otsu's per image)")
     p.add_argument("--hull-resolution", type=at_least(8), default=64,
                    help="visual-hull voxels per edge (default 64)")
+    p.add_argument("--carve-fraction", type=fraction_below_one, default=CARVE_FRACTION,
+                   help="carve a hull voxel when more than this share of the views that see "
+                        f"it show background (default {CARVE_FRACTION}; 0: any one view)")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=run)
 
@@ -42,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
     summary = import_capture(args.source, args.format, args.out, args.up, args.masks,
                              BackgroundMaskConfig(threshold=args.threshold),
-                             args.hull_resolution, progress=not args.json)
+                             args.hull_resolution, progress=not args.json,
+                             carve_fraction=args.carve_fraction)
     if args.json:
         print_json({k: v for k, v in summary.items() if k != "camera_to_world"})
     else:
