@@ -145,6 +145,6 @@ def reconstruction_report(record: EpisodeRecord, points: np.ndarray, hull: trime
     images = [obs.masked_rgb for obs in record.observations[:6]]  # the first six frames fed in
     note = (f"{record.views} real frames: IoU {metrics['iou']:.3f}, "
             f"F@1% {metrics['fscore']:.3f}, Chamfer-L1 {1e3 * metrics['chamfer_l1']:.1f} mm")
-    reconstruction_figure([ReconstructionRow(record.planner, images, points, reference, note)],
-                          out / "reconstruction.png")
+    reconstruction_figure([ReconstructionRow(record.planner, images, points, reference, note,
+                                             "visual hull")], out / "reconstruction.png")
     return metrics

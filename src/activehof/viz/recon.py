@@ -21,6 +21,8 @@ class ReconstructionRow:
     """(M, 3) ground-truth surface points, world frame."""
     note: str = ""
     """A line under the title (e.g. the IoU)."""
+    reference: str = "true"
+    """The label of the reference points (the true surface, or e.g. a visual hull)."""
 
 
 def _scatter(ax, points: np.ndarray, limits: tuple[np.ndarray, float], color: str,
@@ -58,7 +60,7 @@ def reconstruction_figure(rows: list[ReconstructionRow], path: str | Path) -> No
             if j == 0:
                 ax.set_title(f"{row.title}\n{row.note}", fontsize=7, loc="left")
         for j, (points, cmap, label) in enumerate(((row.predicted, "viridis", "predicted"),
-                                                   (row.true, "copper", "true"))):
+                                                   (row.true, "copper", row.reference))):
             ax = fig.add_subplot(len(rows), cols, i * cols + n_images + j + 1, projection="3d")
             _scatter(ax, points, limits, cmap)
             ax.set_title(label, fontsize=7)
