@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from activehof.robot.motion_planner import MotionAwarePlanner
+from activehof.planning.motion import MotionAwarePlanner
 
 
 class FakeGreedy:

@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
     from activehof.planning.episode import EpisodeSettings
     from activehof.planning.registry import planner_spec
-    from activehof.planning.scene import plan
+    from activehof.planning.scene import episode_views, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
     views = CapturedViews.load(args.capture)
@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views, stop=args.stop,
                                seed=args.seed, progress=not args.json, snapshots=True)
-    record, planner = plan(scene, args.planner, settings, predictor, views.camera_to_world)
+    episode = episode_views(scene, planner_spec(args.planner), settings, views.camera_to_world)
+    record, planner = plan(scene, args.planner, settings, predictor, episode)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, seed=args.seed)
     recon_metrics = None

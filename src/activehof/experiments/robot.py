@@ -35,6 +35,7 @@ from activehof.experiments.common import (
 )
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt
+from activehof.planning.reachable import ReachableCandidates
 from activehof.planning.registry import planner_spec
 
 if TYPE_CHECKING:  # activehof.robot needs Pinocchio: imported where a unit runs
@@ -146,19 +147,9 @@ def robot_unit(params: dict) -> dict:
     """One episode: a shoe at one yaw, one first view / candidate seed."""
     from activehof.geometry.camera import Intrinsics
     from activehof.objects.mesh import sample_surface, viewspace_around
-    from activehof.planning import (
-        CoverageGains,
-        EpisodeSettings,
-        EpisodeViews,
-        FixedCandidates,
-        GroundTruth,
-        ResampledCandidates,
-        candidate_count,
-        make_planner,
-        run_episode,
-    )
-    from activehof.planning.base import CandidateSource
-    from activehof.robot import CellConfig, ReachableCandidates, RobotCell, first_reachable_pose
+    from activehof.planning import EpisodeSettings, GroundTruth
+    from activehof.planning.scene import PlanningScene, episode_views, plan
+    from activehof.robot import CellConfig, RobotCell
     from activehof.robot.cell import REALSENSE_NOISE
 
     cfg, run, seed = params["config"], params["run"], params["seed"]
@@ -169,28 +160,18 @@ def robot_unit(params: dict) -> dict:
     cell = RobotCell(mesh, CellConfig(object_yaw_deg=params["yaw_deg"]), intrinsics=intr,
                      depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
     sensor = SegmentationAudit(cell)
-    count = cfg["candidates"] if cfg["candidates"] is not None else spec.candidates
-    source: CandidateSource = ResampledCandidates(space, candidate_count(space, count), seed)
-    if spec.fixed_candidates:  # a cover is executed from the set it was solved over
-        source = FixedCandidates(source(1))
-    candidates = ReachableCandidates(source, cell)
-    views = EpisodeViews(first_reachable_pose(space, cell, seed), candidates)
-    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
-                               seed=seed, resolution=cfg["resolution"],
-                               cover_order=run["cover_order"])
-    net = predictor(params["model"], params["device"]) if spec.needs_predictor else None
-    planner = make_planner(run["planner"], space, settings, net)
-    if run["motion_weight"]:
-        from activehof.robot.motion_planner import MotionAwarePlanner
-
-        if not isinstance(planner, CoverageGains):
-            raise TypeError(f"--motion-weight trades newly covered voxels against arm motion; "
-                            f"the planner {run['planner']!r} does not score candidates by "
-                            "coverage (CoverageGains)")
-        planner = MotionAwarePlanner(planner, cell, run["motion_weight"])
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
+    scene = PlanningScene(mesh, intr, space, sensor, truth, reach=cell)
+    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
+                               seed=seed, candidates=cfg["candidates"],
+                               resolution=cfg["resolution"], cover_order=run["cover_order"],
+                               motion_weight=run["motion_weight"])
+    views = episode_views(scene, spec, settings)
+    candidates = views.candidates
+    assert isinstance(candidates, ReachableCandidates)  # the scene has a reach
+    net = predictor(params["model"], params["device"]) if spec.needs_predictor else None
     cell.reset_motion()
-    record = run_episode(planner, sensor, views, settings, truth)
+    record, _ = plan(scene, run["planner"], settings, net, views)
     offered = sum(e.candidates for e in candidates.log)
     return {"views": record.views, "stopped_by": record.stopped_by,
             "reached": record.stopped_by == "own", "coverage_pred": record.coverage_pred,

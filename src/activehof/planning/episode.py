@@ -67,6 +67,9 @@ class EpisodeSettings:
     coverage) or "tour" (the first of a short tour from the current camera)."""
     cover_time_limit: float = 1.0
     """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
+    motion_weight: float = 0.0
+    """Trade coverage against motion: utility = gain / |X| - weight * the move's cost (radians
+    of joint motion on a robot); 0 = coverage only. Needs a scene whose reach prices moves."""
     progress: bool = False
     """A progress bar per episode."""
     snapshots: bool = False
@@ -78,6 +81,8 @@ class EpisodeSettings:
             raise ValueError(f"unknown stopping rule {self.stop!r}; use one of {STOP_RULES}")
         if self.max_views < 1:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
+        if self.motion_weight < 0:
+            raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
 
 
 @dataclass(frozen=True)

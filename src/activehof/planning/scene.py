@@ -19,6 +19,7 @@ from activehof.geometry.viewspace import ViewSpace
 from activehof.objects.mesh import bounding_radius, validate_mesh, viewspace_around
 from activehof.planning.base import (
     CandidateSource,
+    CoverageGains,
     FixedCandidates,
     Planner,
     ResampledCandidates,
@@ -30,6 +31,8 @@ from activehof.planning.base import (
 from activehof.planning.belief import PredictorLike
 from activehof.planning.episode import EpisodeRecord, EpisodeSettings, EpisodeViews, run_episode
 from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.motion import MotionAwarePlanner, PricesMoves
+from activehof.planning.reachable import Reachability, ReachableCandidates, first_reachable_pose
 from activehof.planning.registry import PlannerSpec, make_planner, planner_spec
 
 
@@ -44,6 +47,9 @@ class PlanningScene:
     """The simulated camera by default; any :class:`Sensor` (a robot cell, a replayed
     capture). If it is :class:`Reseedable`, every episode restarts its noise from its seed."""
     ground_truth: GroundTruth
+    reach: Reachability | None = None
+    """A sensor that knows which poses it can take (a robot cell): episodes then offer only
+    reachable candidates and start from a reachable view."""
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, size: int = 128, radius: float | None = None,
@@ -71,7 +77,8 @@ def episode_views(scene: PlanningScene, spec: PlannerSpec, settings: EpisodeSett
     Both are deterministic functions of ``settings.seed``. Candidates are resampled at every
     step unless ``settings.fixed_candidates`` or the planner needs one fixed set; their count is
     the settings' (``candidates`` or ``epsilon``), else the planner's own default, else the
-    ε-net's.
+    ε-net's. With a ``scene.reach`` they are filtered by it (:class:`ReachableCandidates`, whose
+    ``log`` says how many each step dropped) and the first view is the first reachable one.
     candidate_poses: (n, 4, 4) the only views there are (a replayed capture): every step chooses
     among them and the first view is one of them, drawn by the seed.
     """
@@ -85,20 +92,35 @@ def episode_views(scene: PlanningScene, spec: PlannerSpec, settings: EpisodeSett
     source: CandidateSource = ResampledCandidates(scene.viewspace, n, settings.seed)
     if settings.fixed_candidates or spec.fixed_candidates:
         source = FixedCandidates(source(1))
+    if scene.reach is not None:  # a robot: only the poses it can take, from one it can take
+        return EpisodeViews(first_reachable_pose(scene.viewspace, scene.reach, settings.seed),
+                            ReachableCandidates(source, scene.reach))
     return EpisodeViews(first_view(scene.viewspace, settings.seed), source)
 
 
 def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = None,
-         predictor: PredictorLike | None = None, candidate_poses: np.ndarray | None = None
+         predictor: PredictorLike | None = None, views: EpisodeViews | None = None
          ) -> tuple[EpisodeRecord, Planner]:
     """Run one episode of the registered ``planner`` on the scene; returns the record and the
-    planner (for its reconstruction and belief). candidate_poses: see :func:`episode_views`."""
+    planner (for its reconstruction and belief). views: the episode's views (default
+    :func:`episode_views`; pass its result to keep the candidate source, or to replay a
+    capture's poses). With ``settings.motion_weight`` the planner is wrapped to trade its gains
+    against the cost of each move, which ``scene.reach`` must price (:class:`PricesMoves`)."""
     settings = settings or EpisodeSettings()
     spec = planner_spec(planner)
-    views = episode_views(scene, spec, settings, candidate_poses)
+    views = views or episode_views(scene, spec, settings)
     # The scene (and its camera) may serve many episodes: restart the sensor's noise so this one
     # depends on its seed only, not on what ran before it.
     if isinstance(scene.sensor, Reseedable):
         scene.sensor.reseed(settings.seed)
     built = make_planner(planner, scene.viewspace, settings, predictor, scene.ground_truth)
+    if settings.motion_weight:
+        if not isinstance(scene.reach, PricesMoves):
+            raise ValueError("a motion weight needs a scene whose reach prices each move "
+                             "(candidate_costs), e.g. a robot cell")
+        if not isinstance(built, CoverageGains):
+            raise TypeError(f"a motion weight trades newly covered voxels against motion; the "
+                            f"planner {planner!r} does not score candidates by coverage "
+                            "(CoverageGains)")
+        built = MotionAwarePlanner(built, scene.reach, settings.motion_weight)
     return run_episode(built, scene.sensor, views, settings, scene.ground_truth), built

@@ -20,6 +20,7 @@ import numpy as np
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
+from activehof.planning.reachable import UnreachablePoseError
 from activehof.robot.arm import ArmModel, IKConfig
 from activehof.robot.motion import candidate_costs, path_cost, step_costs
 from activehof.robot.reach import (
@@ -30,10 +31,6 @@ from activehof.robot.reach import (
     solve_reachable,
 )
 from activehof.robot.segmentation import Segmentation, SegmentationConfig, segment_table_object
-
-
-class UnreachablePoseError(ValueError):
-    """The arm cannot take the camera to the requested pose."""
 
 
 @runtime_checkable

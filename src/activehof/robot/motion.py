@@ -1,4 +1,5 @@
-"""Motion cost in joint space, and the gain-versus-motion utility of planners that trade them.
+"""Motion cost in joint space (what the motion-aware planner of activehof.planning.motion
+weighs against coverage gain).
 
 The cost of moving from q_a to q_b is a norm of the joint change dq = q_b - q_a (radians):
 
@@ -71,19 +72,3 @@ def candidate_costs(q_now: np.ndarray, q_candidates: np.ndarray, norm: str = "l1
     q_candidates = np.atleast_2d(np.asarray(q_candidates, float))
     cost = motion_cost(joint_deltas(q_now, q_candidates, continuous), norm, weights)
     return np.where(np.isnan(cost), np.inf, cost)
-
-
-def utility(gain: np.ndarray, cost: np.ndarray, weight: float) -> np.ndarray:
-    """gain - weight * cost, elementwise (n,); -inf where the cost is infinite (unreachable).
-
-    gain: coverage gain of each candidate (e.g. newly covered fraction of the surface);
-    cost: its motion cost (radians for the joint norms above); weight: gain per radian.
-    """
-    if weight < 0:
-        raise ValueError(f"the motion weight must be >= 0, got {weight}")
-    gain, cost = np.asarray(gain, float), np.asarray(cost, float)
-    if gain.shape != cost.shape:
-        raise ValueError(f"gain {gain.shape} and cost {cost.shape} must have one shape")
-    with np.errstate(invalid="ignore"):
-        out = gain - weight * cost
-    return np.where(np.isinf(cost), -np.inf, out)

@@ -9,13 +9,38 @@ candidate of highest utility is taken. Weight 0 gives the wrapped planner's own 
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from activehof.capture.sensor import Observation
 from activehof.planning.base import CoverageGains, Planner
-from activehof.robot.motion import utility
+
+
+@runtime_checkable
+class PricesMoves(Protocol):
+    """A sensor that prices the move to each candidate pose (a robot: joint-space path length
+    in radians, inf where unreachable; :meth:`activehof.robot.RobotSensor.candidate_costs`)."""
+
+    def candidate_costs(self, poses: np.ndarray) -> np.ndarray:
+        """(n,) cost of moving the camera to each of poses (n, 4, 4)."""
+        ...
+
+
+def utility(gain: np.ndarray, cost: np.ndarray, weight: float) -> np.ndarray:
+    """gain - weight * cost, elementwise (n,); -inf where the cost is infinite (unreachable).
+
+    gain: coverage gain of each candidate (e.g. newly covered fraction of the surface);
+    cost: its motion cost (radians for the joint norms above); weight: gain per radian.
+    """
+    if weight < 0:
+        raise ValueError(f"the motion weight must be >= 0, got {weight}")
+    gain, cost = np.asarray(gain, float), np.asarray(cost, float)
+    if gain.shape != cost.shape:
+        raise ValueError(f"gain {gain.shape} and cost {cost.shape} must have one shape")
+    with np.errstate(invalid="ignore"):
+        out = gain - weight * cost
+    return np.where(np.isinf(cost), -np.inf, out)
 
 
 class CoveragePlannerLike(Planner, CoverageGains, Protocol):
@@ -26,7 +51,7 @@ class CoveragePlannerLike(Planner, CoverageGains, Protocol):
 class MotionAwarePlanner:
     """Wrap a coverage planner (one whose candidate scores are :class:`CoverageGains`)."""
 
-    def __init__(self, planner: CoveragePlannerLike, sensor, weight: float):
+    def __init__(self, planner: CoveragePlannerLike, sensor: PricesMoves, weight: float):
         if weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {weight}")
         if not isinstance(planner, CoverageGains):

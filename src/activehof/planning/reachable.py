@@ -1,8 +1,10 @@
-"""Candidate views a robot can take: filter any candidate source by the arm's reachability.
+"""Candidate views a robot can take: filter any candidate source by the sensor's reachability.
 
 A planning episode (activehof.planning.episode.run_episode) asks a candidate source for poses at
-every step; :class:`ReachableCandidates` wraps that source and drops the poses the arm cannot
-reach, recording how many were dropped.
+every step; :class:`ReachableCandidates` wraps that source and drops the poses the sensor (an
+arm, :class:`Reachability`) cannot reach, recording how many were dropped. A
+:class:`~activehof.planning.scene.PlanningScene` with a ``reach`` offers its episodes' views
+this way.
 
 Shapes: n candidate poses (n, 4, 4) camera_to_world.
 """
@@ -11,12 +13,34 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.base import first_view_rng
-from activehof.robot.adapter import RobotSensor, UnreachablePoseError
+
+
+class UnreachablePoseError(ValueError):
+    """The arm cannot take the camera to the requested pose."""
+
+
+class ReachAnswer(Protocol):
+    """Which of the asked poses are reachable, and how long the check took."""
+
+    mask: np.ndarray
+    """(n,) bool."""
+    seconds: float
+
+
+@runtime_checkable
+class Reachability(Protocol):
+    """A sensor that knows which camera poses it can take (an arm: IK, joint limits,
+    collisions; :class:`activehof.robot.RobotSensor`)."""
+
+    def reachable(self, poses: np.ndarray) -> ReachAnswer:
+        """Reachability of poses (n, 4, 4)."""
+        ...
 
 
 @dataclass
@@ -37,7 +61,7 @@ class ReachableCandidates:
     ``log`` holds one :class:`ReachLog` per step.
     """
 
-    def __init__(self, source: Callable[[int], np.ndarray], sensor: RobotSensor):
+    def __init__(self, source: Callable[[int], np.ndarray], sensor: Reachability):
         self.source, self.sensor = source, sensor
         self.log: list[ReachLog] = []
         self._known: dict[bytes, bool] = {}
@@ -58,7 +82,8 @@ class ReachableCandidates:
             raise UnreachablePoseError(
                 f"none of the {len(poses)} candidate views of step {step} is reachable: move the "
                 "object closer to the robot base or shrink the view space's radius")
-        return poses[keep]
+        kept: np.ndarray = poses[keep]
+        return kept
 
     @property
     def unreachable(self) -> int:
@@ -66,16 +91,17 @@ class ReachableCandidates:
         return sum(e.candidates - e.reachable for e in self.log)
 
 
-def first_reachable_pose(viewspace: ViewSpace, sensor: RobotSensor, seed: int = 0,
+def first_reachable_pose(viewspace: ViewSpace, sensor: Reachability, seed: int = 0,
                          tries: int = 64) -> np.ndarray:
     """The first of ``tries`` uniform view-space samples (fixed by ``seed``) the arm reaches.
 
     Every view space pose looks at the view space's centre, so this is the paper's start: "the
     camera pointing toward the origin of the object". Returns (4, 4).
     """
-    poses = viewspace.poses(viewspace.sample_uniform(tries, first_view_rng(seed)))
+    poses: np.ndarray = viewspace.poses(viewspace.sample_uniform(tries, first_view_rng(seed)))
     for pose in poses:
         if sensor.reachable(pose[None]).mask[0]:
-            return pose
+            first: np.ndarray = pose
+            return first
     raise UnreachablePoseError(f"none of {tries} sampled views is reachable: move the object "
                                "closer to the robot base or shrink the view space's radius")
