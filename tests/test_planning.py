@@ -242,6 +242,7 @@ class GainsBelief:
 def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
                        explore_after: float = 0.0):
     """A greedy planner in which candidate c sees exactly gains[c] new voxels (one point each)."""
+    from activehof.geometry.visibility import PointSet
     from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
 
     n_voxels = 20
@@ -250,7 +251,7 @@ def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
                               GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after),
                               CoverageSettings(resolution=4))
     grid = VoxelGrid((0.0, 0.0, 0.0), 0.05, (20, 20, 20))
-    planner.points = points
+    planner.points, planner.point_set = points, PointSet(points)
     planner.state = CoverageState.build(points, grid, np.zeros((1, n_voxels), bool))
     planner.poses = [taken]
     return planner

@@ -13,6 +13,7 @@ from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.raycast import MeshRaycaster
 from activehof.geometry.viewspace import ViewSpace, fit_radius
 from activehof.geometry.visibility import (
+    PointSet,
     estimate_normals,
     exact_visibility,
     fast_visibility,
@@ -214,3 +215,16 @@ def test_hpr_against_exact_on_a_real_mesh():
     # a larger radius keeps more points: recall rises, precision falls (benchmarks/visibility.py)
     assert scores[1.0][0] > 0.85 and scores[3.0][1] > 0.9
     assert scores[3.0][1] > scores[1.0][1] and scores[3.0][0] < scores[1.0][0]
+
+
+def test_a_point_set_computes_its_geometry_once_and_sees_as_its_array():
+    poses = look_at(np.array([[0.6, 0.1, 0.3], [-0.5, 0.3, 0.2], [0.1, -0.6, 0.4]]),
+                    np.zeros(3))
+    pset = PointSet(BOX_PTS)
+    first = fast_visibility(pset, poses[:1], K)
+    geometry = pset.geometry()
+    rest = fast_visibility(pset, poses[1:], K)
+    assert pset.geometry() is geometry and len(pset._oriented) == 1  # shared by both calls
+    np.testing.assert_array_equal(np.concatenate([first, rest]), fast_visibility(BOX_PTS, poses, K))
+    np.testing.assert_array_equal(point_visibility(pset, poses, K, method="hpr"),
+                                  point_visibility(BOX_PTS, poses, K, method="hpr"))

@@ -15,9 +15,8 @@ centres), N points (N, 3) in the world frame (docs/conventions.md).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass
-from typing import Any, Literal, TypeAlias, TypeVar
+from typing import Any, Literal
 
 import numba
 import numpy as np
@@ -33,7 +32,9 @@ _RAY_CHUNK = 1 << 22
 _EXACT_TOL_FRACTION = 1e-3
 
 
-def _as_points(points: np.ndarray) -> np.ndarray:
+def _as_points(points: np.ndarray | PointSet) -> np.ndarray:
+    if isinstance(points, PointSet):
+        return points.points
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
         raise ValueError(f"points must have shape (N, 3) with N >= 1, got {p.shape}")
@@ -42,9 +43,9 @@ def _as_points(points: np.ndarray) -> np.ndarray:
     return p
 
 
-def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_world: np.ndarray,
-                     intrinsics: Intrinsics | None = None, tol: float | None = None
-                     ) -> np.ndarray:
+def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray | PointSet,
+                     camera_to_world: np.ndarray, intrinsics: Intrinsics | None = None,
+                     tol: float | None = None) -> np.ndarray:
     """(V, N) bool: the ray from each camera centre to each surface point reaches it unblocked.
 
     points: (N, 3) on the raycaster's mesh surface (e.g. ``sample_surface``). A point is visible
@@ -73,8 +74,8 @@ def exact_visibility(raycaster: MeshRaycaster, points: np.ndarray, camera_to_wor
     return visible
 
 
-def hpr_visibility(points: np.ndarray, camera_centers: np.ndarray, gamma: float = 2.0
-                   ) -> np.ndarray:
+def hpr_visibility(points: np.ndarray | PointSet, camera_centers: np.ndarray,
+                   gamma: float = 2.0) -> np.ndarray:
     """(V, N) bool: Katz et al. 2007 hidden point removal from each camera centre (V, 3).
 
     The points are spherically flipped about each centre with radius
@@ -214,43 +215,54 @@ class FastVisibilityConfig:
     """Largest buffer side in pixels (caps memory: side^2 float32 per view and thread)."""
 
 
-# fast_visibility reuses the geometry of the last point set it saw: the planner scores past,
-# reference and candidate views of one prediction in separate calls.
-# Cache keys: (shape, 16-byte BLAKE2b digest of the bytes) of each array.
-_Key: TypeAlias = tuple[tuple[tuple[int, ...], bytes], ...]
-_GEOMETRY_CACHE: dict[_Key, tuple[float, np.ndarray]] = {}
-_ORIENT_CACHE: dict[_Key, tuple[np.ndarray, np.ndarray]] = {}
 # Views of the orientation vote: a Fibonacci sphere this many bounding radii from the points.
 _ORIENT_VIEWS, _ORIENT_DISTANCE = 64, 3.0
 
 
-def _digest(*arrays: np.ndarray) -> _Key:
-    return tuple((a.shape, hashlib.blake2b(a.tobytes(), digest_size=16).digest())
-                 for a in arrays)
-
-
-_V = TypeVar("_V")
-
-
-def _remember(cache: dict[_Key, _V], key: _Key, value: _V) -> _V:
-    cache.clear()
-    cache[key] = value
-    return value
-
-
-def _surface_geometry(p: np.ndarray, k_normals: int = 10, k_spacing: int = 4
-                      ) -> tuple[float, np.ndarray]:
+def surface_geometry(p: np.ndarray, k_normals: int = 10, k_spacing: int = 4
+                     ) -> tuple[float, np.ndarray]:
     """(spacing, normals (N, 3), any sign) of points (N, 3) from one k-nearest-neighbour
-    query, cached for the last point set by content."""
-    key = _digest(p)
-    if key in _GEOMETRY_CACHE:
-        return _GEOMETRY_CACHE[key]
+    query: the median distance to the ``k_spacing``-th neighbour, PCA normals of
+    ``k_normals``."""
     if len(p) <= k_spacing:
-        return _remember(_GEOMETRY_CACHE, key, (_extent(p), estimate_normals(p, k_normals)))
+        return _extent(p), estimate_normals(p, k_normals)
     k = min(len(p), max(k_normals, k_spacing + 1))
     dist, idx = cKDTree(p).query(p, k=k, workers=-1)
     normals = _pca_normals(p, np.ascontiguousarray(idx[:, :max(3, k_normals)]))
-    return _remember(_GEOMETRY_CACHE, key, (float(np.median(dist[:, k_spacing])), normals))
+    return float(np.median(dist[:, k_spacing])), normals
+
+
+class PointSet:
+    """Points (N, 3) carrying what the fast visibility derives from them, computed once: the
+    point spacing and normals (:func:`surface_geometry`) and their orientation by a vote of
+    views (:func:`orient_normals`, per spacing and settings). A planner scores its past,
+    reference and candidate views of one prediction in separate calls: wrapping the prediction
+    once makes those calls share the work. Plain arrays work everywhere too (without sharing).
+    """
+
+    def __init__(self, points: np.ndarray):
+        self.points = _as_points(points)
+        self._geometry: tuple[float, np.ndarray] | None = None
+        self._oriented: dict[tuple[float, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def geometry(self) -> tuple[float, np.ndarray]:
+        """(spacing, normals (N, 3), any sign)."""
+        if self._geometry is None:
+            self._geometry = surface_geometry(self.points)
+        return self._geometry
+
+    def oriented(self, spacing: float, config: FastVisibilityConfig
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`orient_normals` of the own normals for ``spacing`` and ``config``."""
+        key = (spacing, config.pixel, config.radius, config.depth_tol, config.slope,
+               config.max_tol, config.max_resolution, config.orient_confidence)
+        if key not in self._oriented:
+            self._oriented[key] = orient_normals(self.points, self.geometry()[1], spacing,
+                                                 config)
+        return self._oriented[key]
 
 
 def fibonacci_sphere(n: int) -> np.ndarray:
@@ -278,10 +290,6 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, spacing: float,
     """
     cfg = config or FastVisibilityConfig()
     p, n = _as_points(points), _as_points(normals)
-    key = _digest(p, n, np.array([spacing, cfg.pixel, cfg.radius, cfg.depth_tol, cfg.slope,
-                                  cfg.max_tol, cfg.max_resolution, cfg.orient_confidence]))
-    if key in _ORIENT_CACHE:
-        return _ORIENT_CACHE[key]
     centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
     radius = max(float(np.linalg.norm(p - centre, axis=1).max()), spacing)
     eyes = centre + _ORIENT_DISTANCE * radius * fibonacci_sphere(_ORIENT_VIEWS)
@@ -291,11 +299,12 @@ def orient_normals(points: np.ndarray, normals: np.ndarray, spacing: float,
     w = visible.astype(np.float32)
     vote = (w * cos).sum(0) / np.maximum((w * np.abs(cos)).sum(0), 1e-12)
     sure = np.abs(vote) >= cfg.orient_confidence
-    oriented = np.where((vote < 0)[:, None], -n, n)
-    return _remember(_ORIENT_CACHE, key, (oriented, sure))
+    oriented: np.ndarray = np.where((vote < 0)[:, None], -n, n)
+    return oriented, sure
 
 
-def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+def fast_visibility(points: np.ndarray | PointSet, camera_to_world: np.ndarray,
+                    intrinsics: Intrinsics,
                     config: FastVisibilityConfig | None = None, spacing: float | None = None,
                     normals: np.ndarray | None = None, **overrides: Any) -> np.ndarray:
     """(V, N) bool visibility of a point set from all V cameras in one batched z-buffer pass.
@@ -312,19 +321,20 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
     call) and the points whose normal faces away from the camera are hidden.
 
     spacing: the point spacing s in metres; normals: (N, 3), any sign. By default both come
-    from one 10-nearest-neighbour query (median 4th-neighbour distance; PCA normals). The
-    geometry and the orientation of the last point set seen are cached by content, so scoring
-    several batches of views on one point set computes them once. ``overrides`` replace
-    fields of ``config``.
+    from one 10-nearest-neighbour query (median 4th-neighbour distance; PCA normals). Pass a
+    :class:`PointSet` to compute the geometry and the orientation once for several calls on
+    the same points. ``overrides`` replace fields of ``config``.
     """
     cfg = dataclasses.replace(config or FastVisibilityConfig(), **overrides)
     if cfg.pixel <= 0 or cfg.radius < 0 or cfg.max_resolution < 2:
         raise ValueError(f"fast_visibility needs pixel > 0, radius >= 0 and max_resolution >= 2, "
                          f"got {cfg.pixel}, {cfg.radius}, {cfg.max_resolution}")
-    p = _as_points(points)
+    pset = points if isinstance(points, PointSet) else PointSet(points)
+    p = pset.points
     poses = as_poses(camera_to_world)
+    own = normals is None
     if spacing is None or normals is None:
-        s, n = _surface_geometry(p)
+        s, n = pset.geometry()
     s = s if spacing is None else float(spacing)
     n = n if normals is None else _as_points(normals)
     if n.shape != p.shape:
@@ -334,8 +344,8 @@ def fast_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics:
     k = intrinsics
     window = np.array([-k.cx / k.fx, (k.width - k.cx) / k.fx,
                        -k.cy / k.fy, (k.height - k.cy) / k.fy])
-    if cfg.orient:
-        n, cull = orient_normals(p, n, s, cfg)
+    if cfg.orient:  # the point set's own normals are oriented once per spacing and settings
+        n, cull = pset.oriented(s, cfg) if own else orient_normals(p, n, s, cfg)
     else:
         cull = np.zeros(len(p), np.bool_)
     return _splat(p, n, poses, window, s, cfg, cull)[0]
@@ -459,7 +469,8 @@ def _splat_kernel(p: np.ndarray, n: np.ndarray, cull: np.ndarray, w2c: np.ndarra
             cos_v[i] = c if seen else f32(0.0)
 
 
-def point_visibility(points: np.ndarray, camera_to_world: np.ndarray, intrinsics: Intrinsics,
+def point_visibility(points: np.ndarray | PointSet, camera_to_world: np.ndarray,
+                     intrinsics: Intrinsics,
                      method: Literal["fast", "hpr"] = "fast", **opts: Any) -> np.ndarray:
     """(V, N) bool visibility of points (N, 3) from poses (V, 4, 4) without a mesh.
 

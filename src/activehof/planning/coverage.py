@@ -20,11 +20,11 @@ from scipy import sparse
 
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.raycast import MeshRaycaster
-from activehof.geometry.visibility import exact_visibility, point_visibility
+from activehof.geometry.visibility import PointSet, exact_visibility, point_visibility
 from activehof.geometry.voxels import VoxelGrid
 
-Visibility = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""(points (N, 3), camera_to_world (V, 4, 4)) -> (V, N) bool visibility."""
+Visibility = Callable[[np.ndarray | PointSet, np.ndarray], np.ndarray]
+"""(points (N, 3) or a PointSet, camera_to_world (V, 4, 4)) -> (V, N) bool visibility."""
 
 VISIBILITY_METHODS = ("fast", "hpr", "exact")
 

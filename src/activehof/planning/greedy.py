@@ -24,6 +24,7 @@ import numpy as np
 
 from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.geometry.viewspace import ViewSpace
+from activehof.geometry.visibility import PointSet
 from activehof.geometry.voxels import VoxelGrid
 from activehof.planning.base import EstimatesViewsLeft, check_candidates, least_crowded
 from activehof.planning.belief import ShapeBelief
@@ -117,11 +118,18 @@ class CoveragePlanner:
         self.viewspace = viewspace
         self.poses: list[np.ndarray] = []
         self.points = np.zeros((0, 3))
+        self.point_set: PointSet | None = None
+        """P with its visibility geometry, shared by the visibility calls of one P."""
         self.state: CoverageState | None = None
         self.last_gains: np.ndarray | None = None
         """(n,) newly covered voxels of each candidate of the last ``next_view``."""
         self.last_voxels: np.ndarray | None = None
         """(n, M) bool: the voxels X_V each candidate of the last ``next_view`` sees."""
+
+    def _point_set(self) -> PointSet:
+        if self.point_set is None:
+            raise RuntimeError(f"{self.name}: call reset(first_observation) first")
+        return self.point_set
 
     def coverage(self) -> CoverageState:
         """The voxel coverage of P (raises before ``reset``)."""
@@ -146,20 +154,21 @@ class CoveragePlanner:
         if self.belief.update(observation):
             self._set_points(self.belief.points())
         else:
-            self.state.add(self.belief.visibility()(self.points, pose[None]))
+            self.state.add(self.belief.visibility()(self._point_set(), pose[None]))
 
     def _set_points(self, points: np.ndarray) -> None:
         """Voxelize a new P and recompute X_V^{1:k} from all past views on it."""
         points = np.asarray(points, dtype=np.float64)
+        point_set = PointSet(points)
         visibility = self.belief.visibility()
         grid = VoxelGrid.bounding_cube(points, self.settings.resolution)
-        past = visibility(points, np.stack(self.poses))
+        past = visibility(point_set, np.stack(self.poses))
         reference = None
         if self.settings.reference_views and self.viewspace is not None:
             space = self.viewspace
-            reference = visibility(points, space.poses(space.fibonacci(
+            reference = visibility(point_set, space.poses(space.fibonacci(
                 self.settings.reference_views)))
-        self.points = points
+        self.points, self.point_set = points, point_set
         self.state = CoverageState.build(points, grid, past, reference)
 
     def next_view(self, candidates: np.ndarray) -> int:
@@ -167,7 +176,7 @@ class CoveragePlanner:
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before next_view")
         candidates = check_candidates(candidates)
-        self.last_voxels = self.state.view_voxels(self.belief.visibility()(self.points,
+        self.last_voxels = self.state.view_voxels(self.belief.visibility()(self._point_set(),
                                                                           candidates))
         self.last_gains = self.state.gains_of(self.last_voxels)
         return self.choice.choose(self, candidates, self.last_gains)

@@ -168,7 +168,8 @@ class SetCoverChoice:
     def _solve(self, planner: CoveragePlanner, candidates: np.ndarray) -> None:
         state = planner.coverage()
         poses = np.concatenate([planner.poses[0][None], candidates])
-        sees = state.view_voxels(planner.belief.visibility()(planner.points, poses)) & state.target
+        point_set = planner.point_set if planner.point_set is not None else planner.points
+        sees = state.view_voxels(planner.belief.visibility()(point_set, poses)) & state.target
         chosen = min_partial_cover(sees, self.alpha, required=[0], time_limit=self.time_limit)
         self.plan = [j - 1 for j in greedy_order(sees, chosen, start=[0])]
         self._candidates = candidates.copy()
