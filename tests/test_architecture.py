@@ -145,3 +145,26 @@ def test_the_docs_planner_table_is_the_registry():
     assert planner_table() in docs.read_text(), (
         "docs/planning.md's planner table differs from the registry; paste "
         "activehof.planning.registry.planner_table() there")
+
+
+EXPERIMENT_MODULES = {"coverage", "entropy", "multiview", "novel_class", "robot"}
+
+
+def test_experiments_do_not_import_each_other():
+    """What two experiments share lives in experiments/common.py, episodes.py or
+    reconstructions.py, never in another experiment."""
+    wrong = []
+    for path in sorted((PACKAGE / "experiments").glob("*.py")):
+        if path.stem not in EXPERIMENT_MODULES:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([node.module] if isinstance(node, ast.ImportFrom) and node.module
+                     else [a.name for a in getattr(node, "names", [])]
+                     if isinstance(node, ast.Import) else [])
+            if isinstance(node, ast.ImportFrom) and node.module == "activehof.experiments":
+                names = [f"activehof.experiments.{a.name}" for a in node.names]
+            for name in names:
+                other = name.split(".")[2] if name.startswith("activehof.experiments.") else ""
+                if other in EXPERIMENT_MODULES - {path.stem}:
+                    wrong.append(f"experiments/{path.name} imports {name}")
+    assert not wrong, "\n".join(wrong)

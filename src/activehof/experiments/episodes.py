@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import dataclass, field, fields
 
 from activehof.experiments.common import Context, predictor, source_dict, source_from_dict
 from activehof.experiments.runner import Unit
-from activehof.planning.episode import first_reach
+from activehof.planning.episode import EpisodeSettings, first_reach
 from activehof.planning.registry import planner_spec
 
 
@@ -31,29 +32,62 @@ def _scene(source_json: str, size: int, gt_points: int, gt_reference: int,
                                    depth_noise=DepthNoise() if depth_noise else None)
 
 
-def scene_for(params: dict):
-    cfg = params["config"]
-    return _scene(json.dumps(params["source"], sort_keys=True), cfg["size"], cfg["gt_points"],
+@dataclass(frozen=True)
+class EpisodeParams:
+    """The params of one episode unit, typed; the unit holds them as plain data
+    (:meth:`to_dict`), which its digest and cache file are made of."""
+
+    source: dict
+    """:func:`~activehof.experiments.common.source_dict` of the object."""
+    group: str
+    """"dataset" or "mesh folder"."""
+    planner: str
+    seed: int
+    alpha: float
+    """The level the episode runs to."""
+    stop: str
+    config: dict
+    """``SweepSettings.planning()``: max_views, candidates, size, ground truth, resolution."""
+    model: str
+    model_sha256: str | None
+    device: str
+    labels: dict = field(default_factory=dict)
+    """Keys that only label the unit (they still enter its digest)."""
+
+    def to_dict(self) -> dict:
+        plain = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "labels"}
+        return {**plain, **self.labels}
+
+    @classmethod
+    def from_dict(cls, params: dict) -> EpisodeParams:
+        names = {f.name for f in fields(cls)} - {"labels"}
+        return cls(**{k: params[k] for k in names},
+                   labels={k: v for k, v in params.items() if k not in names})
+
+    def settings(self) -> EpisodeSettings:
+        cfg = self.config
+        return EpisodeSettings(alpha=self.alpha, max_views=cfg["max_views"], stop=self.stop,
+                               seed=self.seed, candidates=cfg["candidates"],
+                               resolution=cfg["resolution"], ig_metric=cfg["ig_metric"])
+
+
+def scene_for(params: EpisodeParams):
+    cfg = params.config
+    return _scene(json.dumps(params.source, sort_keys=True), cfg["size"], cfg["gt_points"],
                   cfg["gt_reference"], cfg.get("depth_noise", False))
 
 
 def episode_unit(params: dict) -> dict:
-    """One planner on one object from one first view; ``params["alpha"]`` is the level it runs
-    to (stop on the true coverage) and ``params["stop"]`` the stopping rule."""
+    """One planner on one object from one first view (:class:`EpisodeParams`): it runs to its
+    level ``alpha`` under its stopping rule ``stop``."""
     from activehof.planning.base import UnreachableCoverageError
-    from activehof.planning.episode import EpisodeSettings
     from activehof.planning.scene import plan
 
-    cfg = params["config"]
-    scene = scene_for(params)
-    net = (predictor(params["model"], params["device"])
-           if planner_spec(params["planner"]).needs_predictor else None)
-    settings = EpisodeSettings(alpha=params["alpha"], max_views=cfg["max_views"],
-                               stop=params["stop"], seed=params["seed"],
-                               candidates=cfg["candidates"], resolution=cfg["resolution"],
-                               ig_metric=cfg["ig_metric"])
+    p = EpisodeParams.from_dict(params)
+    scene = scene_for(p)
+    net = predictor(p.model, p.device) if planner_spec(p.planner).needs_predictor else None
     try:
-        record, _ = plan(scene, params["planner"], settings, net)
+        record, _ = plan(scene, p.planner, p.settings(), net)
     except UnreachableCoverageError as exc:
         return {"unreachable": True, "reason": str(exc), "views": None}
     return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
@@ -63,15 +97,11 @@ def episode_unit(params: dict) -> dict:
 
 
 def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,
-                   stop: str, config: dict, model: str, sha: str | None, **extra) -> dict:
-    """The params :func:`episode_unit` reads (coverage, multiview and novel-class share it).
-
-    source: an ObjectSource; config: ``EpisodeSettings.planning()``; extra: more keys that only
-    label the unit (they still enter its digest).
-    """
-    return {"source": source_dict(source), "group": group, "planner": planner, "seed": seed,
-            "alpha": alpha, "stop": stop, "config": config, "model": model,
-            "model_sha256": sha, "device": ctx.device, **extra}
+                   stop: str, config: dict, model: str, sha: str | None, **labels) -> dict:
+    """The plain-data params of an :class:`EpisodeParams` unit (coverage, multiview and
+    novel-class share it). source: an ObjectSource; labels: more keys that only label it."""
+    return EpisodeParams(source_dict(source), group, planner, seed, alpha, stop, config, model,
+                         sha, ctx.device, labels).to_dict()
 
 
 def levels_run(planner: str, alphas: tuple[float, ...]) -> tuple[float, ...]:
@@ -81,9 +111,9 @@ def levels_run(planner: str, alphas: tuple[float, ...]) -> tuple[float, ...]:
 
 
 def measures_level(params: dict, alpha: float) -> bool:
-    """Whether the episode of ``params`` measures level ``alpha``."""
-    return (not planner_spec(params["planner"]).alpha_dependent
-            or abs(params["alpha"] - alpha) <= 1e-9)
+    """Whether the episode of ``params`` (an :class:`EpisodeParams` dict) measures ``alpha``."""
+    p = EpisodeParams.from_dict(params)
+    return not planner_spec(p.planner).alpha_dependent or abs(p.alpha - alpha) <= 1e-9
 
 
 def views_to(unit: Unit, result: dict, alpha: float) -> int | None:

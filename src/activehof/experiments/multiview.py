@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from activehof.data.sources import round_robin
-from activehof.experiments import coverage
 from activehof.experiments.common import (
     Context,
     SweepSettings,
@@ -23,7 +22,6 @@ from activehof.experiments.common import (
     figure_path,
     mean_std,
     model_identity,
-    predictor,
     pyplot,
     require_data,
     save_figure,
@@ -32,6 +30,8 @@ from activehof.experiments.common import (
     with_dataset_size,
     write_outputs,
 )
+from activehof.experiments.episodes import episode_params, episode_unit
+from activehof.experiments.reconstructions import iou_by_k, recon_unit, recon_units
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair, fmt_paper
 from activehof.planning.episode import first_reach
@@ -55,42 +55,6 @@ def default_config(quick: bool) -> MultiviewConfig:
         return MultiviewConfig(views=tuple(range(1, 7)), points=512, max_views=5, candidates=10,
                                seeds=1, gt_points=1024, gt_reference=64)
     return MultiviewConfig()
-
-
-def recon_unit(params: dict) -> dict:
-    """IoU / Chamfer / F-score of one dataset object for every k in ``params["views"]``."""
-    from activehof.data.store import Dataset
-    from activehof.model.evaluate import evaluate_object
-
-    dataset = Dataset(params["data"])
-    oid = params["object_id"]
-    n_views = int(dataset.meta(oid)["views"])
-    ks = [k for k in params["views"] if k <= n_views]
-    net = predictor(params["model"], params["device"])
-    rows = [{key: row[key] for key in ("k", "iou", "chamfer_l1", "fscore")}
-            for row in evaluate_object(net, dataset, oid, ks, params["points"], params["seed"])]
-    return {"rows": rows, "views_available": n_views}
-
-
-def recon_units(ctx: Context, dataset, ids: list[str], ks, points, model: str, sha: str,
-                tag: str = "") -> list[Unit]:
-    return [Unit(f"{oid}__recon{tag}", {"data": str(dataset.root.resolve()), "object_id": oid,
-                                        "views": list(ks), "points": points, "seed": 0,
-                                        "model": model, "model_sha256": sha,
-                                        "device": ctx.device})
-            for oid in ids]
-
-
-def iou_by_k(results: list[dict], ks) -> dict:
-    """{k: {"iou", "iou_std", "n", "chamfer_l1", "fscore"}} over the objects that have k views."""
-    out = {}
-    for k in ks:
-        rows = [row for r in results for row in r.get("rows", []) if row["k"] == k]
-        iou = mean_std(row["iou"] for row in rows)
-        out[str(k)] = {"iou": iou[0], "iou_std": iou[1], "n": len(rows),
-                       "chamfer_l1": mean_std(row["chamfer_l1"] for row in rows)[0],
-                       "fscore": mean_std(row["fscore"] for row in rows)[0]}
-    return out
 
 
 def iou_tables(per_k: dict) -> list[Table]:
@@ -228,11 +192,11 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     per_k = iou_by_k(r_results, cfg.views)
 
     planning = cfg.planning()
-    p_units = [Unit(f"{s.object_id}__{planner}__s{seed}", coverage.episode_params(
+    p_units = [Unit(f"{s.object_id}__{planner}__s{seed}", episode_params(
         ctx, s, group, planner, seed, max(cfg.alphas), "own", planning, ctx.model, sha))
         for s, group in test_objects(ctx, dataset) for seed in range(ctx.n_seeds(cfg.seeds))
         for planner in MODES]
-    p_results = ctx.sweep(coverage.episode_unit, p_units, "static vs dynamic")
+    p_results = ctx.sweep(episode_unit, p_units, "static vs dynamic")
     sd = static_dynamic(p_units, p_results, cfg)
 
     rows = [{"object": u.params["object_id"], "k": row["k"], "iou": row["iou"],

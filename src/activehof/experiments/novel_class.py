@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from activehof.experiments import multiview
 from activehof.experiments.common import (
     Context,
     SweepSettings,
@@ -35,6 +34,7 @@ from activehof.experiments.common import (
     write_outputs,
 )
 from activehof.experiments.episodes import episode_params, episode_unit
+from activehof.experiments.reconstructions import iou_by_k, recon_unit, recon_units
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
 from activehof.io import atomic_write_json, read_json
@@ -189,11 +189,11 @@ def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
     models = {c: given[c] or ensure_trained(ctx, dataset, c, cfg) for c in CLASSES}
     shas = {c: model_identity(m) for c, m in models.items()}
 
-    r_units = [u for c in CLASSES for u in multiview.recon_units(
+    r_units = [u for c in CLASSES for u in recon_units(
         ctx, dataset, mug_ids, cfg.views, cfg.points, models[c], shas[c], tag=f"__{c}-model")]
-    r_results = ctx.sweep(multiview.recon_unit, r_units, "mug IoU")
+    r_results = ctx.sweep(recon_unit, r_units, "mug IoU")
     n = len(mug_ids)
-    iou = {c: multiview.iou_by_k(r_results[i * n:(i + 1) * n], cfg.views)
+    iou = {c: iou_by_k(r_results[i * n:(i + 1) * n], cfg.views)
            for i, c in enumerate(CLASSES)}
 
     planning = cfg.planning()
