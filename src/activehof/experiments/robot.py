@@ -143,8 +143,29 @@ class SegmentationAudit:
         return obs
 
 
+@dataclass(frozen=True)
+class RobotParams:
+    """The params of one robot unit, typed; the unit holds them as plain data (:meth:`to_dict`),
+    which its digest and cache file are made of."""
+
+    shoe: dict
+    """:func:`pick_shoes`' entry: type, split, object id, source or generated seed."""
+    yaw_deg: float
+    seed: int
+    config: dict
+    """``asdict(RobotConfig)``."""
+    run: dict
+    """The planner settings of the variant: planner, motion_weight, cover_order."""
+    model: str
+    model_sha256: str | None
+    device: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
 def robot_unit(params: dict) -> dict:
-    """One episode: a shoe at one yaw, one first view / candidate seed."""
+    """One episode (:class:`RobotParams`): a shoe at one yaw, one first view / candidate seed."""
     from activehof.geometry.camera import Intrinsics
     from activehof.objects.mesh import sample_surface, viewspace_around
     from activehof.planning import EpisodeSettings, GroundTruth
@@ -152,12 +173,13 @@ def robot_unit(params: dict) -> dict:
     from activehof.robot import CellConfig, RobotCell
     from activehof.robot.cell import REALSENSE_NOISE
 
-    cfg, run, seed = params["config"], params["run"], params["seed"]
+    p = RobotParams(**params)
+    cfg, run, seed = p.config, p.run, p.seed
     spec = planner_spec(run["planner"])
-    mesh = shoe_mesh(params["shoe"])
+    mesh = shoe_mesh(p.shoe)
     intr = Intrinsics.square(cfg["size"])
     space = viewspace_around(mesh, intr)
-    cell = RobotCell(mesh, CellConfig(object_yaw_deg=params["yaw_deg"]), intrinsics=intr,
+    cell = RobotCell(mesh, CellConfig(object_yaw_deg=p.yaw_deg), intrinsics=intr,
                      depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
     sensor = SegmentationAudit(cell)
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
@@ -169,7 +191,7 @@ def robot_unit(params: dict) -> dict:
     views = episode_views(scene, spec, settings)
     candidates = views.candidates
     assert isinstance(candidates, ReachableCandidates)  # the scene has a reach
-    net = predictor(params["model"], params["device"]) if spec.needs_predictor else None
+    net = predictor(p.model, p.device) if spec.needs_predictor else None
     cell.reset_motion()
     record, _ = plan(scene, run["planner"], settings, net, views)
     offered = sum(e.candidates for e in candidates.log)
@@ -349,11 +371,10 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     config = asdict(cfg)
     distinct = list({_run_tag(r): r for r in runs.values()}.values())
     units = [Unit(f"{sh['type']}__{sh['object_id']}__{_run_tag(run)}__y{int(yaw) % 360:03d}"
-                  f"__s{seed}", {
-        "shoe": sh, "yaw_deg": yaw, "seed": seed, "config": config, "run": run,
-        "model": ctx.model, "model_sha256": sha, "device": ctx.device})
-        for run in distinct for sh in shoes for yaw in cfg.yaws_deg
-        for seed in range(ctx.n_seeds(cfg.seeds))]
+                  f"__s{seed}", RobotParams(sh, yaw, seed, config, run, ctx.model, sha,
+                                             ctx.device).to_dict())
+             for run in distinct for sh in shoes for yaw in cfg.yaws_deg
+             for seed in range(ctx.n_seeds(cfg.seeds))]
     results = ctx.sweep(robot_unit, units, "robot")
     rows = [{"type": u.params["shoe"]["type"], "object": u.params["shoe"]["object_id"],
              "split": u.params["shoe"]["split"], "planner": _run_tag(u.params["run"]),
