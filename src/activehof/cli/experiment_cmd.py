@@ -92,7 +92,10 @@ OPTIONS: dict[str, list[Option]] = {
 SWITCHES: dict[str, list[tuple[str, str, bool, str]]] = {
     # experiment -> (flag, config field, the value it sets, help)
     "coverage": [("--depth-noise", "depth_noise", True,
-                  "RealSense-like depth noise instead of exact depth")],
+                  "RealSense-like depth noise instead of exact depth"),
+                 ("--fixed-candidates", "fixed_candidates", True,
+                  "one candidate set per episode for every planner (with --candidates: the "
+                  "same set for all, so greedy and cover planners differ only in their choice)")],
     "robot": [("--no-noise", "noise", False, "exact depth instead of RealSense-like noise"),
               ("--motion", "motion", True,
                "also compare the arm's path of greedy next-best-view, the motion-aware "

@@ -61,6 +61,9 @@ class CoverageConfig(SweepSettings):
     depth_noise: bool = False
     """RealSense-like depth noise on the camera (what info-gain and Active-HOF with depth
     read); False = exact depth."""
+    fixed_candidates: bool = False
+    """One candidate set per episode for every planner (with ``candidates``, the same set for
+    all of them: greedy and cover planners then differ only in their choice rule)."""
 
     def __post_init__(self) -> None:
         for planner in self.planners:
@@ -84,6 +87,8 @@ def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str
     config = cfg.planning(cfg.ig_metric)
     if cfg.depth_noise:  # absent = exact depth, so the exact-depth episodes keep their digests
         config["depth_noise"] = True
+    if cfg.fixed_candidates:  # likewise: absent = each planner's own candidate rule
+        config["fixed_candidates"] = True
     units = []
     for s, group in sources:
         for seed in range(ctx.n_seeds(cfg.seeds)):

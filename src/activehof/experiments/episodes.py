@@ -68,6 +68,7 @@ class EpisodeParams:
         cfg = self.config
         return EpisodeSettings(alpha=self.alpha, max_views=cfg["max_views"], stop=self.stop,
                                seed=self.seed, candidates=cfg["candidates"],
+                               fixed_candidates=cfg.get("fixed_candidates", False),
                                resolution=cfg["resolution"], ig_metric=cfg["ig_metric"])
 
 
