@@ -251,7 +251,7 @@ def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
                               GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after),
                               CoverageSettings(resolution=4))
     grid = VoxelGrid((0.0, 0.0, 0.0), 0.05, (20, 20, 20))
-    planner.points, planner.point_set = points, PointSet(points)
+    planner.point_set = PointSet(points)
     planner.state = CoverageState.build(points, grid, np.zeros((1, n_voxels), bool))
     planner.poses = [taken]
     return planner

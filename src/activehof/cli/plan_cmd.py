@@ -12,6 +12,7 @@ import csv
 import io
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,7 +35,6 @@ DEFAULT_RECON_POINTS = 20000
 
 def register(subparsers) -> None:
     from activehof.planning.info_gain import METRICS
-    from activehof.planning.registry import REGISTRY
 
     p = subparsers.add_parser(
         "plan", help="plan views of a mesh with Active-HOF or a baseline",
@@ -43,17 +43,7 @@ def register(subparsers) -> None:
                     "The view space is a cap around the mesh's bounding-box centre; its default "
                     "radius is 1.25 R / sin(half fov) for the mesh's bounding radius R.")
     p.add_argument("mesh", type=Path, help="mesh file (.obj, .ply, .glb, .stl, .off)")
-    p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof",
-                   help="; ".join(f"{s.name}: {s.summary}" for s in REGISTRY.values()))
-    p.add_argument("--coverage", type=coverage_fraction, default=0.9,
-                   help="target coverage alpha in (0, 1]")
-    p.add_argument("--max-views", type=positive_int, default=20,
-                   help="hard limit on views (default 20)")
-    p.add_argument("--seed", type=non_negative_int, default=0,
-                   help="fixes the first view and candidates")
-    p.add_argument("--out", type=output_folder, required=True, help="output folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--model", default="default", help="shipped model name or weights path")
+    add_episode_options(p, "fixes the first view and candidates")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--candidates", type=positive_int, help="candidate views per step")
     group.add_argument("--epsilon", type=positive_float,
@@ -64,26 +54,43 @@ def register(subparsers) -> None:
     p.add_argument("--visibility", choices=("fast", "hpr"), default="fast",
                    help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
                         "active-hof-depth ray-casts its corrected mesh instead")
-    p.add_argument("--stop", choices=("own", "true"), default="own",
-                   help="own: the planner's coverage estimate; true: the true coverage")
     p.add_argument("--radius", type=positive_float, help="view-space radius in metres")
     p.add_argument("--size", type=at_least(16), default=128, help="square image size in pixels")
     p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
                    help="information metric of the info-gain planner")
     p.add_argument("--resolution", type=positive_int, default=24, help="coverage voxels per edge")
-    p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
-                   help="cover planners: visit the view of the cover with the largest new "
-                        "coverage (gain) or the first of a short tour from the camera (tour)")
     p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
     p.add_argument("--recon-points", type=positive_int, default=DEFAULT_RECON_POINTS,
                    help="points of the final reconstruction (PLY)")
-    p.add_argument("--html", type=output_file, default=None,
-                   help="the episode page (3D view, step slider, coverage, images; one "
-                        "self-contained file). Default: OUT/episode.html")
     p.add_argument("--rerun", type=output_file, default=None, metavar="FILE.rrd",
                    help="also write the episode as a Rerun recording (view it with "
                         "`rerun FILE.rrd`; needs pip install 'activehof[viz]')")
     p.set_defaults(func=run)
+
+
+def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
+    """The options of one planning episode that ``plan`` and ``replay`` share."""
+    from activehof.planning.registry import REGISTRY
+
+    p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof",
+                   help="; ".join(f"{s.name}: {s.summary}" for s in REGISTRY.values()))
+    p.add_argument("--coverage", type=coverage_fraction, default=0.9,
+                   help="target coverage alpha in (0, 1]")
+    p.add_argument("--max-views", type=positive_int, default=20,
+                   help="hard limit on views (default 20)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help=seed_help)
+    p.add_argument("--stop", choices=("own", "true"), default="own",
+                   help="own: the planner's coverage estimate; true: the true coverage")
+    p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
+                   help="cover planners: visit the view of the cover with the largest new "
+                        "coverage (gain) or the first of a short tour from the camera (tour)")
+    p.add_argument("--model", default="default",
+                   help="shipped model name or weights path (planners with a predictor)")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
+    p.add_argument("--html", type=output_file, default=None,
+                   help="the episode page (3D view, step slider, coverage, images; one "
+                        "self-contained file). Default: OUT/episode.html")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
 def load_planner_predictor(planner: str, model: str):
@@ -126,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
         write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
     summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
                "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),
-               "out": str(args.out), "reconstruction": recon, "html": str(html),
+               "out": str(args.out), "reconstruction": None if recon is None else recon.path,
+               "html": str(html),
                "rerun": None if args.rerun is None else str(args.rerun)}
     summary.pop("steps")
     if args.json:
@@ -140,12 +148,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class Reconstruction(NamedTuple):
+    """The reconstruction :func:`write_episode` wrote."""
+
+    path: str
+    """The PLY file."""
+    points: np.ndarray
+    """(n, 3) its points, world frame."""
+
+
 def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_POINTS,
-                  seed: int = 0) -> str | None:
+                  seed: int = 0) -> Reconstruction | None:
     """Write poses, images, the coverage CSV and (with a predictor) the reconstruction PLY,
     plus ``belief.ply`` (the depth-corrected mesh it planned on) for Active-HOF with depth.
 
-    Returns the PLY path, or None for planners without a predictor.
+    Returns the reconstruction, or None for planners without a predictor.
     """
     out = Path(out)
     atomic_write_json(out / "poses.json", {
@@ -178,7 +195,7 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
     mesh = belief.mesh() if isinstance(belief, MeshBelief) else None
     if mesh is not None:  # active-hof-depth: the depth-corrected shape it planned on
         atomic_write_bytes(out / "belief.ply", mesh.export(file_type="ply"))
-    return str(path)
+    return Reconstruction(str(path), np.asarray(points))
 
 
 def plot_coverage(records: dict, alpha: float, path: Path) -> None:

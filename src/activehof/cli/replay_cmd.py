@@ -5,26 +5,16 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import cast
-
-import numpy as np
 
 from activehof.cli.common import (
-    coverage_fraction,
     fmt_coverage,
     last_coverage,
-    non_negative_int,
-    output_file,
-    output_folder,
-    positive_int,
     print_json,
 )
 
-"""Planners that need depth, which photographs lack: it is rendered from the visual hull."""
-
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from activehof.planning.registry import REGISTRY
+    from activehof.cli.plan_cmd import add_episode_options
 
     p = sub.add_parser(
         "replay", help="plan among the captured views of a real capture (activehof import)",
@@ -34,18 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "active-hof-depth get depth rendered from the hull (flagged in the "
                     "summary). Writes what `activehof plan` writes (docs/captures.md).")
     p.add_argument("capture", type=Path, help="folder written by activehof import")
-    p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof")
-    p.add_argument("--coverage", type=coverage_fraction, default=0.9,
-                   help="target coverage alpha in (0, 1]")
-    p.add_argument("--max-views", type=positive_int, default=20, help="hard limit on views")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="fixes the first view")
-    p.add_argument("--stop", choices=("own", "true"), default="own",
-                   help="own: the planner's coverage estimate; true: the true coverage")
-    p.add_argument("--model", default="default", help="Multi-HOF model (Active-HOF planners)")
-    p.add_argument("--out", type=output_folder, required=True, help="output folder")
-    p.add_argument("--html", type=output_file, default=None,
-                   help="the episode page (default: OUT/episode.html)")
-    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    add_episode_options(p, "fixes the first view")
     p.set_defaults(func=run)
 
 
@@ -63,19 +42,15 @@ def run(args: argparse.Namespace) -> int:
     predictor = load_planner_predictor(args.planner, args.model)
     t0 = time.perf_counter()
     settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views, stop=args.stop,
-                               seed=args.seed, progress=not args.json, snapshots=True)
+                               seed=args.seed, cover_order=args.cover_order,
+                               progress=not args.json, snapshots=True)
     episode = episode_views(scene, planner_spec(args.planner), settings, views.camera_to_world)
     record, planner = plan(scene, args.planner, settings, predictor, episode)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, seed=args.seed)
     recon_metrics = None
     if recon is not None:  # planners with a predictor: their reconstruction against the hull
-        import trimesh
-
-        # write_episode wrote it as a point-cloud PLY.
-        cloud = cast(trimesh.PointCloud, trimesh.load(recon, process=False))
-        points = np.asarray(cloud.vertices)
-        recon_metrics = reconstruction_report(record, points, scene.mesh, args.out,
+        recon_metrics = reconstruction_report(record, recon.points, scene.mesh, args.out,
                                               seed=args.seed)
     plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
     html = args.html or args.out / "episode.html"
@@ -86,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
                "ground_truth": "visual hull (externally visible surface)",
                "depth": "rendered from the visual hull" if rendered_depth else None,
                "views_to": {f"{a:.0%}": record.views_to(a) for a in (0.7, 0.8, 0.9)},
-               "out": str(args.out), "reconstruction": recon,
+               "out": str(args.out), "reconstruction": None if recon is None else recon.path,
                "reconstruction_vs_hull": recon_metrics, "html": str(html)}
     summary.pop("steps")
     if args.json:

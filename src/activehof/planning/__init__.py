@@ -43,7 +43,6 @@ from activehof.planning.registry import (
     REGISTRY,
     PlannerSpec,
     make_planner,
-    planner_names,
     planner_spec,
     register_planner,
 )
@@ -58,5 +57,5 @@ __all__ = [
     "ScoresCandidates", "SetCoverChoice", "ShapeBelief", "Snapshots", "TrueSurfaceBelief",
     "UniformSpreadPlanner", "UnreachableCoverageError", "active_hof_planner", "candidate_count",
     "first_reach", "first_view", "make_planner", "make_visibility", "min_partial_cover",
-    "planner_names", "planner_spec", "register_planner", "run_episode",
+    "planner_spec", "register_planner", "run_episode",
 ]

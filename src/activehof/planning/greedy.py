@@ -117,7 +117,6 @@ class CoveragePlanner:
             raise ValueError("reference views need the view space they are drawn from")
         self.viewspace = viewspace
         self.poses: list[np.ndarray] = []
-        self.points = np.zeros((0, 3))
         self.point_set: PointSet | None = None
         """P with its visibility geometry, shared by the visibility calls of one P."""
         self.state: CoverageState | None = None
@@ -126,7 +125,13 @@ class CoveragePlanner:
         self.last_voxels: np.ndarray | None = None
         """(n, M) bool: the voxels X_V each candidate of the last ``next_view`` sees."""
 
-    def _point_set(self) -> PointSet:
+    @property
+    def points(self) -> np.ndarray:
+        """(N, 3) the current P (empty before ``reset``)."""
+        return np.zeros((0, 3)) if self.point_set is None else self.point_set.points
+
+    def current_point_set(self) -> PointSet:
+        """P with its visibility geometry (raises before ``reset``)."""
         if self.point_set is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) first")
         return self.point_set
@@ -154,12 +159,12 @@ class CoveragePlanner:
         if self.belief.update(observation):
             self._set_points(self.belief.points())
         else:
-            self.state.add(self.belief.visibility()(self._point_set(), pose[None]))
+            self.state.add(self.belief.visibility()(self.current_point_set(), pose[None]))
 
     def _set_points(self, points: np.ndarray) -> None:
         """Voxelize a new P and recompute X_V^{1:k} from all past views on it."""
-        points = np.asarray(points, dtype=np.float64)
         point_set = PointSet(points)
+        points = point_set.points
         visibility = self.belief.visibility()
         grid = VoxelGrid.bounding_cube(points, self.settings.resolution)
         past = visibility(point_set, np.stack(self.poses))
@@ -168,7 +173,7 @@ class CoveragePlanner:
             space = self.viewspace
             reference = visibility(point_set, space.poses(space.fibonacci(
                 self.settings.reference_views)))
-        self.points, self.point_set = points, point_set
+        self.point_set = point_set
         self.state = CoverageState.build(points, grid, past, reference)
 
     def next_view(self, candidates: np.ndarray) -> int:
@@ -176,7 +181,7 @@ class CoveragePlanner:
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before next_view")
         candidates = check_candidates(candidates)
-        self.last_voxels = self.state.view_voxels(self.belief.visibility()(self._point_set(),
+        self.last_voxels = self.state.view_voxels(self.belief.visibility()(self.current_point_set(),
                                                                           candidates))
         self.last_gains = self.state.gains_of(self.last_voxels)
         return self.choice.choose(self, candidates, self.last_gains)

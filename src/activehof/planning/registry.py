@@ -181,10 +181,6 @@ register_planner(PlannerSpec(
     lambda inputs: UniformSpreadPlanner(inputs.viewspace.center)))
 
 
-def planner_names() -> tuple[str, ...]:
-    """Every registered planner's name, in registration order."""
-    return tuple(REGISTRY)
-
 
 def planner_table() -> str:
     """The registered planners as a Markdown table (docs/planning.md holds exactly this; a test

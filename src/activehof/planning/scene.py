@@ -108,7 +108,8 @@ def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = 
     against the cost of each move, which ``scene.reach`` must price (:class:`PricesMoves`)."""
     settings = settings or EpisodeSettings()
     spec = planner_spec(planner)
-    views = views or episode_views(scene, spec, settings)
+    if views is None:
+        views = episode_views(scene, spec, settings)
     # The scene (and its camera) may serve many episodes: restart the sensor's noise so this one
     # depends on its seed only, not on what ran before it.
     if isinstance(scene.sensor, Reseedable):

@@ -77,7 +77,6 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
         raise UnreachableCoverageError(
             f"coverage is unreachable: all {n} candidate views together see {reachable} of the "
             f"{need} elements needed; lower alpha or add candidates")
-    greedy = greedy_partial_cover(sees, need, required)
     columns, weights = sees.T, np.ones(sees.shape[1])
     if reduce:
         columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
@@ -86,16 +85,18 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
     cost = np.concatenate([np.ones(n), np.zeros(m)])
     link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
     total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
-    size = sparse.csr_matrix(np.concatenate([np.ones(n), np.zeros(m)])[None, :])
     constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
-    if reduce:
-        constraints.append(LinearConstraint(size, 0, len(greedy)))
+    if reduce:  # at most as many views as the greedy cover
+        size = sparse.csr_matrix(np.concatenate([np.ones(n), np.zeros(m)])[None, :])
+        constraints.append(LinearConstraint(size, 0, len(greedy_partial_cover(sees, need,
+                                                                             required))))
     lower = np.zeros(n + m)
     lower[list(required)] = 1.0
     result = milp(cost, constraints=constraints, integrality=np.ones(n + m),
                   bounds=Bounds(lower, np.ones(n + m)), options={"time_limit": time_limit})
     if result.x is None:
-        return CoverSolution(greedy, False, time.perf_counter() - t0)
+        return CoverSolution(greedy_partial_cover(sees, need, required), False,
+                             time.perf_counter() - t0)
     chosen = sorted(int(j) for j in np.nonzero(result.x[:n] > 0.5)[0])
     return CoverSolution(chosen, result.status == 0, time.perf_counter() - t0)
 
@@ -168,8 +169,8 @@ class SetCoverChoice:
     def _solve(self, planner: CoveragePlanner, candidates: np.ndarray) -> None:
         state = planner.coverage()
         poses = np.concatenate([planner.poses[0][None], candidates])
-        point_set = planner.point_set if planner.point_set is not None else planner.points
-        sees = state.view_voxels(planner.belief.visibility()(point_set, poses)) & state.target
+        sees = (state.view_voxels(planner.belief.visibility()(planner.current_point_set(), poses))
+                & state.target)
         chosen = min_partial_cover(sees, self.alpha, required=[0], time_limit=self.time_limit)
         self.plan = [j - 1 for j in greedy_order(sees, chosen, start=[0])]
         self._candidates = candidates.copy()
