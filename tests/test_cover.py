@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import trimesh
@@ -45,6 +47,35 @@ def test_exact_cover_beats_greedy_where_greedy_is_myopic():
     assert solve_partial_cover(SETS, 6, required=[0]).views == [0, 1, 2]
     with pytest.raises(UnreachableCoverageError):
         solve_partial_cover(SETS[:1], 5)
+
+
+class _StubPlanner:
+    """What a choice rule reads of a planner: the coverage state, the candidates' voxels and the
+    poses taken, on a hand-made set system."""
+
+    def __init__(self, sees: np.ndarray):
+        self.last_voxels = sees
+        self.poses: list[np.ndarray] = []
+        n = sees.shape[1]
+        self._state = SimpleNamespace(target=np.ones(n, bool), covered=np.zeros(n, bool),
+                                      num_target=n, num_covered=0, fraction=0.0)
+
+    def coverage(self) -> SimpleNamespace:
+        return self._state
+
+
+def test_the_cover_keeps_the_greedy_view_unless_it_costs_a_view():
+    # Every pair of these three covers all six elements: view 0 (the greedy pick, gain 5)
+    # belongs to a minimum cover, so the cover planner takes it, whichever cover HiGHS returns.
+    ties = np.array([[1, 1, 1, 1, 1, 0],
+                     [0, 0, 1, 1, 1, 1],
+                     [1, 1, 0, 0, 0, 1]], bool)
+    choice = ReplannedCoverChoice(1.0)
+    assert choice.choose(_StubPlanner(ties), np.zeros((3, 4, 4)), ties.sum(1)) == 0
+    assert choice.views_left() == 2
+    # In the textbook case greedy's first view costs a view: the cover leaves it.
+    picked = choice.choose(_StubPlanner(SETS), np.zeros((3, 4, 4)), SETS.sum(1))
+    assert picked in (1, 2) and choice.views_left() == 2
 
 
 def test_a_time_limited_solve_still_returns_a_valid_cover():

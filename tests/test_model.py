@@ -26,7 +26,7 @@ from activehof.data.render import RenderConfig
 from activehof.data.sources import ObjectSource
 from activehof.data.store import Dataset
 from activehof.geometry.camera import Intrinsics, look_at
-from activehof.model.checkpoint import ModelLoadError, load_weights, save_weights
+from activehof.model.checkpoint import ModelLoadError, load_weights, save_weights, sha256_file
 from activehof.model.config import get_preset
 from activehof.model.export import export_model
 from activehof.model.losses import chamfer_loss, chamfer_loss_dense
@@ -332,6 +332,30 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(dataset_dir, tmp_
     assert [r["step"] for r in rows] == [0, 1, 2]
     with pytest.raises(ValueError, match="--resume"):
         train(dataset_dir, tmp_path / "full", preset="tiny", steps=1, progress=False)
+
+
+def test_warm_start_begins_from_the_init_weights_and_keeps_their_architecture(dataset_dir,
+                                                                              tmp_path):
+    base = train(dataset_dir, tmp_path / "base", "tiny", steps=2, progress=False).run
+    # The `fast` preset's network is larger: a warm start keeps the init model's architecture
+    # and takes only the training recipe (and here a new image size) from the preset.
+    tuned = train(dataset_dir, tmp_path / "tuned", "fast", steps=1, progress=False, init=base,
+                  overrides={"lr": 1e-9, "batch_size": 2, "image_size": 40}).run
+    saved = json.loads((tuned / "config.json").read_text())
+    assert saved["model"]["f_hidden"] == [32] and saved["model"]["image_size"] == 40
+    assert saved["train"]["n_points"] == 512  # fast's recipe
+    assert saved["init"]["sha256"] == sha256_file(base / "model.safetensors")
+    a, b = _tensors(base), _tensors(tuned)
+    assert a.keys() == b.keys()
+    for name in a:
+        if "running_" not in name and "num_batches" not in name:  # BatchNorm statistics move
+            torch.testing.assert_close(a[name], b[name], atol=1e-6, rtol=0, msg=name)
+    with pytest.raises(ValueError, match="--encoder resnet34 cannot change a warm-started"):
+        train(dataset_dir, tmp_path / "bad", "tiny", steps=1, progress=False, init=base,
+              overrides={"encoder": "resnet34"})
+    with pytest.raises(ModelLoadError, match="no model"):
+        train(dataset_dir, tmp_path / "bad", "tiny", steps=1, progress=False,
+              init=tmp_path / "missing")
 
 
 def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):

@@ -38,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=positive_int, default=None,
                    help="CPU threads for torch (1 is fastest on a busy 2-core machine)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--init", metavar="MODEL", default=None,
+                   help="fine-tune: start from this model's weights (a shipped name such as "
+                        "default, a run folder or a .safetensors file) with a fresh optimizer "
+                        "and schedule; its architecture is kept (--image-size may change)")
     p.add_argument("--mode", choices=MODES, default=None, help="override the preset's mode")
     p.add_argument("--encoder", choices=("resnet18", "resnet34"), default=None)
     p.add_argument("--image-size", type=at_least(16), default=None,
@@ -66,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
                  "batch_size": args.batch_size, "lr": args.lr, "val_every": args.val_every}
     result = train(args.data, args.out, preset=args.config, steps=args.steps, epochs=args.epochs,
                    seed=args.seed, device=args.device, resume=args.resume, overrides=overrides,
-                   progress=not args.no_progress)
+                   progress=not args.no_progress, init=args.init)
     summary: dict[str, Any] = {
         "run": str(result.run), "step": result.step, "val_chamfer_l2": result.val_chamfer_l2,
         "samples_per_s": result.samples_per_s}

@@ -45,6 +45,11 @@ def _resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
         f"--export NAME`, or pass a path to a .safetensors file or a run folder.")
 
 
+def resolve_weights(name_or_path: str | Path) -> Path:
+    """The weights file of a shipped model name, a run folder or a ``.safetensors`` file."""
+    return _resolve(name_or_path)[0]
+
+
 def load_model(name_or_path: str | Path = "default",
                device: str | None = None) -> tuple[MultiHOF, ModelConfig]:
     """A Multi-HOF network in eval mode on ``device`` (None/auto: cuda if available), + config.

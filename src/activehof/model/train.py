@@ -35,6 +35,7 @@ from activehof.model.checkpoint import (
     load_training_state,
     save_training_state,
     save_weights,
+    sha256_file,
 )
 from activehof.model.config import (
     ModelConfig,
@@ -46,6 +47,7 @@ from activehof.model.config import (
 from activehof.model.device import autocast, resolve_device, resolve_precision
 from activehof.model.losses import chamfer_loss
 from activehof.model.network import MultiHOF
+from activehof.model.predictor import load_model, resolve_weights
 from activehof.model.torch_dataset import Batch, KViewSampler, field_of_view_deg, load_objects
 
 
@@ -243,10 +245,52 @@ def _check_resume_overrides(saved: ModelConfig, tsaved: TrainConfig,
                              "new run with another --out")
 
 
+# Fields a warm start may change: the convolutional encoder and the pooling read any image
+# size; every other field fixes the shape of a weight tensor or the meaning of the output.
+WARM_START_CHANGEABLE = ("image_size",)
+
+
+def warm_start_config(init: ModelConfig, overrides: dict | None, ds: Dataset) -> ModelConfig:
+    """The model config of a run warm-started from a model with config ``init``.
+
+    The architecture is the init model's; only :data:`WARM_START_CHANGEABLE` fields may be
+    overridden. The dataset must show the field of view the init model was trained on.
+    """
+    mcfg = dataclasses.replace(init)
+    for key, value in (overrides or {}).items():
+        if value is None or not hasattr(mcfg, key) or value == getattr(mcfg, key):
+            continue
+        if key not in WARM_START_CHANGEABLE:
+            raise ValueError(f"--{key.replace('_', '-')} {value} cannot change a warm-started "
+                             f"model (--init has {getattr(mcfg, key)}); drop it, or train from "
+                             "scratch without --init")
+        setattr(mcfg, key, value)
+    fov = field_of_view_deg(ds.intrinsics)
+    if not np.allclose(fov, (mcfg.fov_x_deg, mcfg.fov_y_deg), atol=0.05):
+        raise ValueError(f"{ds.root} has a field of view of {fov[0]:.1f} x {fov[1]:.1f} degrees "
+                         f"but the --init model was trained on {mcfg.fov_x_deg:.1f} x "
+                         f"{mcfg.fov_y_deg:.1f}; build the dataset with the same intrinsics "
+                         "(activehof data build --size) or train from scratch")
+    return mcfg
+
+
+def _init_record(run: Path, init: str | Path | None, resume: bool) -> dict:
+    """``{"init": {"model", "sha256"}}`` for config.json: the warm start this run began from
+    (kept from the saved config on resume), or {} for a run trained from scratch."""
+    if resume:
+        saved = read_json(run / "config.json", "training run config")
+        return {"init": saved["init"]} if "init" in saved else {}
+    if init is None:
+        return {}
+    return {"init": {"model": str(init), "sha256": sha256_file(resolve_weights(init))}}
+
+
 def _run_configs(run: Path, ds: Dataset, preset: str, seed: int | None, resume: bool,
-                 overrides: dict | None) -> tuple[ModelConfig, TrainConfig]:
+                 overrides: dict | None, init: ModelConfig | None = None
+                 ) -> tuple[ModelConfig, TrainConfig]:
     """The run's configuration: the saved one on resume (refusing overrides that would change
-    it), else the preset's with the overrides and the dataset's field of view."""
+    it), else the preset's with the overrides and the dataset's field of view (the model part
+    taken from ``init``, the warm start's model, when given)."""
     if resume:
         if not (run / "state.json").exists():
             raise ValueError(f"{run} has no state.json to resume from; start without --resume")
@@ -259,6 +303,8 @@ def _run_configs(run: Path, ds: Dataset, preset: str, seed: int | None, resume: 
         raise ValueError(f"{run} already holds a training run; pass --resume to continue it "
                          "or choose another --out")
     mcfg, tcfg = _configs(preset, {**(overrides or {}), "seed": seed})
+    if init is not None:
+        mcfg = warm_start_config(init, overrides, ds)
     if mcfg.fov_x_deg <= 0:
         mcfg.fov_x_deg, mcfg.fov_y_deg = field_of_view_deg(ds.intrinsics)
     return mcfg, tcfg
@@ -284,16 +330,22 @@ class _Loop:
 def train(data: str | Path, out: str | Path, preset: str = "default", steps: int | None = None,
           epochs: float | None = None, seed: int | None = None, device: str = "auto",
           resume: bool = False, overrides: dict | None = None,
-          progress: bool = True) -> TrainResult:
+          progress: bool = True, init: str | Path | None = None) -> TrainResult:
     """Train (or resume) a Multi-HOF run on a dataset; see the module docstring for RUN's files.
 
     overrides: ModelConfig/TrainConfig fields replacing the preset's (None values ignored).
     steps/epochs: total length of the run (steps win); on resume they may extend it.
+    init: warm start (fine-tuning): a shipped model name, run folder or weights file whose
+    weights and architecture the new run starts from, with a fresh optimizer and schedule;
+    the preset and overrides set the training, and may change only the image size of the
+    network (:data:`WARM_START_CHANGEABLE`). Ignored on resume (the checkpoint holds the state).
     """
     run = Path(out)
     ds = Dataset(data)
     rank, world = _init_distributed()
-    mcfg, tcfg = _run_configs(run, ds, preset, seed, resume, overrides)
+    start_from = None if resume or init is None else load_model(init, device="cpu")[0]
+    mcfg, tcfg = _run_configs(run, ds, preset, seed, resume, overrides,
+                              None if start_from is None else start_from.config)
     train_ids, val_ids = split_train_val(ds.object_ids("train"), tcfg.val_fraction, tcfg.seed)
     if not train_ids:
         raise ValueError(f"{ds.root} has no objects in split 'train'")
@@ -307,7 +359,10 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
 
     torch.manual_seed(tcfg.seed)
-    model = MultiHOF(mcfg).to(dev)
+    model = MultiHOF(mcfg)
+    if start_from is not None:
+        model.load_state_dict(start_from.state_dict())
+    model.to(dev)
     optimizer = make_optimizer(model, tcfg)
     start = 0
     if resume:
@@ -320,7 +375,8 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         run.mkdir(parents=True, exist_ok=True)
         atomic_write_json(run / "config.json", {
             "model": dataclasses.asdict(mcfg), "train": dataclasses.asdict(tcfg),
-            "data": str(ds.root.resolve()), "train_ids": train_ids, "val_ids": val_ids})
+            "data": str(ds.root.resolve()), "train_ids": train_ids, "val_ids": val_ids,
+            **_init_record(run, init, resume)})
         atomic_write_bytes(run / "log.jsonl", kept_log.encode())
     objects = load_objects(ds, train_ids, mcfg, progress and rank == 0)
     val_sampler = (KViewSampler(load_objects(ds, val_ids, mcfg, False), tcfg, mcfg, False)

@@ -8,7 +8,8 @@ again after the belief has taken in the new image. When the candidates together 
 alpha, it covers as much as they can. The size of the cover is the planner's own
 estimate of the views still needed (``views_left``), a number a robot user can act on.
 
-Which view of the cover comes next: ``order="gain"`` the one with the largest new coverage;
+Which view of the cover comes next: ``order="gain"`` the greedy counterpart's view when some
+minimum cover contains it, else the cover's view with the largest new coverage;
 ``order="tour"`` the first of a short tour through the cover from the current camera
 (:func:`short_tour`, angles between view directions), which shortens the camera's path.
 """
@@ -102,6 +103,26 @@ class ReplannedCoverChoice:
         self.last = solve_partial_cover(sees, need, time_limit=self.time_limit)
         views = self.last.views
         if self.order == "gain":
-            return views[int(np.argmax(gains[views]))]
+            return self._greedy_unless_it_costs_a_view(planner, candidates, gains, sees, need)
         # Every camera looks at W's centre: the optical axis is the view direction.
         return views[short_tour(planner.poses[-1][:3, 2], candidates[views, :3, 2])[0]]
+
+    def _greedy_unless_it_costs_a_view(self, planner: CoveragePlanner, candidates: np.ndarray,
+                                       gains: np.ndarray, sees: np.ndarray, need: int) -> int:
+        """The greedy counterpart's view when a minimum cover contains it, else the view of the
+        minimum cover with the largest gain.
+
+        Minimum covers are rarely unique, and the belief is uncertain: leaving the greedy view
+        only when the belief shows that taking it costs a view keeps the cover planner from
+        trading a robust choice for an arbitrary one among equally small covers.
+        """
+        assert self.last is not None
+        greedy = self.fallback.choose(planner, candidates, gains)
+        if greedy in self.last.views:
+            return greedy
+        with_greedy = solve_partial_cover(sees, need, required=[greedy],
+                                          time_limit=self.time_limit)
+        if len(with_greedy.views) <= len(self.last.views):
+            self.last = with_greedy
+            return greedy
+        return self.last.views[int(np.argmax(gains[self.last.views]))]
