@@ -374,7 +374,13 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     for stats in result["per_k"].values():
         assert {"iou", "iou_std", "chamfer_l1", "chamfer_l2", "fscore"} <= set(stats)
         assert 0 <= stats["iou"] <= 1 and stats["chamfer_l1"] > 0
+    # A perfect reconstruction (the true surface resampled) bounds what a model can score.
+    ceiling = result["ceiling"]
+    assert ceiling["n"] == 2 and ceiling["chamfer_l1"] < min(
+        stats["chamfer_l1"] for stats in result["per_k"].values())
+    assert ceiling["fscore"] > max(stats["fscore"] for stats in result["per_k"].values())
     assert (tmp_path / "ev" / "summary.md").read_text().startswith("| k |")
+    assert "ceiling" in (tmp_path / "ev" / "summary.md").read_text()
     # Corrected by the views' depth, the (barely trained) prediction gets much closer.
     assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),
                  "--views", "1..2", "--points", "200", "--depth", "--json"]) == 0

@@ -80,7 +80,8 @@ def run_recon(args: argparse.Namespace) -> int:
     if args.json:
         print_json({"model": args.model, "split": args.split, "depth": args.depth,
                     "objects": result["objects"],
-                    "per_k": {str(k): v for k, v in result["per_k"].items()}})
+                    "per_k": {str(k): v for k, v in result["per_k"].items()},
+                    "ceiling": result["ceiling"]})
     else:
         print(markdown_table(result), end="")
     return 0

@@ -5,6 +5,10 @@ first k are used for each k, so the view sets are nested. Each view goes through
 :meth:`Predictor.add` exactly like a planner's observation. Metrics per object and k: voxel IoU
 (``activehof.geometry.voxels.occupancy_iou``, 32^3 over the true points' bounding cube),
 Chamfer-L1/L2 and F-score@1% of the true bounding-box diagonal (:mod:`activehof.model.metrics`).
+
+Finite point sets keep these metrics below their ideal values even for a perfect
+reconstruction, so every evaluation also scores a second, independent sample of each true
+surface (``ceiling``): the best any reconstruction can score with this many points.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from activehof.io import atomic_write_bytes, atomic_write_json
 from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
+from activehof.objects.mesh import load_mesh, sample_surface
 from activehof.reconstruction.depth_fusion import fuse_points
 
 METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
@@ -94,6 +99,17 @@ def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: 
             for k, pred in preds.items()]
 
 
+def ceiling_metrics(dataset: Dataset, object_id: str, n_points: int | None = None,
+                    seed: int = 0, iou_resolution: int = 32) -> dict[str, float]:
+    """The metrics of a perfect reconstruction of one object: a fresh sample of its true
+    surface (the dataset's mesh; as many points as the prediction) against its true points."""
+    true, _ = dataset.points(object_id)
+    mesh = load_mesh(dataset.mesh_path(object_id))
+    again, _ = sample_surface(mesh, n_points or len(true),
+                              seed=zlib.crc32(f"ceiling/{seed}/{object_id}".encode()))
+    return reconstruction_metrics(again, true, iou_resolution)
+
+
 def reconstruction_metrics(pred: np.ndarray, true: np.ndarray, iou_resolution: int = 32
                            ) -> dict[str, float]:
     """IoU (voxels over the true points' bounding cube), Chamfer-L1/L2, F-score@1 % (with its
@@ -112,33 +128,40 @@ def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str 
     n_points: predicted points per reconstruction (default: as many as the true points).
     depth: correct each prediction with the views' depth (see :func:`reconstruct_object`).
     Each row: object id, k, and the metrics of :data:`METRICS` (+ precision, recall, tau).
-    per_k[k]: mean of each metric, its std (``<metric>_std``) and the object count ``n``.
+    per_k[k]: mean of each metric, its std (``<metric>_std``) and the object count ``n``;
+    ``ceiling``: the same summary for a perfect reconstruction (:func:`ceiling_metrics`).
     """
     ids = dataset.object_ids(split)
     if not ids:
         raise ValueError(f"{dataset.root} has no objects in split {split!r}")
     predictor = Predictor(model)
-    rows = []
+    rows, perfect = [], []
     for oid in tqdm(ids, desc=f"eval {split}", disable=not progress, leave=False):
         rows += evaluate_object(predictor, dataset, oid, ks, n_points, seed, iou_resolution,
                                 depth)
-    per_k = {}
-    for k in ks:
-        sel = [r for r in rows if r["k"] == k]
-        summary: dict = {"n": len(sel)}
-        for name in METRICS:
-            vals = np.array([r[name] for r in sel])
-            summary[name], summary[f"{name}_std"] = float(vals.mean()), float(vals.std())
-        per_k[k] = summary
+        perfect.append(ceiling_metrics(dataset, oid, n_points, seed, iou_resolution))
+    per_k = {k: _summary([r for r in rows if r["k"] == k]) for k in ks}
     return {"split": split, "views": ks, "seed": seed, "depth": depth, "objects": len(ids),
-            "rows": rows, "per_k": per_k}
+            "rows": rows, "per_k": per_k, "ceiling": _summary(perfect)}
+
+
+def _summary(rows: list[dict]) -> dict:
+    """Mean and std of each metric of :data:`METRICS` over rows, and their count ``n``."""
+    summary: dict = {"n": len(rows)}
+    for name in METRICS:
+        vals = np.array([r[name] for r in rows])
+        summary[name], summary[f"{name}_std"] = float(vals.mean()), float(vals.std())
+    return summary
 
 
 def markdown_table(result: dict) -> str:
-    """The per-k summary as a Markdown table (mean / std)."""
+    """The per-k summary as a Markdown table (mean / std), the ceiling as its last row."""
     lines = ["| k | IoU | Chamfer-L1 (mm) | Chamfer-L2 (mm²) | F-score@1% |",
              "|---|---|---|---|---|"]
-    for k, s in result["per_k"].items():
+    rows = list(result["per_k"].items())
+    if "ceiling" in result:
+        rows.append(("ceiling (true surface resampled)", result["ceiling"]))
+    for k, s in rows:
         lines.append(f"| {k} | {s['iou']:.3f} / {s['iou_std']:.3f} "
                      f"| {1e3 * s['chamfer_l1']:.2f} / {1e3 * s['chamfer_l1_std']:.2f} "
                      f"| {1e6 * s['chamfer_l2']:.2f} / {1e6 * s['chamfer_l2_std']:.2f} "
