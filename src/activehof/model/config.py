@@ -152,9 +152,10 @@ PRESETS: dict[str, dict[str, dict]] = {
     # Fine-tuning `cpu-long` to sharper surfaces (`--init default`): 4x the points per sample.
     # With 512 points the Chamfer loss cannot place points more precisely than their spacing:
     # theta fitted directly reaches IoU 0.60 / F-score 0.53 with 512 points per step and
-    # 0.69 / 0.72 with 2048 (benchmarks/f_theta_capacity.py, docs/model.md).
+    # 0.69 / 0.72 with 2048 (benchmarks/f_theta_capacity.py, docs/model.md). The peak lr is a
+    # fine-tune's: from `default`, the loss rose by half once the lr passed ~6e-5.
     "cpu-dense": {"model": {"encoder": "resnet18", "image_size": 64, "mode": "pose-aware"},
-                  "train": {"batch_size": 16, "n_points": 2048, "n_target": 2048, "lr": 1.5e-4,
+                  "train": {"batch_size": 16, "n_points": 2048, "n_target": 2048, "lr": 5e-5,
                             "warmup_steps": 100, "val_every": 500, "val_fraction": 0.05}},
     # Fast CPU runs and experiments: 64 px, smaller batches.
     "fast": {"model": {"encoder": "resnet18", "image_size": 64, "mode": "pose-aware"},
