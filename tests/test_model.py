@@ -345,6 +345,10 @@ def test_warm_start_begins_from_the_init_weights_and_keeps_their_architecture(da
     assert saved["model"]["f_hidden"] == [32] and saved["model"]["image_size"] == 40
     assert saved["train"]["n_points"] == 512  # fast's recipe
     assert saved["init"]["sha256"] == sha256_file(base / "model.safetensors")
+    (tmp_path / "weights").mkdir()
+    info = export_model(tuned, "tuned", weights_dir=tmp_path / "weights", card_dir=tmp_path)
+    assert info["init"] == saved["init"]
+    assert "fine-tuned from" in (tmp_path / "model-card-tuned.md").read_text()
     a, b = _tensors(base), _tensors(tuned)
     assert a.keys() == b.keys()
     for name in a:

@@ -77,6 +77,8 @@ OPTIONS: dict[str, list[Option]] = {
                     ("--train-config", "train_config", str, "trainer preset for those models"),
                     ("--train-steps", "train_steps", positive_int,
                      "training steps of those models"),
+                    ("--train-points", "train_points", positive_int,
+                     "points per sample in those models' training loss"),
                     ("--views", "views", view_counts, "k values for Table VI (1..7)"),
                     ("--alphas", "alphas", _fractions, "true mug coverage levels"),
                     *PLANNING],

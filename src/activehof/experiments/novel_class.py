@@ -56,6 +56,9 @@ class NovelClassConfig(SweepSettings):
     """Trainer preset of the models trained here."""
     train_steps: int | None = None
     """Training steps (None: the preset's)."""
+    train_points: int | None = None
+    """Predicted and true points per sample in the training loss (None: the preset's); more
+    points give sharper surfaces (docs/model.md, "What limits the surface")."""
     views: tuple[int, ...] = tuple(range(1, 8))
     points: int | None = None
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
@@ -98,8 +101,9 @@ def ensure_trained(ctx: Context, dataset, class_name: str, cfg: NovelClassConfig
     done = read_json(state, "experiment state")["step"] if state.exists() else 0
     if done < steps or not (run / "model.safetensors").exists():
         data = class_view(dataset, class_name, ctx.out / f"data-{class_name}")
+        points = {"n_points": cfg.train_points, "n_target": cfg.train_points}
         train(data, run, cfg.train_config, steps=steps, device=ctx.device,
-              resume=state.exists(), progress=ctx.progress)
+              resume=state.exists(), progress=ctx.progress, overrides=points)
     return str(run)
 
 

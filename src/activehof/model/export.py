@@ -62,6 +62,7 @@ def export_model(run: str | Path, name: str, weights_dir: str | Path | None = No
         "samples_seen": state["step"] * batch,
         "step_hours": round(sum(batch / r for r in rates) / 3600, 3),
         "precision": next((r["precision"] for r in log if "precision" in r), "fp32"),
+        "init": config.get("init"),
     }
     atomic_write_json(weights_dir / f"{name}.json", info)
     card = Path(card_dir) if card_dir is not None else default_card_dir()
@@ -69,10 +70,20 @@ def export_model(run: str | Path, name: str, weights_dir: str | Path | None = No
     return info
 
 
+def _init_line(info: dict) -> str:
+    """The card's line on the warm start (empty for a model trained from scratch)."""
+    init = info.get("init")
+    if not init:
+        return ""
+    return (f"\n- Warm start: fine-tuned from `{init['model']}` (weights sha256 "
+            f"`{init['sha256'][:16]}...`); the figures above are this fine-tuning run's.")
+
+
 def model_card(info: dict) -> str:
     """A Markdown model card from a sidecar's content."""
     m, t = info["model_config"], info["train_config"]
     val = info["val_chamfer_l2"]
+    warm = _init_line(info)
     return f"""# Model card: `{info['name']}`
 
 Multi-HOF (activehof.model): {m['encoder']} image encoder at {m['image_size']} px, mode
@@ -84,7 +95,7 @@ weights, {info['size_mb']} MB, sha256 `{info['sha256'][:16]}...`.
 - Training: {info['steps']} steps, batch {t['batch_size']} ({info['samples_seen']} samples),
   k in 1..{t['max_views']}, {t['n_points']} points, Adam lr {t['lr']} ({t['lr_schedule']},
   {t.get('warmup_steps', 0)} warm-up steps), {info['precision']}, seed {t['seed']}; median
-  {info['median_samples_per_s']:.1f} samples/s, {info['step_hours']:.2f} h of steps.
+  {info['median_samples_per_s']:.1f} samples/s, {info['step_hours']:.2f} h of steps.{warm}
 - Validation Chamfer (squared, m^2): {val if val is None else f'{val:.3e}'}.
 - Input: masked RGB (black background), cropped to {m['fov_x_deg']:.1f} x {m['fov_y_deg']:.1f}
   degrees around the principal point. Output: points in the world frame (z up, metres).
