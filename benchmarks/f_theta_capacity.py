@@ -5,10 +5,11 @@ This benchmark finds that theta by gradient descent (Adam on theta alone, no ima
 procedural objects and for several f_theta architectures, with the training loss (the Chamfer
 loss in output units on unit-ball samples), and reports the reconstruction metrics of
 ``activehof eval recon`` (IoU on 32^3, Chamfer-L1, F-score@1 %). It tells whether the mapping
-MLP's capacity limits the learned prior (the trained `default` reaches IoU 0.52 and F-score
-0.44 with 11 views on the procedural test split, docs/model.md).
+MLP's capacity or the loss limits the learned prior (with 11 views on the procedural test split
+the model trained with 512 points reached IoU 0.52 and F-score 0.44, the shipped `default`,
+fine-tuned with 2048, 0.57 and 0.51: docs/model.md).
 
-    python benchmarks/f_theta_capacity.py --quick          # ~3 min on 2 cores
+    python benchmarks/f_theta_capacity.py --quick          # ~70 s on 2 cores
     python benchmarks/f_theta_capacity.py --hidden 1024 128,128,128 --steps 3000 --points 2048
 
 The first row, ``ceiling``, scores a second sample of each true surface: what a perfect
@@ -30,34 +31,33 @@ from activehof.model.config import ModelConfig
 from activehof.model.evaluate import reconstruction_metrics
 from activehof.model.losses import chamfer_loss
 from activehof.model.network import MultiHOF, sample_unit_ball
+from activehof.objects.mesh import sample_surface
 from activehof.objects.procedural import CLASSES, generate
 
 
-def surface_pools(n_objects: int, n_points: int, seed: int) -> list[np.ndarray]:
-    """Surface points (n_points, 3) of procedural test-style objects, cycling the classes."""
-    pools = []
-    for i in range(n_objects):
-        mesh = generate(CLASSES[i % len(CLASSES)], seed + i // len(CLASSES))
-        points, _ = trimesh.sample.sample_surface(mesh, n_points, seed=seed + i)
-        pools.append(np.asarray(points, dtype=np.float64))
-    return pools
+def test_meshes(n_objects: int, seed: int) -> list[trimesh.Trimesh]:
+    """Procedural objects cycling the classes (seed, seed + 1, ... per class)."""
+    return [generate(CLASSES[i % len(CLASSES)], seed + i // len(CLASSES))
+            for i in range(n_objects)]
 
 
-def ceiling(pools: list[np.ndarray], seed: int) -> list[dict[str, float]]:
+def surface_pools(meshes: list[trimesh.Trimesh], n_points: int, seed: int) -> list[np.ndarray]:
+    """Surface points (n_points, 3) of each mesh: the truth each theta is fitted to."""
+    return [sample_surface(mesh, n_points, seed=seed + i)[0] for i, mesh in enumerate(meshes)]
+
+
+def ceiling(meshes: list[trimesh.Trimesh], pools: list[np.ndarray], seed: int
+            ) -> list[dict[str, float]]:
     """The metrics of a perfect reconstruction: a second, independent sample of each true
     surface, as many points as the truth. Finite samples keep IoU and F-score below 1 (4096
     points: IoU 0.71, F-score 0.63; 10000: 0.90 and 0.91 on these objects)."""
-    rows = []
-    for i, true in enumerate(pools):
-        mesh = generate(CLASSES[i % len(CLASSES)], seed + i // len(CLASSES))
-        again, _ = trimesh.sample.sample_surface(mesh, len(true), seed=seed + 10_000 + i)
-        rows.append(reconstruction_metrics(np.asarray(again, dtype=np.float64), true))
-    return rows
+    again = surface_pools(meshes, len(pools[0]), seed + 10_000)
+    return [reconstruction_metrics(a, t) for a, t in zip(again, pools, strict=True)]
 
 
 def fit(hidden: tuple[int, ...], pools: list[np.ndarray], steps: int, n_points: int,
-        lr: float, seed: int) -> list[dict[str, float]]:
-    """Fit one theta per object; returns the metrics of each fitted f_theta."""
+        lr: float, seed: int) -> tuple[list[dict[str, float]], int]:
+    """Fit one theta per object; returns the metrics of each fitted f_theta and |theta|."""
     torch.manual_seed(seed)
     net = MultiHOF(ModelConfig(image_size=32, mode="canonical", f_hidden=hidden))
     scale = net.config.output_scale_m
@@ -78,7 +78,8 @@ def fit(hidden: tuple[int, ...], pools: list[np.ndarray], steps: int, n_points: 
     with torch.no_grad():
         x = sample_unit_ball(len(pools), targets.shape[1], gen)
         pred = (net.apply_f(theta, x) * scale + offset).numpy()
-    return [reconstruction_metrics(p, t) for p, t in zip(pred, pools, strict=True)]
+    return ([reconstruction_metrics(p, t) for p, t in zip(pred, pools, strict=True)],
+            net.n_theta)
 
 
 def main() -> None:
@@ -96,7 +97,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.quick:
         args.objects, args.steps = 6, 800
-    pools = surface_pools(args.objects, args.eval_points, args.seed)
+    meshes = test_meshes(args.objects, args.seed)
+    pools = surface_pools(meshes, args.eval_points, args.seed)
     print(f"{args.objects} objects, {args.steps} Adam steps on theta alone, "
           f"{args.points} points per step; metrics on {args.eval_points} points")
     print(f"{'f_theta hidden':>16} {'|theta|':>8} {'IoU':>6} {'F@1%':>6} {'CD-L1 mm':>9}")
@@ -105,10 +107,9 @@ def main() -> None:
                                   for spec in args.hidden]
     for name, hidden in runs:
         if hidden is None:
-            rows, n_theta = ceiling(pools, args.seed), 0
+            rows, n_theta = ceiling(meshes, pools, args.seed), 0
         else:
-            rows = fit(hidden, pools, args.steps, args.points, args.lr, args.seed)
-            n_theta = MultiHOF(ModelConfig(image_size=32, f_hidden=hidden)).n_theta
+            rows, n_theta = fit(hidden, pools, args.steps, args.points, args.lr, args.seed)
         mean = {k: float(np.mean([r[k] for r in rows])) for k in ("iou", "fscore", "chamfer_l1")}
         summary[name] = {"iou": round(mean["iou"], 4), "fscore": round(mean["fscore"], 4),
                          "chamfer_l1_mm": round(1000 * mean["chamfer_l1"], 3),
