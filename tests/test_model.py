@@ -365,9 +365,11 @@ def test_warm_start_begins_from_the_init_weights_and_keeps_their_architecture(da
 def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--data", str(dataset_dir), "--out", str(run), "--config", "tiny",
-                 "--steps", "2", "--no-progress", "--json"]) == 0
+                 "--steps", "2", "--points", "96", "--no-progress", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["step"] == 2 and summary["samples_per_s"] > 0
+    recipe = json.loads((run / "config.json").read_text())["train"]
+    assert recipe["n_points"] == recipe["n_target"] == 96  # --points sets both
     for name in ("config.json", "log.jsonl", "loss.png", "state.json", "model.safetensors"):
         assert (run / name).is_file(), name
     assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),

@@ -30,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "the same command resumes an interrupted build.")
     b.add_argument("--out", type=output_folder, required=True, help="dataset folder")
     b.add_argument("--classes", default=None,
-                   help="procedural classes, e.g. shoe,mug (see `activehof shapes list`)")
+                   help="procedural classes, e.g. shoe,mug (see `activehof shapes list`); "
+                        "CLASS:wide draws from the wide variety (open shoes, lids, shallow and "
+                        "deep vessels), e.g. shoe,shoe:wide")
     b.add_argument("--count", default="20",
                    help="objects per class: one number, or one per class (200,100)")
     b.add_argument("--meshes", type=Path, default=None,

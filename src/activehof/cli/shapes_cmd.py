@@ -22,6 +22,8 @@ PREVIEW_ELEVATION_DEG = 38.0
 
 
 def register(subparsers) -> None:
+    from activehof.objects.procedural import VARIETIES
+
     parser = subparsers.add_parser("shapes", help="procedural object classes: list, sample",
                                    description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -40,6 +42,9 @@ def register(subparsers) -> None:
                         help="contact-sheet cell size in pixels (default 160)")
     sample.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="fix a class parameter, e.g. --param type=boot (repeatable)")
+    sample.add_argument("--variety", choices=VARIETIES, default="standard",
+                        help="standard: the shipped models' ranges; wide: wider ranges and open "
+                             "shoes, lids, shallow and deep vessels")
     sample.add_argument("--columns", type=positive_int, default=4, help="contact-sheet columns")
     sample.add_argument("--json", action="store_true", help="print one JSON object at the end")
     sample.set_defaults(func=_sample)
@@ -95,7 +100,7 @@ def _sample(args: argparse.Namespace) -> int:
     for seed in tqdm(range(args.seed, args.seed + args.count), desc=f"{args.class_name}",
                      unit="obj", disable=args.json):
         start = time.perf_counter()
-        mesh = generate(args.class_name, seed, **params)
+        mesh = generate(args.class_name, seed, args.variety, **params)
         generate_seconds += time.perf_counter() - start
         path = args.out / f"{args.class_name}-{seed}.ply"
         # trimesh types export() for every format (dict, str or bytes); binary PLY is bytes

@@ -47,6 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--image-size", type=at_least(16), default=None,
                    help="network input size (pixels)")
     p.add_argument("--batch-size", type=positive_int, default=None)
+    p.add_argument("--points", type=positive_int, default=None,
+                   help="points per sample: unit-ball samples mapped by f_theta and target "
+                        "surface points compared by the Chamfer loss (at most the dataset's "
+                        "surface points, see data build --points)")
     p.add_argument("--lr", type=positive_float, default=None)
     p.add_argument("--val-every", type=positive_int, default=None,
                    help="validate/checkpoint interval")
@@ -67,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.threads)
     overrides = {"mode": args.mode, "encoder": args.encoder, "image_size": args.image_size,
-                 "batch_size": args.batch_size, "lr": args.lr, "val_every": args.val_every}
+                 "batch_size": args.batch_size, "lr": args.lr, "val_every": args.val_every,
+                 "n_points": args.points, "n_target": args.points}
     result = train(args.data, args.out, preset=args.config, steps=args.steps, epochs=args.epochs,
                    seed=args.seed, device=args.device, resume=args.resume, overrides=overrides,
                    progress=not args.no_progress, init=args.init)

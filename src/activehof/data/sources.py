@@ -36,11 +36,15 @@ class ObjectSource:
     """Length unit of the mesh file."""
     scale: float = 1.0
     """Extra scale factor applied after the unit (e.g. a URDF's mesh scale)."""
+    variety: str = "standard"
+    """Parameter distributions of a procedural object (``objects.procedural.VARIETIES``)."""
 
     @property
     def description(self) -> str:
-        return (f"mesh {self.path}" if self.path is not None
-                else f"procedural {self.class_name} seed {self.seed}")
+        if self.path is not None:
+            return f"mesh {self.path}"
+        wide = "" if self.variety == "standard" else f" ({self.variety})"
+        return f"procedural {self.class_name}{wide} seed {self.seed}"
 
     def make_mesh(self) -> trimesh.Trimesh:
         """The normalised mesh (metres, on z = 0, centred in x/y)."""
@@ -50,7 +54,7 @@ class ObjectSource:
 
         if self.seed is None:  # the error generate() raises for it
             raise ValueError("seed must be a non-negative integer, got None")
-        return normalize_mesh(generate(self.class_name, self.seed))
+        return normalize_mesh(generate(self.class_name, self.seed, self.variety))
 
 
 def split_indices(count: int, test_fraction: float, seed: int) -> np.ndarray:
@@ -73,18 +77,28 @@ def object_seed(base_seed: int, class_name: str, index: int) -> int:
 
 def procedural_sources(counts: dict[str, int], test_fraction: float, seed: int
                        ) -> list[ObjectSource]:
-    """Objects from the procedural generators: ``counts`` maps class name -> how many."""
-    from activehof.objects.procedural import CLASSES
+    """Objects from the procedural generators: ``counts`` maps a class name -> how many.
+
+    A key ``CLASS:VARIETY`` (e.g. ``shoe:wide``) draws from that variety; its objects are named
+    ``shoe-wide-0000`` ... and seeded apart from the standard ones, so one dataset can hold both.
+    """
+    from activehof.objects.procedural import CLASSES, VARIETIES
 
     sources = []
-    for class_name, count in counts.items():
+    for key, count in counts.items():
+        class_name, _, variety = key.partition(":")
+        variety = variety or "standard"
         if class_name not in CLASSES:
             raise ValueError(f"unknown object class {class_name!r}; known: {', '.join(CLASSES)}")
+        if variety not in VARIETIES:
+            raise ValueError(f"unknown variety {variety!r} in {key!r}; use CLASS or CLASS:VARIETY "
+                             f"with a variety of {', '.join(VARIETIES)}")
+        prefix = class_name if variety == "standard" else f"{class_name}-{variety}"
         is_test = split_indices(count, test_fraction, seed)
         for i in range(count):
-            sources.append(ObjectSource(f"{class_name}-{i:04d}", class_name,
+            sources.append(ObjectSource(f"{prefix}-{i:04d}", class_name,
                                         "test" if is_test[i] else "train",
-                                        seed=object_seed(seed, class_name, i)))
+                                        seed=object_seed(seed, prefix, i), variety=variety))
     return sources
 
 

@@ -104,10 +104,16 @@ def with_dataset_size(cfg, dataset):
 # --- objects ---------------------------------------------------------------------------------
 
 def source_dict(source: ObjectSource) -> dict:
-    """An object source as plain data (unit params)."""
-    return {"object_id": source.object_id, "class_name": source.class_name,
+    """An object source as plain data (unit params).
+
+    The variety is named only when it is not the standard one, so that the cached units of
+    earlier sweeps keep their digests."""
+    data = {"object_id": source.object_id, "class_name": source.class_name,
             "split": source.split, "seed": source.seed, "path": source.path,
             "units": source.units}
+    if source.variety != "standard":
+        data["variety"] = source.variety
+    return data
 
 
 def source_from_dict(data: dict) -> ObjectSource:

@@ -9,6 +9,8 @@ that a training step is reproducible from its seed alone.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 from dataclasses import dataclass
 
@@ -23,6 +25,21 @@ from activehof.model.config import ModelConfig, TrainConfig
 from activehof.model.network import sample_unit_ball
 
 MAX_POINTS_KEPT = 8192  # ground-truth points kept per object in memory
+TRIM_EVERY = 64  # objects loaded between returns of freed heap memory to the system
+
+
+def release_freed_memory() -> None:
+    """Hand freed heap pages back to the operating system (glibc's ``malloc_trim``).
+
+    Loading an object allocates ~4 MB of temporaries (the full-size views) between the small
+    arrays that are kept; glibc keeps the freed pages mapped, so a 5000-object dataset held
+    21 GB instead of 2 GB (``benchmarks/load_memory.py``). A no-op where there is no glibc.
+    """
+    name = ctypes.util.find_library("c")
+    try:
+        ctypes.CDLL(name).malloc_trim(0)
+    except (OSError, AttributeError, TypeError):  # not glibc (macOS, Windows, musl)
+        pass
 
 
 def field_of_view_deg(intrinsics: Intrinsics) -> tuple[float, float]:
@@ -93,7 +110,10 @@ def load_objects(dataset: Dataset, ids: list[str], config: ModelConfig,
     """Load and preprocess the given objects of a dataset."""
     out = []
     intr = dataset.intrinsics
-    for oid in tqdm(ids, desc="loading objects", disable=not progress, leave=False):
+    for i, oid in enumerate(tqdm(ids, desc="loading objects", disable=not progress,
+                                 leave=False)):
+        if i % TRIM_EVERY == 0:
+            release_freed_memory()
         views = dataset.views(oid)
         masked = np.where(views.mask[..., None], views.rgb, 0).astype(np.uint8)
         points, _ = dataset.points(oid)
@@ -102,6 +122,7 @@ def load_objects(dataset: Dataset, ids: list[str], config: ModelConfig,
             points = points[keep]
         out.append(ObjectSamples(oid, to_network_images(masked, intr, config),
                                  views.camera_to_world, points.astype(np.float32)))
+    release_freed_memory()
     return out
 
 

@@ -2,7 +2,8 @@
 
 The outline in (r, z) runs from the base up the body, through a rounded shoulder to the neck
 and the cap, and is revolved (a superellipse section for "square" bottles). Types: wine (tall,
-long neck), water (ribbed body, short neck, screw cap), jar (wide mouth, lid) and square.
+long neck), water (ribbed body, short neck, screw cap), jar (wide mouth, lid) and square. The
+wide variety stretches each type's height and diameter ranges by a fifth either way.
 """
 
 from __future__ import annotations
@@ -14,10 +15,12 @@ from activehof.objects.procedural import lathe, sdf
 from activehof.objects.procedural.params import Choice, Range, pick, uniform
 
 TYPES = ("wine", "water", "jar", "square")
+HEIGHT = Range(0.08, 0.36, "height in metres (default: drawn per type)")
+DIAMETER = Range(0.04, 0.15, "body diameter in metres (default: drawn per type)")
 PARAMS = {
     "type": Choice(TYPES, "kind of bottle"),
-    "height": Range(0.10, 0.33, "height in metres (default: drawn per type)"),
-    "diameter": Range(0.045, 0.13, "body diameter in metres (default: drawn per type)"),
+    "height": HEIGHT,
+    "diameter": DIAMETER,
     "pattern": Choice(tx.PATTERNS, "pattern on the label"),
 }
 # (height range, diameter range, neck radius / body radius, shoulder start, neck start, cap)
@@ -44,10 +47,17 @@ def outline(kind: str, height: float, radius: float, rng: np.random.Generator) -
     return np.stack([r, z], -1)
 
 
-def build(rng: np.random.Generator, given: dict) -> tuple:
+def _widened(lo: float, hi: float, spec: Range) -> tuple[float, float]:
+    """[lo, hi] grown by a fifth either way, within the parameter's allowed range."""
+    return max(spec.lo, 0.8 * lo), min(spec.hi, 1.2 * hi)
+
+
+def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A bottle mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
     kind = pick(rng, TYPES, given, "type")
     (h0, h1), (d0, d1), neck, shoulder, _, cap = SHAPES[kind]
+    if wide:
+        (h0, h1), (d0, d1) = _widened(h0, h1, HEIGHT), _widened(d0, d1, DIAMETER)
     height = uniform(rng, h0, h1, given, "height")
     diameter = uniform(rng, d0, d1, given, "diameter")
     pattern = pick(rng, tx.PATTERNS, given, "pattern")

@@ -1,7 +1,8 @@
 """Bowls: revolved shells, round, flared (conical) or deep, with or without a foot ring.
 
 The wall follows r(z) = r_base + (r_rim - r_base) (z / h)^p from a flat base: p = 0.5 starts
-horizontal (a round bowl), p = 1 is a cone, p = 0.3 rises steeply (a deep cereal bowl).
+horizontal (a round bowl), p = 1 is a cone, p = 0.3 rises steeply (a deep cereal bowl). The
+wide variety reaches from deep plates (height 0.15 of the diameter) to deep bowls (0.6).
 """
 
 from __future__ import annotations
@@ -17,19 +18,25 @@ PROFILES = ("round", "flared", "deep")
 EXPONENTS = {"round": 0.5, "flared": 1.0, "deep": 0.3}
 PARAMS = {
     "profile": Choice(PROFILES, "wall profile"),
-    "diameter": Range(0.10, 0.26, "rim diameter in metres"),
-    "height": Range(0.035, 0.11, "height in metres"),
+    "diameter": Range(0.08, 0.28, "rim diameter in metres"),
+    "height": Range(0.02, 0.14, "height in metres (standard variety: 0.035 to 0.11)"),
     "foot": Choice(("yes", "no"), "a foot ring under the base"),
     "pattern": Choice(tx.PATTERNS, "glaze pattern"),
 }
 
 
-def build(rng: np.random.Generator, given: dict) -> tuple:
+# per variety: diameter range, height / diameter range, height clip
+SHAPES = {False: ((0.11, 0.24), (0.3, 0.45), (0.035, 0.11)),
+          True: ((0.08, 0.28), (0.15, 0.6), (0.02, 0.14))}
+
+
+def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A bowl mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
+    diameters, ratios, heights = SHAPES[wide]
     profile = pick(rng, PROFILES, given, "profile")
-    diameter = uniform(rng, 0.11, 0.24, given, "diameter")
-    ratio = float(rng.uniform(0.3, 0.45))  # height / diameter
-    height = float(given.get("height", np.clip(ratio * diameter, 0.035, 0.11)))
+    diameter = uniform(rng, *diameters, given, "diameter")
+    ratio = float(rng.uniform(*ratios))  # height / diameter
+    height = float(given.get("height", np.clip(ratio * diameter, *heights)))
     foot = pick(rng, ("yes", "no"), given, "foot")
     pattern = pick(rng, tx.PATTERNS, given, "pattern")
     rim = diameter / 2

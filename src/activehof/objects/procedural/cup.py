@@ -2,7 +2,9 @@
 
 All are revolved vessels (``lathe``): a tumbler is a tapered shell on a thick glass base, a paper
 cup a strongly tapered shell with a rolled rim bead, a stemmed glass a tulip-shaped bowl on a
-stem and a round foot.
+stem and a round foot. The wide variety draws shorter and taller cups and closes a third of the
+tumblers and paper cups with a takeaway lid (the cup is then a closed solid: its inside can never
+be seen).
 """
 
 from __future__ import annotations
@@ -17,20 +19,26 @@ from activehof.objects.procedural.params import Choice, Range, pick, uniform
 TYPES = ("tumbler", "paper", "stemmed")
 PARAMS = {
     "type": Choice(TYPES, "kind of cup or glass"),
-    "height": Range(0.07, 0.22, "height in metres (default: drawn per type)"),
+    "height": Range(0.05, 0.25, "height in metres (default: drawn per type)"),
     "diameter": Range(0.05, 0.10, "rim diameter in metres"),
     "pattern": Choice(tx.PATTERNS, "pattern on the outside"),
+    "lid": Choice(("yes", "no"), "a takeaway lid on a tumbler or paper cup (standard variety: "
+                  "no; wide: drawn)"),
 }
 HEIGHTS = {"tumbler": (0.08, 0.15), "paper": (0.08, 0.14), "stemmed": (0.15, 0.22)}
+WIDE_HEIGHTS = {"tumbler": (0.05, 0.18), "paper": (0.06, 0.18), "stemmed": (0.12, 0.25)}
 
 
-def build(rng: np.random.Generator, given: dict) -> tuple:
+def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A cup mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
     kind = pick(rng, TYPES, given, "type")
-    height = uniform(rng, *HEIGHTS[kind], given, "height")
+    height = uniform(rng, *(WIDE_HEIGHTS if wide else HEIGHTS)[kind], given, "height")
     diameter = uniform(rng, 0.06, 0.09, given, "diameter")
     pattern = pick(rng, tx.PATTERNS, given, "pattern")
+    if given.get("lid") == "yes" and kind == "stemmed":
+        raise ValueError("lid='yes' applies to type='tumbler' or 'paper', not 'stemmed'")
     rim = diameter / 2
+    lid = False
     if kind == "stemmed":
         field, outline, voxel, wall, inside = _stemmed(rng, height, rim)
     else:
@@ -41,10 +49,19 @@ def build(rng: np.random.Generator, given: dict) -> tuple:
         voxel, wall = lathe.vessel_voxel(outline, 0.003)
         shell = lathe.shell_table(outline, wall, voxel / 3)
         bead = 0.0025 if kind == "paper" else 0.0
+        lid = wide and rng.random() < 0.35
+        lid = given["lid"] == "yes" if "lid" in given else lid
 
         def field(x, y, z):
             r = np.sqrt(x * x + y * y)
             out = shell(r, z)
+            if lid:  # a closed solid: the filled inside under a snap-on lid with a raised rim
+                out = np.minimum(out, np.maximum(np.maximum(r - radius(z), -z), z - height))
+                out = np.minimum(out, sdf.extrude(r - rim - wall, z, height - 0.004,
+                                                  height + 0.002, radius=0.0015))
+                out = sdf.smooth_union(out, sdf.extrude(np.abs(r - 0.75 * rim) - 0.004, z,
+                                                        height, height + 0.007, radius=0.002),
+                                       0.002)
             if base > 0:  # the thick bottom of a tumbler
                 out = np.minimum(out, sdf.extrude(r - radius(z), z, 0.0, base, radius=0.002))
             if bead > 0:  # the rolled rim of a paper cup
@@ -54,8 +71,7 @@ def build(rng: np.random.Generator, given: dict) -> tuple:
         def inside(x, y, z):
             return np.maximum(np.sqrt(x * x + y * y) - radius(z) + 0.5 * wall,
                               base + 0.5 * wall - z)
-
-    top = float(outline[:, 1].max())
+    top = float(outline[:, 1].max()) + (0.008 if lid else 0.0)
     r_max = float(outline[:, 0].max()) + wall + 0.004
     lo, hi = np.array([-r_max, -r_max, -wall]), np.array([r_max, r_max, top + wall + 0.004])
     mesh = sdf.mesh_from_sdf(field, lo, hi, voxel)
@@ -66,7 +82,12 @@ def build(rng: np.random.Generator, given: dict) -> tuple:
         sleeve = (v[:, 2] > 0.3 * height) & (v[:, 2] < 0.7 * height)
         sleeve &= inside(v[:, 0], v[:, 1], v[:, 2]) > 0.5 * voxel
         colors[sleeve] = tx.random_color(rng, "cardboard")
+    if lid:  # plastic lid
+        colors[np.asarray(mesh.vertices)[:, 2] > height - 0.0045] = tx.random_color(
+            rng, str(rng.choice(["neutral", "dark"])))
     meta = {"type": kind, "height": height, "diameter": diameter, "pattern": pattern}
+    if wide or "lid" in given:
+        meta["lid"] = "yes" if lid else "no"
     return mesh, colors, meta
 
 

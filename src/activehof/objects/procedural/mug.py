@@ -4,7 +4,8 @@ Body profiles: cylinder, tapered (narrower at the rim), barrel (bulging) and con
 to the rim). The wall (= rim thickness) is the profile curve thickened (``lathe``). The
 handle is a tube around a curve in the x-z plane: a loop (half ellipse), a D (squircle) or an
 angular one (straight segments), with a round or flattened cross-section, clipped so that it
-never enters the cavity.
+never enters the cavity. The wide variety adds shallow (5 cm) to deep (18 cm) mugs and mugs
+with no handle or a second one at -x.
 """
 
 from __future__ import annotations
@@ -20,11 +21,14 @@ HANDLES = ("loop", "d", "angular")
 PARAMS = {
     "profile": Choice(PROFILES, "body profile"),
     "handle": Choice(HANDLES, "handle shape"),
-    "height": Range(0.07, 0.14, "height in metres"),
-    "diameter": Range(0.06, 0.11, "body diameter at mid height in metres"),
+    "height": Range(0.05, 0.18, "height in metres (standard variety: 0.07 to 0.14)"),
+    "diameter": Range(0.05, 0.13, "body diameter at mid height in metres (standard: to 0.11)"),
     "wall": Range(0.003, 0.009, "wall and rim thickness in metres (at least ~2 voxels)"),
     "pattern": Choice(tx.PATTERNS, "glaze pattern"),
+    "handles": Choice(("none", "one", "two"), "how many handles (standard variety: one; wide: "
+                      "drawn, the second at -x)"),
 }
+HANDLE_COUNTS = {"none": 0, "one": 1, "two": 2}
 
 
 def body_radius(profile: str, radius: float, height: float):
@@ -63,12 +67,21 @@ def handle_sdf(curve: np.ndarray, radius: float, flatten: float):
     return field
 
 
-def build(rng: np.random.Generator, given: dict) -> tuple:
+# (height range, largest diameter at height h) per variety
+HEIGHTS = {False: (0.07, 0.14), True: (0.05, 0.18)}
+
+
+def _largest_diameter(height: float, wide: bool) -> float:
+    return min(0.13, 0.6 * height + 0.05) if wide else min(0.11, 0.55 * height + 0.045)
+
+
+def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A mug mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
     profile = pick(rng, PROFILES, given, "profile")
     handle = pick(rng, HANDLES, given, "handle")
-    height = uniform(rng, 0.07, 0.14, given, "height")
-    diameter = uniform(rng, 0.06, min(0.11, 0.55 * height + 0.045), given, "diameter")
+    height = uniform(rng, *HEIGHTS[wide], given, "height")
+    diameter = uniform(rng, 0.05 if wide else 0.06, _largest_diameter(height, wide), given,
+                       "diameter")
     wall = uniform(rng, 0.004, 0.007, given, "wall")
     pattern = pick(rng, tx.PATTERNS, given, "pattern")
     tube = float(rng.uniform(0.0045, 0.0075))
@@ -82,22 +95,36 @@ def build(rng: np.random.Generator, given: dict) -> tuple:
     z_top, z_bottom = height * rng.uniform(0.72, 0.84), height * rng.uniform(0.18, 0.3)
     curve = handle_curve(handle, float(radius(z_top)), float(radius(z_bottom)), z_top, z_bottom,
                          reach)
-    grip = handle_sdf(curve, tube, flatten)
+    # a second handle at -x (a soup mug) or none (a beaker); drawn only in the wide variety
+    handles = int(rng.choice([0, 1, 1, 2])) if wide else 1
+    handles = HANDLE_COUNTS[given["handles"]] if "handles" in given else handles
+    one = handle_sdf(curve, tube, flatten)
+
+    def grip(x, y, z):
+        return one(x, y, z) if handles < 2 else np.minimum(one(x, y, z), one(-x, y, z))
 
     def inside(x, y, z):  # the open cavity (and everything above the base inside the wall)
         return np.maximum(np.sqrt(x * x + y * y) - radius(z) + 0.5 * wall, 0.5 * wall - z)
 
     def field(x, y, z):
         cup = sdf.revolve(body, x, y, z)
+        if handles == 0:
+            return cup
         return sdf.smooth_union(cup, np.maximum(grip(x, y, z), -inside(x, y, z)), 0.004)
 
     r_max = float(np.max(radius(np.linspace(0, height, 32))))
-    lo = np.array([-r_max - wall, -r_max - wall, -wall])
-    hi = np.array([r_max + reach + 2 * tube + wall, r_max + wall, height + wall])
+    # the bounds as the standard variety always had them, grown for a second handle
+    x_hi = r_max + reach + 2 * tube + wall if handles else r_max + wall
+    x_lo = -x_hi if handles == 2 else -r_max - wall
+    lo = np.array([x_lo, -r_max - wall, -wall])
+    hi = np.array([x_hi, r_max + wall, height + wall])
     mesh = sdf.mesh_from_sdf(field, lo, hi, voxel)
-    colors = paint_vessel(mesh, rng, pattern, inside, voxel, handle_field=grip)
-    meta = {"profile": profile, "handle": handle, "height": height, "diameter": diameter,
-            "wall": wall, "pattern": pattern}
+    colors = paint_vessel(mesh, rng, pattern, inside, voxel,
+                          handle_field=grip if handles else None)
+    meta = {"profile": profile, "handle": handle if handles else "none", "height": height,
+            "diameter": diameter, "wall": wall, "pattern": pattern}
+    if wide or "handles" in given:
+        meta["handles"] = handles
     return mesh, colors, meta
 
 

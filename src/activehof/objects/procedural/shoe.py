@@ -1,4 +1,7 @@
-"""Shoes: high heels, sneakers, derbies, boots, runners and kid's shoes, left or right.
+"""Shoes: high heels, sneakers, derbies, boots, runners, kid's shoes, slides and mules.
+
+Left or right. Slides (a sole and one strap: open toe, open back) and mules (a closed toe, an
+open back) are drawn only in the wide variety; any variety makes them when asked by ``type``.
 
 Built as one signed distance field in a right-shoe frame (heel at x = 0, toe at +x, the
 big-toe side at +y), then marching cubes; a left shoe is the exact mirror image. The parts:
@@ -13,7 +16,9 @@ big-toe side at +y), then marching cubes; a left shoe is the exact mirror image.
   behind the throat, leaving a heel counter and the collar; boots replace the column with a
   tilted elliptic shaft;
 - details: a tongue and lace bars (sneaker, derby, runner, lace boot), hook-and-loop straps
-  (kid), a stiletto or block heel post (heel).
+  (kid), a stiletto or block heel post (heel);
+- open shoes: a slide keeps of the upper only a band across the instep (``strap_span``); a mule's
+  height profile drops to a low lip behind the throat.
 """
 
 from __future__ import annotations
@@ -29,9 +34,10 @@ from activehof.objects.procedural import sdf
 from activehof.objects.procedural.params import Choice, Range, pick, uniform
 
 TYPES = ("heel", "sneaker", "derby", "boot", "runner", "kid")
+OPEN_TYPES = ("slide", "mule")  # drawn in the wide variety only
 HEEL_STYLES = ("stiletto", "block")
 PARAMS = {
-    "type": Choice(TYPES, "shoe style"),
+    "type": Choice(TYPES + OPEN_TYPES, "shoe style (slide and mule: drawn in the wide variety)"),
     "side": Choice(("left", "right"), "which foot; the two are exact mirror images"),
     "length": Range(0.15, 0.32, "heel-to-toe length in metres (default: drawn per type)"),
     "heel_style": Choice(HEEL_STYLES, "the heel post of type=heel"),
@@ -39,9 +45,11 @@ PARAMS = {
 }
 # Typical lengths per type (m), drawn when ``length`` is not given.
 LENGTHS = {"heel": (0.22, 0.27), "sneaker": (0.24, 0.31), "derby": (0.25, 0.31),
-           "boot": (0.25, 0.32), "runner": (0.24, 0.31), "kid": (0.15, 0.20)}
+           "boot": (0.25, 0.32), "runner": (0.24, 0.31), "kid": (0.15, 0.20),
+           "slide": (0.22, 0.30), "mule": (0.22, 0.28)}
 # Grid cells along the longest side, per type: about 15k-30k faces with walls of >= 2 voxels.
-GRID_CELLS = {"heel": 96, "sneaker": 84, "derby": 88, "boot": 74, "runner": 84, "kid": 78}
+GRID_CELLS = {"heel": 96, "sneaker": 84, "derby": 88, "boot": 74, "runner": 84, "kid": 78,
+              "slide": 88, "mule": 88}
 
 
 @dataclass
@@ -68,6 +76,7 @@ class Design:
     straps: int
     shaft: float                # shaft top height above the ground (boots; 0 = no shaft)
     boot_style: str
+    strap_span: tuple[float, float] = (0.0, 0.0)  # u range of a slide's strap (0, 0: no slide)
 
 
 def _design(kind: str, length: float, heel_style: str, rng: np.random.Generator) -> Design:
@@ -131,7 +140,26 @@ def _design(kind: str, length: float, heel_style: str, rng: np.random.Generator)
                       height_h=tuple(s * h for h in (j(0.08, 0.09), 0.07, 0.065, j(0.08, 0.09),
                                                      0.078, j(0.066, 0.075), 0.06)),
                       throat=j(0.42, 0.48))
-    raise ValueError(f"unknown shoe type {kind!r}; use one of {TYPES}")
+    if kind == "mule":  # the collar and counter cut down to a lip: the heel slips in from behind
+        return Design(**{**common, "heel_block": s * j(0.01, 0.02)},
+                      width=length * j(0.36, 0.39), toe_radius=j(0.26, 0.34),
+                      toe_shift=j(0.04, 0.1), spring=s * j(0.008, 0.014), sole=s * j(0.012, 0.02),
+                      inset=j(0.002, 0.005),
+                      height_u=(0.0, 0.2, 0.32, 0.45, 0.6, 0.8, 1.0),
+                      height_h=tuple(s * h for h in (0.012, 0.014, j(0.02, 0.03), j(0.055, 0.065),
+                                                     0.06, j(0.04, 0.05), 0.032)),
+                      throat=j(0.4, 0.46))
+    if kind == "slide":  # a thick footbed and one strap across the instep
+        start = j(0.45, 0.55)
+        return Design(**{**common, "heel_block": s * j(0.0, 0.01)},
+                      width=length * j(0.36, 0.40), toe_radius=j(0.3, 0.4),
+                      toe_shift=j(0.03, 0.1), spring=s * j(0.006, 0.012), sole=s * j(0.015, 0.03),
+                      inset=j(0.001, 0.003),
+                      height_u=(0.0, 0.3, 0.5, 0.65, 0.8, 1.0),
+                      height_h=tuple(s * h for h in (0.03, 0.035, j(0.04, 0.05), j(0.04, 0.05),
+                                                     0.035, 0.025)),
+                      throat=0.3, strap_span=(start, start + j(0.15, 0.25)))
+    raise ValueError(f"unknown shoe type {kind!r}; use one of {TYPES + OPEN_TYPES}")
 
 
 class ShoeField:
@@ -304,9 +332,18 @@ class ShoeField:
             out = np.minimum(out, sdf.smooth_intersect(band, grown, 0.002))
         return out
 
+    def strap(self, x, y, z) -> np.ndarray:
+        """A slide's strap: the upper's shell (upper minus cavity) within ``strap_span``."""
+        d = self.d
+        shell = sdf.smooth_subtract(self.upper(x, y, z), self.cavity(x, y, z), 0.003)
+        band = np.maximum(d.strap_span[0] * d.length - x, x - d.strap_span[1] * d.length)
+        return sdf.smooth_intersect(shell, band, 0.002)
+
     # -- the whole shoe ---------------------------------------------------------------------
     def __call__(self, x, y, z) -> np.ndarray:
         d = self.d
+        if d.strap_span[1] > 0:
+            return sdf.smooth_union(self.sole(x, y, z), self.strap(x, y, z), 0.004)
         solid = sdf.smooth_union(self.sole(x, y, z), self.upper(x, y, z), 0.004)
         if d.seat > 0:
             solid = sdf.smooth_union(solid, self.heel_post(x, y, z), 0.008)
@@ -327,9 +364,9 @@ def _bounds(d: Design) -> tuple[np.ndarray, np.ndarray]:
             np.array([d.length + 0.01, 0.6 * d.width, max(high, d.shaft + 0.01)]))
 
 
-def build(rng: np.random.Generator, given: dict) -> tuple:
+def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A shoe mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
-    kind = pick(rng, TYPES, given, "type")
+    kind = pick(rng, TYPES + OPEN_TYPES if wide else TYPES, given, "type")
     side = pick(rng, ("left", "right"), given, "side")
     length = uniform(rng, *LENGTHS[kind], given, "length")
     heel_style = pick(rng, HEEL_STYLES, given, "heel_style")
@@ -355,7 +392,9 @@ def build(rng: np.random.Generator, given: dict) -> tuple:
 UPPER_FAMILIES = {"heel": ["bright", "dark", "neutral", "pastel", "leather"],
                   "sneaker": ["bright", "neutral", "dark", "pastel"],
                   "derby": ["leather"], "boot": ["leather", "dark", "neutral"],
-                  "runner": ["bright", "neutral", "dark"], "kid": ["bright", "pastel"]}
+                  "runner": ["bright", "neutral", "dark"], "kid": ["bright", "pastel"],
+                  "slide": ["bright", "dark", "neutral", "pastel"], "mule": ["leather", "dark",
+                                                                            "neutral"]}
 
 
 def _paint(field: ShoeField, mesh, pattern: str, rng: np.random.Generator,
