@@ -11,13 +11,23 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from activehof.objects import textures as tx
-from activehof.objects.procedural import CLASSES, Choice, Range, class_params, generate, sdf
+from activehof.objects.procedural import (
+    CLASSES,
+    VARIETIES,
+    Choice,
+    Range,
+    class_params,
+    generate,
+    sdf,
+)
 from activehof.objects.procedural.shoe import TYPES as SHOE_TYPES
 from activehof.viz.sheets import contact_sheet
 
-# (smallest, largest) overall extent in metres that each class may take
-EXTENTS = {"shoe": (0.14, 0.34), "mug": (0.06, 0.16), "cup": (0.05, 0.23),
-           "bowl": (0.09, 0.27), "bottle": (0.09, 0.34), "box": (0.04, 0.31)}
+# (smallest, largest) overall extent in metres that each class may take, per variety
+EXTENTS = {"standard": {"shoe": (0.14, 0.34), "mug": (0.06, 0.16), "cup": (0.05, 0.23),
+                        "bowl": (0.09, 0.27), "bottle": (0.09, 0.34), "box": (0.04, 0.31)},
+           "wide": {"shoe": (0.14, 0.34), "mug": (0.05, 0.22), "cup": (0.05, 0.27),
+                    "bowl": (0.07, 0.29), "bottle": (0.07, 0.37), "box": (0.04, 0.31)}}
 
 
 def _ray_down(mesh: trimesh.Trimesh, x: float, y: float) -> np.ndarray:
@@ -27,8 +37,9 @@ def _ray_down(mesh: trimesh.Trimesh, x: float, y: float) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def samples() -> dict[str, list[trimesh.Trimesh]]:
-    return {name: [generate(name, seed) for seed in (1, 2)] for name in CLASSES}
+def samples() -> dict[tuple[str, str], list[trimesh.Trimesh]]:
+    return {(name, variety): [generate(name, seed, variety) for seed in (1, 2)]
+            for name in CLASSES for variety in VARIETIES}
 
 
 def test_registry_lists_the_issue_classes():
@@ -38,25 +49,27 @@ def test_registry_lists_the_issue_classes():
         assert specs and all(isinstance(s, Choice | Range) and s.help for s in specs.values())
 
 
+@pytest.mark.parametrize("variety", VARIETIES)
 @pytest.mark.parametrize("name", CLASSES)
-def test_placement_watertight_colours_and_size(samples, name):
-    for mesh in samples[name]:
+def test_placement_watertight_colours_and_size(samples, name, variety):
+    for mesh in samples[name, variety]:
         lo, hi = mesh.bounds
         assert mesh.is_watertight and mesh.volume > 0
         assert lo[2] == pytest.approx(0.0, abs=1e-9)
         assert np.allclose((lo[:2] + hi[:2]) / 2, 0.0, atol=1e-9)
-        assert EXTENTS[name][0] <= mesh.extents.max() <= EXTENTS[name][1]
+        assert EXTENTS[variety][name][0] <= mesh.extents.max() <= EXTENTS[variety][name][1]
         assert 5_000 <= len(mesh.faces) <= 32_000
         colors = mesh.visual.vertex_colors
         assert colors.shape == (len(mesh.vertices), 4) and colors.dtype == np.uint8
         assert len(np.unique(colors[:, :3], axis=0)) > 10  # not one flat colour
         assert mesh.metadata["class"] == name and mesh.metadata["seed"] in (1, 2)
+        assert mesh.metadata["variety"] == variety
 
 
 @pytest.mark.parametrize("name", CLASSES)
 def test_same_seed_same_mesh_other_seed_other_mesh(samples, name):
     again = generate(name, 1)
-    first, second = samples[name]
+    first, second = samples[name, "standard"]
     assert np.array_equal(again.vertices, first.vertices)
     assert np.array_equal(again.faces, first.faces)
     assert np.array_equal(again.visual.vertex_colors, first.visual.vertex_colors)

@@ -1,5 +1,6 @@
-"""The wide variety of the procedural classes: the standard objects are untouched, the wide ones
-are valid, and the shapes it adds (open shoes, lids, no or two handles) are really there."""
+"""The wide variety of the procedural classes: the standard objects are untouched and the shapes
+it adds (open shoes, lids, no or two handles) are really there. Placement, watertightness and
+sizes of both varieties: test_procedural.py."""
 
 from __future__ import annotations
 
@@ -9,10 +10,6 @@ import trimesh
 
 from activehof.data.sources import procedural_sources
 from activehof.objects.procedural import CLASSES, VARIETIES, generate
-
-# (smallest, largest) overall extent in metres of a wide object, per class
-WIDE_EXTENTS = {"shoe": (0.14, 0.34), "mug": (0.05, 0.22), "cup": (0.05, 0.27),
-                "bowl": (0.07, 0.29), "bottle": (0.07, 0.37), "box": (0.04, 0.31)}
 
 # Face count, volume (m^3) and extents (m) of seed 0 of every class in the standard variety,
 # recorded before the wide variety existed: the shipped datasets and models rest on them.
@@ -41,20 +38,6 @@ def test_the_standard_variety_is_unchanged(name):
     assert np.allclose(mesh.extents, extents, atol=1e-7)
     assert mesh.metadata["variety"] == "standard"
     assert np.array_equal(generate(name, 0, "standard").vertices, mesh.vertices)
-
-
-@pytest.mark.parametrize("name", CLASSES)
-def test_wide_objects_are_watertight_placed_and_sized(name):
-    for seed in (1, 2, 3):
-        mesh = generate(name, seed, variety="wide")
-        lo, hi = mesh.bounds
-        assert mesh.is_watertight and mesh.volume > 0
-        assert lo[2] == pytest.approx(0.0, abs=1e-9)
-        assert np.allclose((lo[:2] + hi[:2]) / 2, 0.0, atol=1e-9)
-        assert WIDE_EXTENTS[name][0] <= mesh.extents.max() <= WIDE_EXTENTS[name][1]
-        assert 5_000 <= len(mesh.faces) <= 32_000
-        assert mesh.metadata["variety"] == "wide" and mesh.metadata["class"] == name
-        assert np.array_equal(generate(name, seed, variety="wide").vertices, mesh.vertices)
 
 
 def test_the_wide_variety_reaches_further_than_the_standard():
