@@ -78,36 +78,6 @@ def test_the_cover_keeps_the_greedy_view_unless_it_costs_a_view():
     assert picked in (1, 2) and choice.views_left() == 2
 
 
-def test_tie_costs_pick_among_the_smallest_covers_and_never_add_a_view():
-    # Views 1+2 and 3+4 both cover all six elements; 0 is greedy's myopic first pick.
-    sets = np.concatenate([SETS, SETS[1:]])
-    near_late = np.array([1.0, 1.0, 1.0, 0.0, 0.0])
-    assert solve_partial_cover(sets, 6, tie_costs=near_late).views == [3, 4]
-    assert solve_partial_cover(sets, 6, tie_costs=np.array([1.0, 0, 0, 1, 1])).views == [1, 2]
-    # View 0 costs nothing but a cover through it needs three views: the count comes first.
-    assert solve_partial_cover(sets, 6, tie_costs=np.array([0.0, 1, 1, 1, 1])).views in (
-        [1, 2], [3, 4], [1, 4], [2, 3])
-    with pytest.raises(ValueError, match="tie_costs must be 5 values"):
-        solve_partial_cover(sets, 6, tie_costs=np.ones(4))
-
-
-def test_the_tour_order_tours_the_cover_nearest_the_camera():
-    # Two disjoint pairs cover everything: views 0, 1 look from +x, views 2, 3 from -x.
-    sees = np.array([[1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 1],
-                     [1, 1, 1, 0, 0, 0], [0, 0, 0, 1, 1, 1]], bool)
-    directions = np.array([[1.0, 0.2, 0], [1.0, -0.2, 0], [-1.0, 0.2, 0], [-1.0, -0.2, 0]])
-    candidates = np.tile(np.eye(4), (4, 1, 1))
-    candidates[:, :3, 2] = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-    for camera, expected in (([1.0, 0, 0], {0, 1}), ([-1.0, 0, 0], {2, 3})):
-        planner = _StubPlanner(sees)
-        pose = np.eye(4)
-        pose[:3, 2] = camera
-        planner.poses = [pose]
-        choice = ReplannedCoverChoice(1.0, order="tour")
-        assert choice.choose(planner, candidates, sees.sum(1)) in expected
-        assert set(choice.last.views) == expected
-
-
 def test_a_time_limited_solve_still_returns_a_valid_cover():
     sees = np.random.default_rng(0).random((120, 1500)) < 0.04
     need = int(0.95 * sees.any(axis=0).sum())

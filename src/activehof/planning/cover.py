@@ -11,9 +11,7 @@ estimate of the views still needed (``views_left``), a number a robot user can a
 Which view of the cover comes next: ``order="gain"`` the greedy counterpart's view when some
 minimum cover contains it, else the cover's view with the largest new coverage;
 ``order="tour"`` the first of a short tour through the cover from the current camera
-(:func:`short_tour`, angles between view directions), which shortens the camera's path; the
-tour order also breaks ties between equally small covers towards views near the camera
-(``solve_partial_cover(tie_costs=...)``), so the cover it tours is a compact one.
+(:func:`short_tour`, angles between view directions), which shortens the camera's path.
 """
 
 from __future__ import annotations
@@ -102,15 +100,12 @@ class ReplannedCoverChoice:
         need = min(need, int(sees.any(axis=0).sum()))
         if need <= 0:
             return self.fallback.choose(planner, candidates, gains)
+        self.last = solve_partial_cover(sees, need, time_limit=self.time_limit)
+        views = self.last.views
         if self.order == "gain":
-            self.last = solve_partial_cover(sees, need, time_limit=self.time_limit)
             return self._greedy_unless_it_costs_a_view(planner, candidates, gains, sees, need)
         # Every camera looks at W's centre: the optical axis is the view direction.
-        here = planner.poses[-1][:3, 2]
-        near = _angles(here[None], candidates[:, :3, 2])[0] / np.pi
-        self.last = solve_partial_cover(sees, need, time_limit=self.time_limit, tie_costs=near)
-        views = self.last.views
-        return views[short_tour(here, candidates[views, :3, 2])[0]]
+        return views[short_tour(planner.poses[-1][:3, 2], candidates[views, :3, 2])[0]]
 
     def _greedy_unless_it_costs_a_view(self, planner: CoveragePlanner, candidates: np.ndarray,
                                        gains: np.ndarray, sees: np.ndarray, need: int) -> int:

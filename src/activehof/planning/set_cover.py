@@ -57,8 +57,7 @@ def greedy_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = 
 
 
 def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (),
-                        time_limit: float = 60.0, reduce: bool = True,
-                        tie_costs: np.ndarray | None = None) -> CoverSolution:
+                        time_limit: float = 60.0, reduce: bool = True) -> CoverSolution:
     """The fewest views (rows of sees (n, M) bool) that together cover ``need`` elements.
 
     An integer program (scipy.optimize.milp, HiGHS): binary x_j per view, binary y_m per
@@ -69,10 +68,6 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
     set-cover baseline's recorded episodes pin). When the time limit ends the solve, the best
     cover HiGHS found is returned (``optimal`` False), else the greedy one. Raises
     :class:`UnreachableCoverageError` when all views together cover fewer than ``need``.
-
-    tie_costs (n,) in [0, 1]: among the covers of fewest views, the one of least total tie cost
-    (e.g. the angle from the camera, for a short path). They are scaled so that a whole cover's
-    sum stays below one view: the number of views is never traded for them.
     """
     t0 = time.perf_counter()
     sees = np.asarray(sees, dtype=bool)
@@ -88,18 +83,13 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
         weights = counts.astype(float)
     m = len(columns)
     cost = np.concatenate([np.ones(n), np.zeros(m)])
-    bound = len(greedy_partial_cover(sees, need, required)) if reduce else n
     link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
     total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
     constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
-    if tie_costs is not None:
-        ties = np.asarray(tie_costs, dtype=float)
-        if ties.shape != (n,) or not np.all((ties >= 0) & (ties <= 1)):
-            raise ValueError(f"tie_costs must be {n} values in [0, 1]")
-        cost[:n] += ties * 0.5 / bound  # a cover of <= bound views adds < 1 view
     if reduce:  # at most as many views as the greedy cover
         size = sparse.csr_matrix(np.concatenate([np.ones(n), np.zeros(m)])[None, :])
-        constraints.append(LinearConstraint(size, 0, bound))
+        constraints.append(LinearConstraint(size, 0, len(greedy_partial_cover(sees, need,
+                                                                             required))))
     lower = np.zeros(n + m)
     lower[list(required)] = 1.0
     result = milp(cost, constraints=constraints, integrality=np.ones(n + m),
