@@ -23,6 +23,7 @@ big-toe side at +y), then marching cubes; a left shoe is the exact mirror image.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -140,6 +141,14 @@ def _design(kind: str, length: float, heel_style: str, rng: np.random.Generator)
                       height_h=tuple(s * h for h in (j(0.08, 0.09), 0.07, 0.065, j(0.08, 0.09),
                                                      0.078, j(0.066, 0.075), 0.06)),
                       throat=j(0.42, 0.48))
+    if kind in OPEN_TYPES:
+        return _open_design(kind, length, s, j, common)
+    raise ValueError(f"unknown shoe type {kind!r}; use one of {TYPES + OPEN_TYPES}")
+
+
+def _open_design(kind: str, length: float, s: float, j: Callable[[float, float], float],
+                 common: dict[str, Any]) -> Design:
+    """The wide variety's open shoes: ``s`` scales heights, ``j`` draws a jitter."""
     if kind == "mule":  # the collar and counter cut down to a lip: the heel slips in from behind
         return Design(**{**common, "heel_block": s * j(0.01, 0.02)},
                       width=length * j(0.36, 0.39), toe_radius=j(0.26, 0.34),
@@ -149,17 +158,16 @@ def _design(kind: str, length: float, heel_style: str, rng: np.random.Generator)
                       height_h=tuple(s * h for h in (0.012, 0.014, j(0.02, 0.03), j(0.055, 0.065),
                                                      0.06, j(0.04, 0.05), 0.032)),
                       throat=j(0.4, 0.46))
-    if kind == "slide":  # a thick footbed and one strap across the instep
-        start = j(0.45, 0.55)
-        return Design(**{**common, "heel_block": s * j(0.0, 0.01)},
-                      width=length * j(0.36, 0.40), toe_radius=j(0.3, 0.4),
-                      toe_shift=j(0.03, 0.1), spring=s * j(0.006, 0.012), sole=s * j(0.015, 0.03),
-                      inset=j(0.001, 0.003),
-                      height_u=(0.0, 0.3, 0.5, 0.65, 0.8, 1.0),
-                      height_h=tuple(s * h for h in (0.03, 0.035, j(0.04, 0.05), j(0.04, 0.05),
-                                                     0.035, 0.025)),
-                      throat=0.3, strap_span=(start, start + j(0.15, 0.25)))
-    raise ValueError(f"unknown shoe type {kind!r}; use one of {TYPES + OPEN_TYPES}")
+    # a slide: a thick footbed and one strap across the instep
+    start = j(0.45, 0.55)
+    return Design(**{**common, "heel_block": s * j(0.0, 0.01)},
+                  width=length * j(0.36, 0.40), toe_radius=j(0.3, 0.4),
+                  toe_shift=j(0.03, 0.1), spring=s * j(0.006, 0.012), sole=s * j(0.015, 0.03),
+                  inset=j(0.001, 0.003),
+                  height_u=(0.0, 0.3, 0.5, 0.65, 0.8, 1.0),
+                  height_h=tuple(s * h for h in (0.03, 0.035, j(0.04, 0.05), j(0.04, 0.05),
+                                                 0.035, 0.025)),
+                  throat=0.3, strap_span=(start, start + j(0.15, 0.25)))
 
 
 class ShoeField:
