@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import math
 from dataclasses import dataclass
 
@@ -35,11 +36,18 @@ def release_freed_memory() -> None:
     arrays that are kept; glibc keeps the freed pages mapped, so a 5000-object dataset held
     21 GB instead of 2 GB (``benchmarks/load_memory.py``). A no-op where there is no glibc.
     """
-    name = ctypes.util.find_library("c")
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim():
+    """glibc's ``malloc_trim``, looked up once (``find_library`` runs ldconfig), or None."""
     try:
-        ctypes.CDLL(name).malloc_trim(0)
+        return ctypes.CDLL(ctypes.util.find_library("c")).malloc_trim
     except (OSError, AttributeError, TypeError):  # not glibc (macOS, Windows, musl)
-        pass
+        return None
 
 
 def field_of_view_deg(intrinsics: Intrinsics) -> tuple[float, float]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import lathe, sdf
-from activehof.objects.procedural.params import Choice, Range, pick, uniform
+from activehof.objects.procedural.params import Choice, Range, pick, uniform, wide_only_flag
 
 TYPES = ("cuboid", "can", "carton")
 PARAMS = {
@@ -38,8 +38,7 @@ def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     depth = width * rng.uniform(0.2 if wide else 0.35, 1.0) if kind == "cuboid" else width
     if given.get("lid") == "yes" and kind != "cuboid":
         raise ValueError(f"lid='yes' applies to type='cuboid', not {kind!r}")
-    has_lid = wide and kind == "cuboid" and rng.random() < 0.4  # drawn in the wide variety only
-    has_lid = given["lid"] == "yes" if "lid" in given else has_lid
+    has_lid = wide_only_flag(rng, wide and kind == "cuboid", 0.4, given, "lid")
     # the lid's height and overhang (m)
     lid = (float(rng.uniform(0.15, 0.3)) * height, float(rng.uniform(0.002, 0.004))) if (
         has_lid) else None

@@ -14,7 +14,7 @@ import numpy as np
 from activehof.objects import textures as tx
 from activehof.objects.procedural import lathe, sdf
 from activehof.objects.procedural.mug import paint_vessel
-from activehof.objects.procedural.params import Choice, Range, pick, uniform
+from activehof.objects.procedural.params import Choice, Range, pick, uniform, wide_only_flag
 
 TYPES = ("tumbler", "paper", "stemmed")
 PARAMS = {
@@ -49,8 +49,7 @@ def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
         voxel, wall = lathe.vessel_voxel(outline, 0.003)
         shell = lathe.shell_table(outline, wall, voxel / 3)
         bead = 0.0025 if kind == "paper" else 0.0
-        lid = wide and rng.random() < 0.35
-        lid = given["lid"] == "yes" if "lid" in given else lid
+        lid = wide_only_flag(rng, wide, 0.35, given, "lid")
 
         def field(x, y, z):
             r = np.sqrt(x * x + y * y)

@@ -75,6 +75,15 @@ def pick(rng: np.random.Generator, options: tuple[str, ...] | list[str],
     return given.get(name, drawn)
 
 
+def wide_only_flag(rng: np.random.Generator, draw: bool, probability: float,
+                   given: dict[str, Any], name: str) -> bool:
+    """A yes/no feature that only the wide variety draws: True with ``probability`` when
+    ``draw`` (consuming the generator only then, so standard objects keep their draws), else
+    False; ``given[name]`` ("yes"/"no") overrides it."""
+    drawn = draw and bool(rng.random() < probability)
+    return given[name] == "yes" if name in given else drawn
+
+
 def uniform(rng: np.random.Generator, lo: float, hi: float, given: dict[str, Any],
             name: str) -> float:
     """Draw from [lo, hi] (always consuming the generator); ``given[name]`` overrides it."""
