@@ -24,7 +24,8 @@ coverage of the greedy planner on the true points with each visibility (the pape
     OMP_WAIT_POLICY=PASSIVE python benchmarks/planning_step.py --quick
 
 A cover row times the replanned cover (active-hof-cover) beside the greedy step at N = 4096,
-n = 256. The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
+n = 256, and the cover-plus-tour rule (the shortest tour of 8 minimum covers) at the same
+sizes. The last line is one JSON object; its top-level numbers are for N = 8192, n = 256.
 """
 
 from __future__ import annotations
@@ -128,14 +129,19 @@ class TimedBelief:
 
 
 def time_steps(scene: PlanningScene, predictor: Predictor, surface: np.ndarray, method: str,
-               n_cand: int, steps: int, seed: int = 0, cover_alpha: float | None = None) -> dict:
+               n_cand: int, steps: int, seed: int = 0, cover_alpha: float | None = None,
+               cover_order: str = "gain", cover_alternatives: int = 1) -> dict:
     """Median wall ms of ``steps`` planner steps (update + next_view) and their parts.
 
     cover_alpha: plan with the replanned cover (active-hof-cover) to this target instead of the
-    greedy rule; its solve time is then a part of its own (``solve_ms``, within ``other_ms``).
+    greedy rule, visiting its views in ``cover_order`` and comparing ``cover_alternatives``
+    minimum covers by their tour; its solve time (all solves of a step) is then a part of its
+    own (``solve_ms``, within ``other_ms``).
     """
     standin = TimedStandIn(predictor, surface)
-    choice = None if cover_alpha is None else ReplannedCoverChoice(cover_alpha)
+    choice = (None if cover_alpha is None else
+              ReplannedCoverChoice(cover_alpha, order=cover_order,
+                                   alternatives=cover_alternatives))
     planner = active_hof_planner(standin, scene.viewspace, ActiveHOFConfig(
         n_points=len(surface), visibility="hpr" if method == "hpr" else "fast"), choice=choice)
     exact = (make_visibility("exact", scene.intrinsics, scene.ground_truth.raycaster)
@@ -274,8 +280,13 @@ def main() -> None:
     surface = sample_surface(mesh, 4096, seed=0)[0]
     greedy = time_steps(scene, predictor, surface, "fast", 256, args.steps)
     cover = time_steps(scene, predictor, surface, "fast", 256, args.steps, cover_alpha=1.0)
+    # The cover-plus-tour objective: 8 minimum covers compared by their tour (8 solves a step).
+    tour8 = time_steps(scene, predictor, surface, "fast", 256, args.steps, cover_alpha=1.0,
+                       cover_order="tour", cover_alternatives=8)
     print(f"N = 4096, n = 256: greedy step {greedy['ms']:.1f} ms, cover step {cover['ms']:.1f} "
-          f"ms (solve median {cover['solve_ms']:.1f} ms, max {cover['solve_ms_max']:.1f} ms)")
+          f"ms (solve median {cover['solve_ms']:.1f} ms, max {cover['solve_ms_max']:.1f} ms), "
+          f"shortest tour of 8 covers {tour8['ms']:.1f} ms (solves median "
+          f"{tour8['solve_ms']:.1f} ms, max {tour8['solve_ms_max']:.1f} ms)")
     n_cand = 256
     views = {m: views_to_90(scene, m, n_cand) for m in ("fast", "hpr", "exact")}
     print(f"views to 90 % true coverage (greedy on the true points, n = {n_cand}): "
@@ -288,6 +299,7 @@ def main() -> None:
                       "exact_ms_median": key["exact"]["ms"], "speedup": key["speedup"],
                       "f1": key["fast"]["f1"], "hpr_f1": key["hpr"]["f1"],
                       "greedy_4096_256": greedy, "cover_4096_256": cover,
+                      "cover_tour8_4096_256": tour8,
                       "views_to_90": views, "rows": rows}))
 
 

@@ -23,11 +23,17 @@ from activehof.planning import (
     make_planner,
     run_episode,
 )
-from activehof.planning.cover import ReplannedCoverChoice, short_tour
+from activehof.planning.cover import (
+    ReplannedCoverChoice,
+    angle_costs,
+    tour_length,
+    tour_order,
+)
 from activehof.planning.scene import PlanningScene, plan
 from activehof.planning.set_cover import (
     greedy_partial_cover,
     min_partial_cover,
+    other_covers,
     required_count,
     solve_partial_cover,
 )
@@ -78,6 +84,61 @@ def test_the_cover_keeps_the_greedy_view_unless_it_costs_a_view():
     assert picked in (1, 2) and choice.views_left() == 2
 
 
+# Two minimum covers of four elements: {0, 1} and {2, 3}; view 4 sees one element.
+TWO_COVERS = np.array([[1, 1, 0, 0],
+                       [0, 0, 1, 1],
+                       [1, 0, 1, 0],
+                       [0, 1, 0, 1],
+                       [1, 0, 0, 0]], bool)
+
+
+def test_other_covers_enumerates_the_other_minimum_covers():
+    first = solve_partial_cover(TWO_COVERS, 4).views
+    others = other_covers(TWO_COVERS, 4, first, count=5)
+    assert sorted([first, *others]) == [[0, 1], [2, 3]]
+    assert other_covers(TWO_COVERS, 3, [0, 1], count=0) == []
+    with pytest.raises(UnreachableCoverageError):
+        other_covers(TWO_COVERS[:1], 4, [0], count=2)
+
+
+def test_the_cover_plus_tour_objective_visits_the_cover_with_the_shortest_tour():
+    # Node 0 is the camera. Views 0 and 1 are far from it and from each other, 2 and 3 near:
+    # with alternatives the cover {2, 3} wins whichever cover HiGHS returns first.
+    positions = np.array([0.0, 10.0, -10.0, 1.0, 2.0, 5.0])  # camera, views 0..4 on a line
+
+    def line_costs(current, poses):
+        nodes = [0, *(int(p[0, 3]) + 1 for p in poses)]
+        return np.abs(positions[nodes][:, None] - positions[nodes][None, :])
+
+    candidates = np.tile(np.eye(4), (5, 1, 1))
+    candidates[:, 0, 3] = np.arange(5)  # each pose names its view, for line_costs
+    for alternatives in (2, 5):
+        choice = ReplannedCoverChoice(1.0, order="arm-tour", tour_costs=line_costs,
+                                      alternatives=alternatives)
+        planner = _StubPlanner(TWO_COVERS)
+        planner.poses = [np.eye(4)]
+        assert choice.choose(planner, candidates, TWO_COVERS.sum(1)) == 2
+        assert choice.last is not None and choice.last.views == [2, 3]
+    with pytest.raises(ValueError, match="needs a robot"):
+        ReplannedCoverChoice(0.9, order="arm-tour")
+    with pytest.raises(ValueError, match="alternatives"):
+        ReplannedCoverChoice(0.9, order="tour", alternatives=0)
+
+
+def test_tour_order_follows_the_costs_and_tour_length_adds_them_up():
+    costs = np.array([[0, 5, 1, 9],
+                      [5, 0, 2, 1],
+                      [1, 2, 0, 6],
+                      [9, 1, 6, 0]], float)
+    order = tour_order(costs)
+    assert order == [1, 0, 2]  # nodes 2, 1, 3: 1 + 2 + 1
+    assert tour_length(costs, order) == pytest.approx(4.0)
+    blocked = costs.copy()
+    blocked[2, 1] = blocked[1, 2] = np.inf  # an unreachable move is taken last, if at all
+    assert tour_length(blocked, tour_order(blocked)) < np.inf
+    assert tour_order(costs[:2, :2]) == [0] and tour_order(costs[:1, :1]) == []
+
+
 def test_a_time_limited_solve_still_returns_a_valid_cover():
     sees = np.random.default_rng(0).random((120, 1500)) < 0.04
     need = int(0.95 * sees.any(axis=0).sum())
@@ -88,12 +149,13 @@ def test_a_time_limited_solve_still_returns_a_valid_cover():
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 10_000), st.integers(2, 9))
-def test_short_tour_is_a_permutation_no_longer_than_nearest_neighbour(seed, n):
+def test_the_tour_is_a_permutation_no_longer_than_nearest_neighbour(seed, n):
     rng = np.random.default_rng(seed)
     dirs = rng.normal(size=(n, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     start = np.array([0.0, 0.0, 1.0])
-    order = short_tour(start, dirs)
+    points = np.concatenate([start[None], dirs])
+    order = tour_order(np.arccos(np.clip(points @ points.T, -1.0, 1.0)))
     assert sorted(order) == list(range(n))
 
     def length(path):
@@ -110,10 +172,22 @@ def test_short_tour_is_a_permutation_no_longer_than_nearest_neighbour(seed, n):
     assert length(order) <= length(nn) + 1e-9
 
 
-def test_short_tour_walks_a_great_circle_in_order():
+def test_angle_costs_price_the_angles_between_the_optical_axes():
+    from activehof.geometry.viewspace import ViewSpace
+
+    vs = ViewSpace(center=(0.0, 0.0, 0.05), radius=0.3)
+    poses = vs.poses(vs.fibonacci(5))
+    costs = angle_costs(poses[0], poses[1:])
+    axes = poses[:, :3, 2]
+    expected = np.arccos(np.clip(axes @ axes.T, -1.0, 1.0))
+    np.testing.assert_allclose(costs, expected, atol=1e-7)
+
+
+def test_the_tour_walks_a_great_circle_in_order():
     angles = np.radians([40, 10, 30, 20])
     dirs = np.stack([np.cos(angles), np.sin(angles), np.zeros(4)], axis=1)
-    assert short_tour(np.array([1.0, 0.0, 0.0]), dirs) == [1, 3, 2, 0]
+    points = np.concatenate([[[1.0, 0.0, 0.0]], dirs])
+    assert tour_order(np.arccos(np.clip(points @ points.T, -1.0, 1.0))) == [1, 3, 2, 0]
 
 
 def _scene(mesh: trimesh.Trimesh, size: int = 40) -> PlanningScene:

@@ -221,6 +221,37 @@ def test_quick_numbers_are_consistent(quick_runs):
                                                                           "shoe-only"}
 
 
+def test_novel_class_never_trains_on_a_test_object_and_keeps_one_folder_per_recipe(tmp_path):
+    from types import SimpleNamespace
+
+    from activehof.experiments.novel_class import (
+        NovelClassConfig,
+        check_disjoint,
+        recipe_folder,
+    )
+
+    def fake(root, sources, train_ids=()):
+        return SimpleNamespace(root=tmp_path / root, object_ids=lambda split: list(train_ids),
+                               meta=lambda i: {"source": sources[i]})
+
+    test = fake("procedural", {"mug-0003": "procedural mug seed 6"})
+    # Ids repeat across datasets built with other seeds: the sources decide.
+    apart = fake("train-wide", {"mug-0003": "procedural mug seed 7"}, ["mug-0003"])
+    check_disjoint(apart, test, ["mug-0003"])
+    leaking = fake("leaky", {"mug-0000": "procedural mug seed 6"}, ["mug-0000"])
+    with pytest.raises(ValueError, match="trains on 1 of the test objects.*another --seed"):
+        check_disjoint(leaking, test, ["mug-0003"])
+    check_disjoint(test, test, ["mug-0003"])  # one dataset: its splits never overlap
+
+    ctx = SimpleNamespace(out=tmp_path / "exp")
+    data = SimpleNamespace(root=tmp_path)
+    first = recipe_folder(ctx, data, NovelClassConfig())
+    assert recipe_folder(ctx, data, NovelClassConfig(train_steps=9000)) == first  # resumes
+    other = recipe_folder(ctx, data, NovelClassConfig(train_config="fast"))
+    assert other != first and other.parent == first.parent == ctx.out / "models"
+    assert json.loads((other / "recipe.json").read_text())["preset"] == "fast"
+
+
 def test_rerun_resumes_from_the_cache(quick_runs, exp_data, tiny_model, capsys):
     out = quick_runs["multiview"]
     before = (out / "results.json").read_text()
@@ -296,7 +327,7 @@ def test_quick_experiment_without_data_builds_a_cached_default_dataset(tmp_path,
     assert f"--data {data}" in command
 
 
-def test_robot_motion_comparison_runs_three_variants_on_the_same_episodes(exp_data, tiny_model,
+def test_robot_motion_comparison_runs_every_variant_on_the_same_episodes(exp_data, tiny_model,
                                                                            tmp_path):
     argv = ["experiment", "robot", "--out", str(tmp_path), "--data", str(exp_data), "--model",
             str(tiny_model), "--quick", "--device", "cpu", "--json", "--motion"]
@@ -305,8 +336,10 @@ def test_robot_motion_comparison_runs_three_variants_on_the_same_episodes(exp_da
     assert data["failures"] == [] and data["command"].endswith("--motion")
     table = next(Table.from_dict(t) for t in data["tables"] if t["id"] == "VIII-b")
     assert [row[0] for row in table.rows] == ["greedy next-best-view", "motion-aware greedy",
-                                             "cover, short tour"]
+                                             "cover, short tour", "cover, arm tour",
+                                             "cover, shortest arm tour of 4 covers"]
     assert [row[1] for row in table.rows] == ["active-hof", "active-hof+w0.02",
-                                             "active-hof-cover+tour"]
+                                             "active-hof-cover+tour", "active-hof-cover+arm-tour",
+                                             "active-hof-cover+arm-tourx4"]
     assert all(row[2] == "6" for row in table.rows)  # six shoes x one yaw x one first view
     assert all(float(row[4]) >= 0 and float(row[5]) >= 0 for row in table.rows)

@@ -290,6 +290,15 @@ def test_cell_captures_segmented_views_and_counts_motion(cell):
     costs = cell.candidate_costs(np.stack([chosen[-1], chosen[0], behind]))
     assert costs[0] < 0.01  # already there
     assert 0.01 < costs[1] < np.inf and costs[2] == np.inf
+    # Tour costs: the current joints as node 0, then the poses; row 0 prices the same moves.
+    tour = cell.tour_costs(np.stack([chosen[-1], chosen[0], behind]))
+    assert tour.shape == (4, 4) and np.allclose(np.diag(tour[:3, :3]), 0.0)
+    np.testing.assert_allclose(tour[0, 1:3], costs[:2], atol=1e-6)
+    np.testing.assert_allclose(tour[:3, :3], tour[:3, :3].T)  # an L1 move costs both ways
+    assert np.isinf(tour[3, :]).all() and np.isinf(tour[:, 3]).all()  # behind: unreachable
+    # Between the two views taken, the cost is that of the move the arm made.
+    assert tour[1, 2] == pytest.approx(float(np.abs(cell.view_joints[-1]
+                                                    - cell.view_joints[0]).sum()), rel=0.05)
 
 
 def test_cell_refuses_unreachable_poses_and_candidates_are_filtered(cell):

@@ -46,6 +46,17 @@ def _fractions(text: str) -> tuple[float, ...]:
     return values
 
 
+def _counts(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected whole numbers separated by commas, got "
+                                         f"{text!r}") from exc
+    if not all(v >= 2 for v in values):
+        raise argparse.ArgumentTypeError(f"each count must be >= 2, got {text!r}")
+    return values
+
+
 def _names(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -74,9 +85,12 @@ OPTIONS: dict[str, list[Option]] = {
     "novel-class": [("--mug-model", "mug_model", str, "model trained on mugs only "
                                                      "(default: train one into OUT/models)"),
                     ("--shoe-model", "shoe_model", str, "model trained on shoes only"),
-                    ("--train-config", "train_config", str, "trainer preset for those models"),
+                    ("--train-data", "train_data", str, "dataset whose mugs and shoes train "
+                     "those models (default: --data's train split)"),
+                    ("--train-config", "train_config", str,
+                     "trainer preset for those models (cpu-long)"),
                     ("--train-steps", "train_steps", positive_int,
-                     "training steps of those models"),
+                     "training steps of those models (3000)"),
                     ("--train-points", "train_points", positive_int,
                      "points per sample in those models' training loss"),
                     ("--views", "views", view_counts, "k values for Table VI (1..7)"),
@@ -88,6 +102,9 @@ OPTIONS: dict[str, list[Option]] = {
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
               ("--planner", "planner", str, "a planner that sees only the images: active-hof "
                                              "(default), active-hof-depth, info-gain, ..."),
+              ("--cover-alternatives", "cover_alternatives", _counts,
+               "with --motion: the cover-plus-tour rows, each the shortest arm tour of this "
+               "many minimum covers (4)"),
               *PLANNING],
 }
 

@@ -84,6 +84,9 @@ def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
                    help="cover planners: visit the view of the cover with the largest new "
                         "coverage (gain) or the first of a short tour from the camera (tour)")
+    p.add_argument("--cover-alternatives", type=positive_int, default=1, metavar="N",
+                   help="with --cover-order tour: compare N minimum covers by the length of "
+                        "their tour and visit the shortest (1)")
     p.add_argument("--model", default="default",
                    help="shipped model name or weights path (planners with a predictor)")
     p.add_argument("--out", type=output_folder, required=True, help="output folder")
@@ -114,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
         alpha=args.coverage, max_views=args.max_views, stop=args.stop, seed=args.seed,
         candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
         visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
-        cover_order=args.cover_order, progress=True, snapshots=True)
+        cover_order=args.cover_order, cover_alternatives=args.cover_alternatives,
+        progress=True, snapshots=True)
     predictor = load_planner_predictor(args.planner, args.model)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)

@@ -7,12 +7,17 @@ compared on the mug test set:
 * IoU for k = 1..7 input views (as in Experiment 3);
 * views for Active-HOF (dynamic) to cover 70 / 80 / 90 % of the *true* mug surface.
 
-Training on one class uses a class view of the dataset: ``OUT/data-<class>/`` holds a manifest
-listing only that class's train objects, whose folders link to the original dataset's.
+Training on one class uses a class view of the training dataset (``--train-data``, by default
+``--data``): ``OUT/models/<recipe>/data-<class>/`` holds a manifest listing only that class's
+train objects, whose folders link to the original dataset's; ``<recipe>`` is a digest of the
+training data and recipe, so another recipe trains fresh models. A separate training dataset must
+not hold any of the test objects (the same generator seed or mesh file): checked before training.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -52,10 +57,14 @@ class NovelClassConfig(SweepSettings):
     """A model trained on mugs only (None: train one)."""
     shoe_model: str | None = None
     """A model trained on shoes only (None: train one)."""
-    train_config: str = "default"
+    train_data: str | None = None
+    """Dataset whose train objects of each class train the models (None: the test dataset's
+    train split). A larger one, drawn with another seed, gives each class more objects."""
+    train_config: str = "cpu-long"
     """Trainer preset of the models trained here."""
-    train_steps: int | None = None
-    """Training steps (None: the preset's)."""
+    train_steps: int | None = 3000
+    """Training steps (None: the preset's). The default budget: 3000 steps of ``cpu-long``
+    (batch 32, 96k samples, about 25 minutes per model on a 2-core CPU)."""
     train_points: int | None = None
     """Predicted and true points per sample in the training loss (None: the preset's); more
     points give sharper surfaces (docs/model.md, "What limits the surface")."""
@@ -90,17 +99,48 @@ def class_view(dataset, class_name: str, out: Path) -> Path:
     return out
 
 
+def check_disjoint(train_set, test_set, test_ids: list[str]) -> None:
+    """Raise if ``train_set``'s train split holds any of ``test_ids`` of ``test_set``.
+
+    Objects are compared by their source (a procedural class and generator seed, or a mesh file),
+    not by id: two datasets built with different seeds reuse ids for different objects."""
+    if train_set.root.resolve() == test_set.root.resolve():
+        return  # one dataset: its splits are disjoint by construction
+    test_sources = {test_set.meta(i)["source"]: i for i in test_ids}
+    shared = [(i, test_sources[src]) for i in train_set.object_ids("train")
+              if (src := train_set.meta(i)["source"]) in test_sources]
+    if shared:
+        pairs = ", ".join(f"{a} = test {b}" for a, b in shared[:5])
+        raise ValueError(f"--train-data {train_set.root} trains on {len(shared)} of the test "
+                         f"objects ({pairs}); build it with another --seed than {test_set.root}")
+
+
+def recipe_folder(ctx: Context, train_set, cfg: NovelClassConfig) -> Path:
+    """``OUT/models/<digest>``: one folder per training data and recipe, so that another recipe
+    trains fresh models instead of resuming ones trained differently (more steps resume)."""
+    recipe = {"data": str(train_set.root.resolve()), "preset": cfg.train_config,
+              "points": cfg.train_points}
+    digest = hashlib.sha256(json.dumps(recipe, sort_keys=True).encode()).hexdigest()[:8]
+    folder = ctx.out / "models" / digest
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(folder / "recipe.json", recipe)
+    return folder
+
+
 def ensure_trained(ctx: Context, dataset, class_name: str, cfg: NovelClassConfig) -> str:
-    """The run folder of the ``class_name``-only model, trained (or resumed) when not done."""
+    """The run folder of the ``class_name``-only model, trained (or resumed) when not done.
+
+    dataset: the training dataset (``--train-data``, or the test dataset)."""
     from activehof.model.config import get_preset
     from activehof.model.train import train
 
-    run = ctx.out / "models" / f"{class_name}-only"
+    folder = recipe_folder(ctx, dataset, cfg)
+    run = folder / f"{class_name}-only"
     steps = cfg.train_steps or get_preset(cfg.train_config).train.steps
     state = run / "state.json"
     done = read_json(state, "experiment state")["step"] if state.exists() else 0
     if done < steps or not (run / "model.safetensors").exists():
-        data = class_view(dataset, class_name, ctx.out / f"data-{class_name}")
+        data = class_view(dataset, class_name, folder / f"data-{class_name}")
         points = {"n_points": cfg.train_points, "n_target": cfg.train_points}
         train(data, run, cfg.train_config, steps=steps, device=ctx.device,
               resume=state.exists(), progress=ctx.progress, overrides=points)
@@ -190,7 +230,13 @@ def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
         raise ValueError(f"{ctx.data} has no {TEST_CLASS} test objects; build a dataset with "
                          "--classes shoe,mug")
     given = {"mug": cfg.mug_model, "shoe": cfg.shoe_model}
-    models = {c: given[c] or ensure_trained(ctx, dataset, c, cfg) for c in CLASSES}
+    train_set = dataset
+    if cfg.train_data is not None and not all(given.values()):
+        from activehof.data.store import Dataset
+
+        train_set = Dataset(cfg.train_data)
+        check_disjoint(train_set, dataset, dataset.object_ids("test", CLASSES))
+    models = {c: given[c] or ensure_trained(ctx, train_set, c, cfg) for c in CLASSES}
     shas = {c: model_identity(m) for c, m in models.items()}
 
     r_units = [u for c in CLASSES for u in recon_units(

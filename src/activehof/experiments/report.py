@@ -35,9 +35,10 @@ WHY = {
                 "captured views.",
     "multiview": "IoU depends on the voxel grid (ours: 32^3 over the true bounding cube) and on "
                  "how well the model is trained; the paper's grid size is not stated.",
-    "novel-class": "Our mug and shoe models are trained here with the same trainer on the "
-                   "dataset's procedural mugs and shoes (far fewer steps than the paper's "
-                   "networks unless --train-steps says otherwise).",
+    "novel-class": "Our mug and shoe models are trained here from scratch with the same "
+                   "trainer and budget (--train-config, --train-steps) on procedural mugs and "
+                   "shoes (--train-data, none of them a test object), not on ShapeNet mugs and "
+                   "real shoes; their IoU is on our 32^3 grid.",
     "robot": "Ours is the simulated Jaco2 cell (IK reachability, noisy simulated depth, "
              "table-plane segmentation) on procedural shoes, not the physical robot.",
 }

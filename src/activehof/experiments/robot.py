@@ -51,6 +51,9 @@ GENERATED_SEED = 1000
 MOTION_WEIGHT = 0.02
 """The motion-aware wrapper's weight in the motion comparison when --motion-weight gives none
 (docs/robot.md)."""
+RUN_FIELDS = ("cover_alternatives",)
+"""RobotConfig fields that only add variants: each variant's run dict records its own value, so
+they stay out of every unit's config (and of its cache digest)."""
 
 
 @dataclass(frozen=True)
@@ -76,15 +79,23 @@ class RobotConfig:
     """Any registered planner that a robot can run, i.e. one that does not plan on the true
     surface: "active-hof" (Algorithm 1), "active-hof-depth" (the prediction corrected by the
     cell's noisy depth, docs/planning.md), "info-gain", ..."""
+    cover_alternatives: tuple[int, ...] = (4,)
+    """With ``motion``: one cover-plus-tour variant per count, the shortest joint-space tour of
+    that many minimum covers (``EpisodeSettings.cover_alternatives``)."""
     motion: bool = False
     """Also compare the arm's path (Table VIII-b) on the same episodes: greedy next-best-view
     (``planner``), the motion-aware wrapper around it, and the replanned cover of its belief
-    visited in a short tour (``active-hof-cover`` / ``active-hof-depth-cover``)."""
+    visited in a short tour (``active-hof-cover`` / ``active-hof-depth-cover``): by the angles
+    between views, by the arm's joint-space motion, and the shortest joint-space tour among
+    several minimum covers (``cover_alternatives``)."""
 
     def __post_init__(self) -> None:
         if planner_spec(self.planner).needs_ground_truth:
             raise ValueError(f"planner {self.planner!r} plans on the true surface, which a robot "
                              "does not have; choose a planner that sees only the images")
+        if any(count < 2 for count in self.cover_alternatives):
+            raise ValueError(f"each cover-plus-tour variant compares >= 2 covers, got "
+                             f"{self.cover_alternatives}")
 
 
 def default_config(quick: bool) -> RobotConfig:
@@ -153,9 +164,10 @@ class RobotParams:
     yaw_deg: float
     seed: int
     config: dict
-    """``asdict(RobotConfig)``."""
+    """``asdict(RobotConfig)`` less :data:`RUN_FIELDS`."""
     run: dict
-    """The planner settings of the variant: planner, motion_weight, cover_order."""
+    """The planner settings of the variant: planner, motion_weight, cover_order and, for the
+    cover-plus-tour variant, cover_alternatives."""
     model: str
     model_sha256: str | None
     device: str
@@ -187,6 +199,7 @@ def robot_unit(params: dict) -> dict:
     settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
                                seed=seed, candidates=cfg["candidates"],
                                resolution=cfg["resolution"], cover_order=run["cover_order"],
+                               cover_alternatives=run.get("cover_alternatives", 1),
                                motion_weight=run["motion_weight"])
     views = episode_views(scene, spec, settings)
     candidates = views.candidates
@@ -319,6 +332,11 @@ def planner_runs(cfg: RobotConfig) -> dict[str, dict]:
     runs["motion-aware greedy"] = {**runs["configured"],
                                    "motion_weight": cfg.motion_weight or MOTION_WEIGHT}
     runs["cover, short tour"] = {"planner": cover, "motion_weight": 0.0, "cover_order": "tour"}
+    runs["cover, arm tour"] = {"planner": cover, "motion_weight": 0.0, "cover_order": "arm-tour"}
+    for count in cfg.cover_alternatives:
+        runs[f"cover, shortest arm tour of {count} covers"] = {
+            "planner": cover, "motion_weight": 0.0, "cover_order": "arm-tour",
+            "cover_alternatives": count}
     return runs
 
 
@@ -326,7 +344,10 @@ def _run_tag(run: dict) -> str:
     tag = run["planner"]
     if run["motion_weight"]:
         tag += f"+w{run['motion_weight']:g}"
-    return tag + ("+tour" if run["cover_order"] == "tour" else "")
+    if run["cover_order"] != "gain":
+        tag += f"+{run['cover_order']}"
+    alternatives = run.get("cover_alternatives", 1)
+    return tag + (f"x{alternatives}" if alternatives > 1 else "")
 
 
 def camera_travel(result: dict) -> float:
@@ -353,7 +374,9 @@ def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) 
                      fmt(mean_std(r["coverage_true"][-1] for r in rs
                                   if r.get("coverage_true"))[0])])
     return Table("VIII-b", "Arm motion of greedy next-best-view, the motion-aware wrapper and the "
-                 "replanned cover visited in a short tour (same shoes, yaws, first views)",
+                 "replanned cover visited in a short tour: by view angles, by joint-space "
+                 "motion, and the shortest joint-space tour of several minimum covers (same "
+                 "shoes, yaws, first views)",
                  ["Variant", "Planner", "Episodes", "Views", "Arm path (rad, L1)",
                   "Camera travel (m)", "Reached target", "True cov. at stop"], rows,
                  ["all six shoes pooled; each episode runs until the planner's own estimate "
@@ -368,7 +391,7 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     runs = planner_runs(cfg)
     sha = (model_identity(ctx.model)
            if any(planner_spec(r["planner"]).needs_predictor for r in runs.values()) else None)
-    config = asdict(cfg)
+    config = {k: v for k, v in asdict(cfg).items() if k not in RUN_FIELDS}
     distinct = list({_run_tag(r): r for r in runs.values()}.values())
     units = [Unit(f"{sh['type']}__{sh['object_id']}__{_run_tag(run)}__y{int(yaw) % 360:03d}"
                   f"__s{seed}", RobotParams(sh, yaw, seed, config, run, ctx.model, sha,
@@ -392,7 +415,7 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     tables = [make_table(summary, shoes, cfg)]
     if cfg.motion:
         tables.append(motion_table(units, results, runs))
-    return write_outputs(ctx, NAME, {**config, "seeds": ctx.n_seeds(cfg.seeds),
+    return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
                                      "shoes": shoes},
                          rows, summary, tables, findings(summary),
                          draw_figure(ctx, main_units, main_results),

@@ -11,18 +11,31 @@ estimate of the views still needed (``views_left``), a number a robot user can a
 Which view of the cover comes next: ``order="gain"`` the greedy counterpart's view when some
 minimum cover contains it, else the cover's view with the largest new coverage;
 ``order="tour"`` the first of a short tour through the cover from the current camera
-(:func:`short_tour`, angles between view directions), which shortens the camera's path.
+(:func:`tour_order`, angles between view directions), which shortens the camera's path;
+``order="arm-tour"`` the same tour priced by the robot's joint-space motion (radians of arm
+travel, what the robot experiment measures). With ``alternatives`` > 1 a tour order compares
+several minimum covers (enumerated with no-good cuts) by the length of their tour and takes the
+shortest: fewest views first, then the shortest path among them.
 """
 
 from __future__ import annotations
+
+import time
+from collections.abc import Callable
 
 import numpy as np
 
 from activehof.planning.base import check_alpha
 from activehof.planning.greedy import CoveragePlanner, GreedyChoice
-from activehof.planning.set_cover import CoverSolution, required_count, solve_partial_cover
+from activehof.planning.set_cover import (
+    CoverSolution,
+    other_covers,
+    required_count,
+    solve_partial_cover,
+)
 
-COVER_ORDERS = ("gain", "tour")
+COVER_ORDERS = ("gain", "tour", "arm-tour")
+"""Which view of the cover comes next (module docstring); "arm-tour" needs a robot."""
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -31,14 +44,15 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return angles
 
 
-def short_tour(start: np.ndarray, directions: np.ndarray) -> list[int]:
-    """An open tour from unit direction ``start`` (3,) through ``directions`` (n, 3): nearest
-    neighbour, then 2-opt until no reversal shortens it. Returns the visiting order (indices)."""
-    n = len(directions)
+def tour_order(costs: np.ndarray) -> list[int]:
+    """An open tour from node 0 through nodes 1..n of a cost matrix ``costs`` (n + 1, n + 1):
+    nearest neighbour, then 2-opt until no reversal shortens it. Returns the visiting order of
+    nodes 1..n as indices 0..n-1. Infinite costs (an unreachable move) count as very large."""
+    n = len(costs) - 1
     if n <= 1:
         return list(range(n))
-    points = np.concatenate([np.asarray(start, float)[None], directions])
-    dist = _angles(points, points)
+    finite = np.isfinite(costs)
+    dist = np.where(finite, costs, 1e6 * (1.0 + np.where(finite, costs, 0.0).max()))
     order, left = [0], set(range(1, n + 1))
     while left:
         nxt = min(left, key=lambda j: dist[order[-1], j])
@@ -60,24 +74,56 @@ def short_tour(start: np.ndarray, directions: np.ndarray) -> list[int]:
     return [j - 1 for j in order[1:]]
 
 
+def tour_length(costs: np.ndarray, order: list[int]) -> float:
+    """Cost of the open tour from node 0 through nodes 1..n in ``order`` (indices 0..n-1)."""
+    nodes = [0, *(j + 1 for j in order)]
+    return float(sum(costs[a, b] for a, b in zip(nodes[:-1], nodes[1:], strict=True)))
+
+
+def angle_costs(current: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """(n + 1, n + 1) angles between the view directions of the current camera pose (4, 4)
+    and of poses (n, 4, 4). Every camera looks at W's centre: its optical axis (z) is the view
+    direction."""
+    axes = np.concatenate([np.asarray(current, float)[None, :3, 2], poses[:, :3, 2]])
+    return _angles(axes, axes)
+
+
+TourCosts = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""(current camera pose (4, 4), poses (n, 4, 4)) -> move costs (n + 1, n + 1) between the
+current pose (node 0) and the poses: :func:`angle_costs`, or a robot's joint-space costs
+(:meth:`activehof.robot.RobotSensor.tour_costs`)."""
+
+
 class ReplannedCoverChoice:
     """Visit the minimum cover of the rest of X, solved again at every step.
 
     alpha: the coverage target; time_limit: seconds per solve (then the best cover found, or the
-    greedy one); order: "gain" or "tour" (module docstring). When the belief's X is already
+    greedy one); order: one of :data:`COVER_ORDERS` (module docstring). With a tour order,
+    ``tour_costs`` prices the moves (default :func:`angle_costs`; a robot's joint-space costs for
+    "arm-tour") and ``alternatives`` > 1 compares that many minimum covers by the length of
+    their tour from the current pose and visits the shortest (the cover-plus-tour objective:
+    fewest views first, then the shortest path among them). When the belief's X is already
     covered to alpha (or nothing the candidates see is left) but the episode goes on,
     ``fallback`` chooses: the greedy rule of the greedy counterpart (Active-HOF's spreads
     near-ties there, docs/planning.md), exact greedy by default.
     """
 
     def __init__(self, alpha: float, time_limit: float = 1.0, order: str = "gain",
-                 fallback: GreedyChoice | None = None):
+                 fallback: GreedyChoice | None = None, tour_costs: TourCosts | None = None,
+                 alternatives: int = 1):
         if order not in COVER_ORDERS:
             raise ValueError(f"unknown cover order {order!r}; use one of {COVER_ORDERS}")
         if time_limit <= 0:
             raise ValueError(f"the solve time limit must be > 0 seconds, got {time_limit}")
+        if alternatives < 1:
+            raise ValueError(f"alternatives must be >= 1 cover, got {alternatives}")
+        if order == "arm-tour" and tour_costs is None:
+            raise ValueError("the arm-tour cover order prices moves in joint space: it needs a "
+                             "robot (a scene whose reach has tour_costs); use order 'tour'")
         self.alpha, self.time_limit, self.order = check_alpha(alpha), float(time_limit), order
         self.fallback = fallback or GreedyChoice()
+        self.tour_costs: TourCosts = tour_costs or angle_costs
+        self.alternatives = int(alternatives)
         self.last: CoverSolution | None = None
         """The cover solved at the last choice (None: none was needed or none exists)."""
 
@@ -101,11 +147,35 @@ class ReplannedCoverChoice:
         if need <= 0:
             return self.fallback.choose(planner, candidates, gains)
         self.last = solve_partial_cover(sees, need, time_limit=self.time_limit)
-        views = self.last.views
         if self.order == "gain":
             return self._greedy_unless_it_costs_a_view(planner, candidates, gains, sees, need)
-        # Every camera looks at W's centre: the optical axis is the view direction.
-        return views[short_tour(planner.poses[-1][:3, 2], candidates[views, :3, 2])[0]]
+        return self._first_of_shortest_tour(planner.poses[-1], candidates, sees, need)
+
+    def _first_of_shortest_tour(self, current: np.ndarray, candidates: np.ndarray,
+                                sees: np.ndarray, need: int) -> int:
+        """The first view of the shortest tour from ``current`` through one of up to
+        ``alternatives`` minimum covers (the solved one first; ties keep it)."""
+        assert self.last is not None
+        t0 = time.perf_counter()
+        covers = [self.last.views]
+        if self.alternatives > 1:
+            covers += other_covers(sees, need, self.last.views, self.alternatives - 1,
+                                   self.time_limit)
+        union = sorted(set().union(*covers))
+        costs = self.tour_costs(current, candidates[union])
+        best: tuple[float, list[int], list[int]] | None = None
+        for cover in covers:
+            nodes = [0, *(union.index(j) + 1 for j in cover)]
+            sub = costs[np.ix_(nodes, nodes)]
+            order = tour_order(sub)
+            length = tour_length(sub, order)
+            if best is None or length < best[0] - 1e-9:
+                best = (length, cover, order)
+        assert best is not None
+        _, cover, order = best
+        self.last = CoverSolution(cover, self.last.optimal,
+                                  self.last.seconds + time.perf_counter() - t0)
+        return cover[order[0]]
 
     def _greedy_unless_it_costs_a_view(self, planner: CoveragePlanner, candidates: np.ndarray,
                                        gains: np.ndarray, sees: np.ndarray, need: int) -> int:

@@ -64,7 +64,11 @@ class EpisodeSettings:
     """Information metric of the info-gain planner."""
     cover_order: str = "gain"
     """Which view of their cover the cover planners visit next: "gain" (the largest new
-    coverage) or "tour" (the first of a short tour from the current camera)."""
+    coverage), "tour" (the first of a short tour from the current camera, by the angles between
+    views) or "arm-tour" (the same in joint space: needs a robot scene)."""
+    cover_alternatives: int = 1
+    """With a tour order: minimum covers compared by the length of their tour (the shortest is
+    visited); 1 = the first one solved."""
     cover_time_limit: float = 1.0
     """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
     motion_weight: float = 0.0
@@ -83,6 +87,8 @@ class EpisodeSettings:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
         if self.motion_weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
+        if self.cover_alternatives < 1:
+            raise ValueError(f"cover_alternatives must be >= 1, got {self.cover_alternatives}")
 
 
 @dataclass(frozen=True)

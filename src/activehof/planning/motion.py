@@ -27,6 +27,17 @@ class PricesMoves(Protocol):
         ...
 
 
+@runtime_checkable
+class PricesTours(Protocol):
+    """A sensor that prices every move of a tour through candidate poses (a robot: joint-space
+    path lengths; :meth:`activehof.robot.RobotSensor.tour_costs`), for the "arm-tour" order of
+    the cover planners (:class:`~activehof.planning.cover.ReplannedCoverChoice`)."""
+
+    def tour_costs(self, poses: np.ndarray) -> np.ndarray:
+        """(n + 1, n + 1) move costs between the current pose (node 0) and poses (n, 4, 4)."""
+        ...
+
+
 def utility(gain: np.ndarray, cost: np.ndarray, weight: float) -> np.ndarray:
     """gain - weight * cost, elementwise (n,); -inf where the cost is infinite (unreachable).
 

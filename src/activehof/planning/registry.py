@@ -16,11 +16,12 @@ from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import Planner
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
-from activehof.planning.cover import ReplannedCoverChoice
+from activehof.planning.cover import ReplannedCoverChoice, TourCosts
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
+from activehof.planning.motion import PricesTours
 from activehof.planning.set_cover import SetCoverChoice
 from activehof.reconstruction.depth_fusion import DepthFusionConfig
 
@@ -34,6 +35,8 @@ class PlannerInputs:
     settings: EpisodeSettings
     predictor: PredictorLike | None = None
     ground_truth: GroundTruth | None = None
+    mover: PricesTours | None = None
+    """What prices the moves of a tour (a robot), for the "arm-tour" cover order."""
 
     def require_predictor(self) -> PredictorLike:
         if self.predictor is None:
@@ -97,7 +100,9 @@ def make_planner(name: str, viewspace: ViewSpace, settings: EpisodeSettings | No
                  ground_truth: GroundTruth | None = None) -> Planner:
     """The planner called ``name``, built for ``settings`` (its alpha, seed, visibility,
     resolution and info-gain metric). Learned planners need a ``predictor``, ground-truth
-    baselines a ``ground_truth``; a missing part raises ValueError naming it."""
+    baselines a ``ground_truth``; a missing part raises ValueError naming it. (The "arm-tour"
+    cover order also needs a robot to price moves: build it with ``PlannerInputs(mover=...)``,
+    as :func:`activehof.planning.scene.plan` does in a robot scene.)"""
     spec = planner_spec(name)
     return spec.build(PlannerInputs(name, viewspace, settings or EpisodeSettings(), predictor,
                                     ground_truth))
@@ -112,10 +117,24 @@ def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: 
                                  tie_tolerance=tie_tolerance, depth_fusion=fusion)
         # Past its own target the cover planner chooses as its greedy counterpart does.
         choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order,
-                                       GreedyChoice(tie_tolerance, s.alpha)) if cover else None)
+                                       GreedyChoice(tie_tolerance, s.alpha),
+                                       _arm_tour_costs(inputs), s.cover_alternatives)
+                  if cover else None)
         return active_hof_planner(inputs.require_predictor(), inputs.viewspace, config,
                                   inputs.name, choice)
     return build
+
+
+def _arm_tour_costs(inputs: PlannerInputs) -> TourCosts | None:
+    """The joint-space tour costs of the "arm-tour" cover order (None for the other orders)."""
+    if inputs.settings.cover_order != "arm-tour":
+        return None
+    mover = inputs.mover
+    if mover is None:
+        raise ValueError(f"planner {inputs.name!r} with cover order 'arm-tour' prices moves in "
+                         "joint space: plan in a robot scene (its reach has tour_costs), or "
+                         "use cover order 'tour'")
+    return lambda _current, poses: mover.tour_costs(poses)
 
 
 def _on_true_surface(set_cover: bool) -> Callable[[PlannerInputs], Planner]:

@@ -31,9 +31,9 @@ from activehof.planning.base import (
 from activehof.planning.belief import PredictorLike
 from activehof.planning.episode import EpisodeRecord, EpisodeSettings, EpisodeViews, run_episode
 from activehof.planning.ground_truth import GroundTruth
-from activehof.planning.motion import MotionAwarePlanner, PricesMoves
+from activehof.planning.motion import MotionAwarePlanner, PricesMoves, PricesTours
 from activehof.planning.reachable import Reachability, ReachableCandidates, first_reachable_pose
-from activehof.planning.registry import PlannerSpec, make_planner, planner_spec
+from activehof.planning.registry import PlannerInputs, PlannerSpec, planner_spec
 
 
 @dataclass
@@ -114,7 +114,9 @@ def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = 
     # depends on its seed only, not on what ran before it.
     if isinstance(scene.sensor, Reseedable):
         scene.sensor.reseed(settings.seed)
-    built = make_planner(planner, scene.viewspace, settings, predictor, scene.ground_truth)
+    mover = scene.reach if isinstance(scene.reach, PricesTours) else None
+    built = spec.build(PlannerInputs(planner, scene.viewspace, settings, predictor,
+                                     scene.ground_truth, mover))
     if settings.motion_weight:
         if not isinstance(scene.reach, PricesMoves):
             raise ValueError("a motion weight needs a scene whose reach prices each move "

@@ -56,6 +56,50 @@ def greedy_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = 
     return sorted(chosen)
 
 
+def _milp_cover(sees: np.ndarray, need: int, required: Sequence[int], time_limit: float,
+                reduce: bool, forbid: Sequence[Sequence[int]] = (),
+                max_size: int | None = None) -> tuple[list[int] | None, bool]:
+    """The integer program of :func:`solve_partial_cover` with optional extra constraints:
+    ``forbid`` covers (one no-good cut each: fewer than all of its views) and at most
+    ``max_size`` views. Returns (the views, sorted, or None when HiGHS found none; proven
+    optimal)."""
+    n = len(sees)
+    columns, weights = sees.T, np.ones(sees.shape[1])
+    if reduce:
+        columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
+        weights = counts.astype(float)
+    m = len(columns)
+    views_only = np.concatenate([np.ones(n), np.zeros(m)])
+    link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
+    total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
+    constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
+    # At most as many views as the greedy cover (reduce) and as max_size.
+    bound = len(greedy_partial_cover(sees, need, required)) if reduce else n
+    bound = bound if max_size is None else min(bound, max_size)
+    if bound < n:
+        constraints.append(LinearConstraint(sparse.csr_matrix(views_only[None, :]), 0, bound))
+    for views in forbid:
+        cut = np.zeros(n + m)
+        cut[list(views)] = 1.0
+        constraints.append(LinearConstraint(sparse.csr_matrix(cut[None, :]), -np.inf,
+                                            len(views) - 1))
+    lower = np.zeros(n + m)
+    lower[list(required)] = 1.0
+    result = milp(views_only, constraints=constraints, integrality=np.ones(n + m),
+                  bounds=Bounds(lower, np.ones(n + m)), options={"time_limit": time_limit})
+    if result.x is None:
+        return None, False
+    return sorted(int(j) for j in np.nonzero(result.x[:n] > 0.5)[0]), result.status == 0
+
+
+def _check_reachable(sees: np.ndarray, need: int) -> None:
+    reachable = int(sees.any(axis=0).sum())
+    if reachable < need:
+        raise UnreachableCoverageError(
+            f"coverage is unreachable: all {len(sees)} candidate views together see {reachable} "
+            f"of the {need} elements needed; lower alpha or add candidates")
+
+
 def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (),
                         time_limit: float = 60.0, reduce: bool = True) -> CoverSolution:
     """The fewest views (rows of sees (n, M) bool) that together cover ``need`` elements.
@@ -71,34 +115,28 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
     """
     t0 = time.perf_counter()
     sees = np.asarray(sees, dtype=bool)
-    n = len(sees)
-    reachable = int(sees.any(axis=0).sum())
-    if reachable < need:
-        raise UnreachableCoverageError(
-            f"coverage is unreachable: all {n} candidate views together see {reachable} of the "
-            f"{need} elements needed; lower alpha or add candidates")
-    columns, weights = sees.T, np.ones(sees.shape[1])
-    if reduce:
-        columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
-        weights = counts.astype(float)
-    m = len(columns)
-    cost = np.concatenate([np.ones(n), np.zeros(m)])
-    link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
-    total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
-    constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
-    if reduce:  # at most as many views as the greedy cover
-        size = sparse.csr_matrix(np.concatenate([np.ones(n), np.zeros(m)])[None, :])
-        constraints.append(LinearConstraint(size, 0, len(greedy_partial_cover(sees, need,
-                                                                             required))))
-    lower = np.zeros(n + m)
-    lower[list(required)] = 1.0
-    result = milp(cost, constraints=constraints, integrality=np.ones(n + m),
-                  bounds=Bounds(lower, np.ones(n + m)), options={"time_limit": time_limit})
-    if result.x is None:
-        return CoverSolution(greedy_partial_cover(sees, need, required), False,
-                             time.perf_counter() - t0)
-    chosen = sorted(int(j) for j in np.nonzero(result.x[:n] > 0.5)[0])
-    return CoverSolution(chosen, result.status == 0, time.perf_counter() - t0)
+    _check_reachable(sees, need)
+    views, optimal = _milp_cover(sees, need, required, time_limit, reduce)
+    if views is None:
+        views = greedy_partial_cover(sees, need, required)
+    return CoverSolution(views, optimal, time.perf_counter() - t0)
+
+
+def other_covers(sees: np.ndarray, need: int, cover: Sequence[int], count: int,
+                 time_limit: float = 1.0) -> list[list[int]]:
+    """Up to ``count`` further covers of ``need`` elements, each as small as ``cover`` and
+    different from it and from each other (no-good cuts, one solve each; the enumeration stops
+    at the first solve that finds none). With a minimum ``cover`` they are the other minimum
+    covers, to be compared on a second criterion (e.g. a tour's length)."""
+    sees = np.asarray(sees, dtype=bool)
+    _check_reachable(sees, need)
+    found: list[list[int]] = [sorted(cover)]
+    for _ in range(count):
+        views, _optimal = _milp_cover(sees, need, (), time_limit, True, found, len(cover))
+        if views is None:
+            break
+        found.append(views)
+    return found[1:]
 
 
 def min_partial_cover(sees: np.ndarray, alpha: float, required: Sequence[int] = (),

@@ -22,7 +22,13 @@ from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
 from activehof.planning.reachable import UnreachablePoseError
 from activehof.robot.arm import ArmModel, IKConfig
-from activehof.robot.motion import candidate_costs, path_cost, step_costs
+from activehof.robot.motion import (
+    candidate_costs,
+    joint_deltas,
+    motion_cost,
+    path_cost,
+    step_costs,
+)
 from activehof.robot.reach import (
     REACH_IK,
     ReachResult,
@@ -114,6 +120,16 @@ class RobotSensor:
         result = self.reachable(poses, nearest=self.nearest)
         return candidate_costs(self.adapter.joint_positions(), result.q, self.motion_norm,
                                continuous=self.arm.continuous)
+
+    def tour_costs(self, poses: np.ndarray) -> np.ndarray:
+        """Motion costs (n + 1, n + 1) between the current joints (node 0) and the joint
+        solutions of poses (n, 4, 4), each solved from the current joints as :meth:`capture`
+        would; inf to and from a pose the arm cannot reach."""
+        q = np.concatenate([self.adapter.joint_positions()[None],
+                            self.reachable(poses, nearest=self.nearest).q])
+        costs = motion_cost(joint_deltas(q[:, None], q[None, :], self.arm.continuous),
+                            self.motion_norm)
+        return np.where(np.isnan(costs), np.inf, costs)
 
     # --- acting -----------------------------------------------------------------------------
     def move_to(self, target: np.ndarray) -> np.ndarray:
