@@ -123,6 +123,10 @@ def test_the_cover_plus_tour_objective_visits_the_cover_with_the_shortest_tour()
         ReplannedCoverChoice(0.9, order="arm-tour")
     with pytest.raises(ValueError, match="alternatives"):
         ReplannedCoverChoice(0.9, order="tour", alternatives=0)
+    with pytest.raises(ValueError, match="tour"):
+        ReplannedCoverChoice(0.9, order="gain", alternatives=4)
+    with pytest.raises(ValueError, match="tour"):
+        EpisodeSettings(cover_alternatives=4)
 
 
 def test_tour_order_follows_the_costs_and_tour_length_adds_them_up():

@@ -117,6 +117,9 @@ class ReplannedCoverChoice:
             raise ValueError(f"the solve time limit must be > 0 seconds, got {time_limit}")
         if alternatives < 1:
             raise ValueError(f"alternatives must be >= 1 cover, got {alternatives}")
+        if alternatives > 1 and order == "gain":
+            raise ValueError("alternative covers are compared by the length of their tour: use "
+                             "order 'tour' or 'arm-tour' with them")
         if order == "arm-tour" and tour_costs is None:
             raise ValueError("the arm-tour cover order prices moves in joint space: it needs a "
                              "robot (a scene whose reach has tour_costs); use order 'tour'")

@@ -89,6 +89,9 @@ class EpisodeSettings:
             raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
         if self.cover_alternatives < 1:
             raise ValueError(f"cover_alternatives must be >= 1, got {self.cover_alternatives}")
+        if self.cover_alternatives > 1 and self.cover_order == "gain":
+            raise ValueError("cover alternatives are compared by the length of their tour: use "
+                             "the cover order 'tour' (or 'arm-tour' on a robot) with them")
 
 
 @dataclass(frozen=True)
