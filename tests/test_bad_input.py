@@ -221,12 +221,13 @@ def test_ctrl_c_during_a_parallel_build_stops_it_cleanly_and_a_rerun_resumes(tmp
     import time
 
     out = tmp_path / "ds"
-    # 60 objects: enough queue that a loaded machine (this test beside others) cannot work it
-    # off before the signal arrives (24 once finished in 3.6 s, before a starved poll saw one).
     cmd = [sys.executable, "-m", "activehof.cli", "data", "build", "--classes", "box,mug",
-           "--count", "30", "--views", "8", "--size", "32", "--out", str(out), "--workers", "2"]
+           "--count", "12", "--views", "8", "--size", "32", "--out", str(out), "--workers", "2"]
+    # A terminal's child has SIGINT at its default; a process that inherits it ignored (as
+    # from a pytest worker that ignores it) rightly keeps ignoring it and never stops.
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not list(out.glob("objects/*/meta.json")) and time.time() < deadline:
         time.sleep(0.2)
@@ -234,6 +235,6 @@ def test_ctrl_c_during_a_parallel_build_stops_it_cleanly_and_a_rerun_resumes(tmp
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err, err
-    assert len(list(out.glob("objects/*/meta.json"))) < 60  # the queue was not worked off
+    assert len(list(out.glob("objects/*/meta.json"))) < 24  # the queue was not worked off
     done = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0 and json.loads(done.stdout)["objects"] == 60
+    assert done.returncode == 0 and json.loads(done.stdout)["objects"] == 24
