@@ -231,7 +231,8 @@ def test_novel_class_never_trains_on_a_test_object_and_keeps_one_folder_per_reci
     )
 
     def fake(root, sources, train_ids=()):
-        return SimpleNamespace(root=tmp_path / root, object_ids=lambda split: list(train_ids),
+        return SimpleNamespace(root=tmp_path / root,
+                               object_ids=lambda split, classes: list(train_ids),
                                meta=lambda i: {"source": sources[i]})
 
     test = fake("procedural", {"mug-0003": "procedural mug seed 6"})

@@ -64,7 +64,7 @@ class NovelClassConfig(SweepSettings):
     """Trainer preset of the models trained here."""
     train_steps: int | None = 3000
     """Training steps (None: the preset's). The default budget: 3000 steps of ``cpu-long``
-    (batch 32, 96k samples, about 25 minutes per model on a 2-core CPU)."""
+    (batch 32, 96k samples, about 35 minutes per model on a 2-core CPU)."""
     train_points: int | None = None
     """Predicted and true points per sample in the training loss (None: the preset's); more
     points give sharper surfaces (docs/model.md, "What limits the surface")."""
@@ -99,15 +99,17 @@ def class_view(dataset, class_name: str, out: Path) -> Path:
     return out
 
 
-def check_disjoint(train_set, test_set, test_ids: list[str]) -> None:
-    """Raise if ``train_set``'s train split holds any of ``test_ids`` of ``test_set``.
+def check_disjoint(train_set, test_set, test_ids: list[str],
+                   classes: tuple[str, ...] = CLASSES) -> None:
+    """Raise if the train objects of ``classes`` (those the models train on) in ``train_set``
+    include any of ``test_ids`` of ``test_set``.
 
     Objects are compared by their source (a procedural class and generator seed, or a mesh file),
     not by id: two datasets built with different seeds reuse ids for different objects."""
     if train_set.root.resolve() == test_set.root.resolve():
         return  # one dataset: its splits are disjoint by construction
     test_sources = {test_set.meta(i)["source"]: i for i in test_ids}
-    shared = [(i, test_sources[src]) for i in train_set.object_ids("train")
+    shared = [(i, test_sources[src]) for i in train_set.object_ids("train", classes)
               if (src := train_set.meta(i)["source"]) in test_sources]
     if shared:
         pairs = ", ".join(f"{a} = test {b}" for a, b in shared[:5])

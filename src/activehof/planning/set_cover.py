@@ -56,26 +56,28 @@ def greedy_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = 
     return sorted(chosen)
 
 
+def _elements(sees: np.ndarray, reduce: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The program's elements: (columns (m, n) bool, weights (m,)). reduce: the elements seen
+    by exactly the same views merged into one, weighted by their count."""
+    if not reduce:
+        return sees.T, np.ones(sees.shape[1])
+    columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
+    return columns, counts.astype(float)
+
+
 def _milp_cover(sees: np.ndarray, need: int, required: Sequence[int], time_limit: float,
-                reduce: bool, forbid: Sequence[Sequence[int]] = (),
-                max_size: int | None = None) -> tuple[list[int] | None, bool]:
-    """The integer program of :func:`solve_partial_cover` with optional extra constraints:
-    ``forbid`` covers (one no-good cut each: fewer than all of its views) and at most
-    ``max_size`` views. Returns (the views, sorted, or None when HiGHS found none; proven
-    optimal)."""
+                elements: tuple[np.ndarray, np.ndarray], bound: int,
+                forbid: Sequence[Sequence[int]] = ()) -> tuple[list[int] | None, bool]:
+    """The integer program of :func:`solve_partial_cover` over ``elements`` (:func:`_elements`)
+    with at most ``bound`` views and one no-good cut per ``forbid`` cover (fewer than all of its
+    views). Returns (the views, sorted, or None when HiGHS found none; proven optimal)."""
     n = len(sees)
-    columns, weights = sees.T, np.ones(sees.shape[1])
-    if reduce:
-        columns, counts = np.unique(sees.T[sees.any(axis=0)], axis=0, return_counts=True)
-        weights = counts.astype(float)
+    columns, weights = elements
     m = len(columns)
     views_only = np.concatenate([np.ones(n), np.zeros(m)])
     link = sparse.hstack([-sparse.csr_matrix(columns.astype(float)), sparse.identity(m)])
     total = sparse.csr_matrix(np.concatenate([np.zeros(n), weights])[None, :])
     constraints = [LinearConstraint(link, -np.inf, 0.0), LinearConstraint(total, need, np.inf)]
-    # At most as many views as the greedy cover (reduce) and as max_size.
-    bound = len(greedy_partial_cover(sees, need, required)) if reduce else n
-    bound = bound if max_size is None else min(bound, max_size)
     if bound < n:
         constraints.append(LinearConstraint(sparse.csr_matrix(views_only[None, :]), 0, bound))
     for views in forbid:
@@ -116,7 +118,10 @@ def solve_partial_cover(sees: np.ndarray, need: int, required: Sequence[int] = (
     t0 = time.perf_counter()
     sees = np.asarray(sees, dtype=bool)
     _check_reachable(sees, need)
-    views, optimal = _milp_cover(sees, need, required, time_limit, reduce)
+    # reduce: at most as many views as the greedy cover (the same optimum, a smaller search).
+    bound = len(greedy_partial_cover(sees, need, required)) if reduce else len(sees)
+    views, optimal = _milp_cover(sees, need, required, time_limit, _elements(sees, reduce),
+                                 bound)
     if views is None:
         views = greedy_partial_cover(sees, need, required)
     return CoverSolution(views, optimal, time.perf_counter() - t0)
@@ -130,9 +135,10 @@ def other_covers(sees: np.ndarray, need: int, cover: Sequence[int], count: int,
     covers, to be compared on a second criterion (e.g. a tour's length)."""
     sees = np.asarray(sees, dtype=bool)
     _check_reachable(sees, need)
+    elements = _elements(sees, reduce=True)  # one program for every solve, cuts added
     found: list[list[int]] = [sorted(cover)]
     for _ in range(count):
-        views, _optimal = _milp_cover(sees, need, (), time_limit, True, found, len(cover))
+        views, _optimal = _milp_cover(sees, need, (), time_limit, elements, len(cover), found)
         if views is None:
             break
         found.append(views)

@@ -22,13 +22,7 @@ from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
 from activehof.planning.reachable import UnreachablePoseError
 from activehof.robot.arm import ArmModel, IKConfig
-from activehof.robot.motion import (
-    candidate_costs,
-    joint_deltas,
-    motion_cost,
-    path_cost,
-    step_costs,
-)
+from activehof.robot.motion import candidate_costs, path_cost, step_costs
 from activehof.robot.reach import (
     REACH_IK,
     ReachResult,
@@ -127,9 +121,8 @@ class RobotSensor:
         would; inf to and from a pose the arm cannot reach."""
         q = np.concatenate([self.adapter.joint_positions()[None],
                             self.reachable(poses, nearest=self.nearest).q])
-        costs = motion_cost(joint_deltas(q[:, None], q[None, :], self.arm.continuous),
-                            self.motion_norm)
-        return np.where(np.isnan(costs), np.inf, costs)
+        return candidate_costs(q[:, None], q[None], self.motion_norm,
+                               continuous=self.arm.continuous)
 
     # --- acting -----------------------------------------------------------------------------
     def move_to(self, target: np.ndarray) -> np.ndarray:

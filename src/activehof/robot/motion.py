@@ -68,7 +68,9 @@ def candidate_costs(q_now: np.ndarray, q_candidates: np.ndarray, norm: str = "l1
                     weights: np.ndarray | None = None,
                     continuous: np.ndarray | None = None) -> np.ndarray:
     """Cost (n,) of moving from q_now (dof,) to each candidate's joints (n, dof); inf where a
-    candidate has no solution (a NaN row, as :class:`~activehof.robot.reach.ReachResult` gives)."""
+    candidate has no solution (a NaN row, as :class:`~activehof.robot.reach.ReachResult` gives).
+    Both broadcast over leading axes: q (K, 1, dof) and q (1, K, dof) give the (K, K) costs
+    between every pair."""
     q_candidates = np.atleast_2d(np.asarray(q_candidates, float))
     cost = motion_cost(joint_deltas(q_now, q_candidates, continuous), norm, weights)
     return np.where(np.isnan(cost), np.inf, cost)
