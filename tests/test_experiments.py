@@ -158,7 +158,7 @@ def test_ray_gives_the_in_process_results(exp_data, tiny_model, tmp_path):
 TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick runs below
     "entropy": {"I": (6, 6)},
     # II-c: 3 levels x 3 pairs; II-d: one row per planner
-    "coverage": {"II": (3, 12), "II-a": (3, 12), "II-b": (3, 12), "II-c": (9, 7),
+    "coverage": {"II": (3, 12), "II-a": (3, 12), "II-b": (3, 12), "II-c": (9, 8),
                  "II-d": (8, 3)},
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
@@ -194,7 +194,7 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
     shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
     expected = dict(TABLE_SHAPES[name])
     if name == "coverage" and not REAL_DEV.exists():
-        expected = {"II": (3, 12), "II-c": (9, 7), "II-d": (8, 3)}
+        expected = {"II": (3, 12), "II-c": (9, 8), "II-d": (8, 3)}
     assert shapes == expected
     assert (out / "results.csv").read_text().count("\n") >= 2
     md = (out / "tables.md").read_text()
@@ -217,8 +217,13 @@ def test_quick_numbers_are_consistent(quick_runs):
     for stats in robot.values():
         assert stats["n"] == 1 and 0.5 <= stats["seg_iou"] <= 1 and stats["motion_cost"] > 0
     novel = json.loads((quick_runs["novel-class"] / "results.json").read_text())
-    assert {Path(m).name for m in novel["settings"]["models"].values()} == {"mug-only",
-                                                                          "shoe-only"}
+    models = {c: Path(m) for c, m in novel["settings"]["models"].items()}
+    # Two stages: the evaluated model is the fine-tune of the class's first-stage run.
+    assert {m.name for m in models.values()} == {"mug-only-tiny-from-2", "shoe-only-tiny-from-2"}
+    for c, m in models.items():
+        init = json.loads((m / "config.json").read_text())["init"]["model"]
+        assert Path(init) == m.parent / f"{c}-only"
+        assert json.loads((m / "state.json").read_text())["step"] == 1
 
 
 def test_novel_class_never_trains_on_a_test_object_and_keeps_one_folder_per_recipe(tmp_path):
@@ -226,6 +231,7 @@ def test_novel_class_never_trains_on_a_test_object_and_keeps_one_folder_per_reci
 
     from activehof.experiments.novel_class import (
         NovelClassConfig,
+        _train_stage,
         check_disjoint,
         recipe_folder,
     )
@@ -251,6 +257,11 @@ def test_novel_class_never_trains_on_a_test_object_and_keeps_one_folder_per_reci
     other = recipe_folder(ctx, data, NovelClassConfig(train_config="fast"))
     assert other != first and other.parent == first.parent == ctx.out / "models"
     assert json.loads((other / "recipe.json").read_text())["preset"] == "fast"
+    # A run longer than asked is refused, not reported as the shorter one.
+    (first / "mug-only").mkdir()
+    (first / "mug-only" / "state.json").write_text(json.dumps({"step": 4500}))
+    with pytest.raises(ValueError, match="trained for 4500 steps, more than the 3000"):
+        _train_stage(ctx, data, "mug", first / "data-mug", first / "mug-only", "cpu-long", 3000)
 
 
 def test_rerun_resumes_from_the_cache(quick_runs, exp_data, tiny_model, capsys):
@@ -344,3 +355,28 @@ def test_robot_motion_comparison_runs_every_variant_on_the_same_episodes(exp_dat
                                              "active-hof-cover+arm-tourx4"]
     assert all(row[2] == "6" for row in table.rows)  # six shoes x one yaw x one first view
     assert all(float(row[4]) >= 0 and float(row[5]) >= 0 for row in table.rows)
+
+
+def test_paired_interval_treats_objects_as_the_sample():
+    from scipy import stats
+
+    from activehof.experiments.coverage import object_interval
+
+    rng = np.random.default_rng(0)
+    objects = [f"obj-{i}" for i in range(6) for _ in range(3)]
+    diffs = rng.integers(-2, 3, len(objects)).astype(float)
+    low, high = object_interval(objects, diffs)
+    # Equal episodes per object: Student's t over the 6 per-object means.
+    means = diffs.reshape(6, 3).mean(axis=1)
+    ref = stats.t.interval(0.95, 5, loc=means.mean(), scale=stats.sem(means))
+    assert np.allclose((low, high), ref)
+    # Unequal episodes: centred on the episodes' mean; three episodes per object are not three
+    # independent samples, so the interval is wider than the naive one over episodes.
+    objects2, diffs2 = objects[:-2], diffs[:-2]
+    low2, high2 = object_interval(objects2, diffs2)
+    assert np.isclose((low2 + high2) / 2, diffs2.mean())
+    shared = ["a", "a", "a", "a", "b", "b", "b", "b"]
+    wide = object_interval(shared, np.array([1.0, 1, 1, 1, -1, -1, -1, -1]))
+    naive = stats.t.interval(0.95, 7, loc=0.0, scale=stats.sem([1.0] * 4 + [-1.0] * 4))
+    assert wide[1] - wide[0] > naive[1] - naive[0]
+    assert all(np.isnan(object_interval(["a", "a"], np.array([1.0, 2.0]))))

@@ -8,6 +8,7 @@ import os
 import socket
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,7 @@ from activehof.model.losses import chamfer_loss, chamfer_loss_dense
 from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF, sample_unit_ball
 from activehof.model.predictor import Predictor, load_model
-from activehof.model.torch_dataset import to_network_images
+from activehof.model.torch_dataset import KViewSampler, ObjectSamples, to_network_images
 from activehof.model.train import prefetched, train
 
 FOV = math.degrees(2 * math.atan(0.5 * 480 / 615.0))  # Intrinsics.square(S): the D435's 480 rows
@@ -365,11 +366,13 @@ def test_warm_start_begins_from_the_init_weights_and_keeps_their_architecture(da
 def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--data", str(dataset_dir), "--out", str(run), "--config", "tiny",
-                 "--steps", "2", "--points", "96", "--no-progress", "--json"]) == 0
+                 "--steps", "2", "--points", "96", "--max-views", "3", "--no-progress",
+                 "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["step"] == 2 and summary["samples_per_s"] > 0
     recipe = json.loads((run / "config.json").read_text())["train"]
     assert recipe["n_points"] == recipe["n_target"] == 96  # --points sets both
+    assert recipe["max_views"] == 3
     for name in ("config.json", "log.jsonl", "loss.png", "state.json", "model.safetensors"):
         assert (run / name).is_file(), name
     assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),
@@ -442,3 +445,15 @@ def test_two_process_ddp_on_gloo_follows_the_single_process_loss_curve(dataset_d
     rel = np.abs(np.array(two) - np.array(one)) / np.array(one)
     print("relative loss difference per step:", np.round(rel, 4))
     assert rel.max() < 0.05, rel  # measured: at most 0.020 over these 6 steps
+
+
+def test_sampler_draws_k_in_one_to_max_views():
+    preset = get_preset("tiny")
+    train = replace(preset.train, max_views=6, n_points=8, n_target=8)
+    objects = [ObjectSamples(f"o{i}", torch.zeros(10, 3, 8, 8, dtype=torch.uint8),
+                             np.repeat(np.eye(4)[None], 10, axis=0),
+                             np.zeros((20, 3), np.float32)) for i in range(2)]
+    sampler = KViewSampler(objects, train, preset.model, augment=False)
+    rng = np.random.default_rng(0)
+    ks = [int(sampler.batch([0, 1], rng).valid.sum(1).max()) for _ in range(60)]
+    assert set(ks) <= set(range(1, 7)) and max(ks) == 6

@@ -23,8 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train", help="train the Multi-HOF reconstruction network",
         description="Train Multi-HOF with the Chamfer loss on k in 1..4 random views per object "
-                    "(docs/model.md). RUN gets config.json, log.jsonl, loss.png, a resumable "
-                    "checkpoint and model.safetensors.")
+                    "(--max-views; docs/model.md). RUN gets config.json, log.jsonl, loss.png, a "
+                    "resumable checkpoint and model.safetensors.")
     p.add_argument("--data", type=Path, required=True, help="dataset folder (activehof data build)")
     p.add_argument("--out", type=output_folder, required=True, help="run folder")
     p.add_argument("--config", default="default", choices=sorted(PRESETS), help="preset")
@@ -51,6 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="points per sample: unit-ball samples mapped by f_theta and target "
                         "surface points compared by the Chamfer loss (at most the dataset's "
                         "surface points, see data build --points)")
+    p.add_argument("--max-views", type=positive_int, default=None, metavar="K",
+                   help="draw k in 1..K views per sample (default 4, as the paper trains); "
+                        "more teaches the max-pooling to fuse more views, at the encoder's cost "
+                        "per extra image")
     p.add_argument("--lr", type=positive_float, default=None)
     p.add_argument("--val-every", type=positive_int, default=None,
                    help="validate/checkpoint interval")
@@ -72,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = {"mode": args.mode, "encoder": args.encoder, "image_size": args.image_size,
                  "batch_size": args.batch_size, "lr": args.lr, "val_every": args.val_every,
-                 "n_points": args.points, "n_target": args.points}
+                 "n_points": args.points, "n_target": args.points, "max_views": args.max_views}
     result = train(args.data, args.out, preset=args.config, steps=args.steps, epochs=args.epochs,
                    seed=args.seed, device=args.device, resume=args.resume, overrides=overrides,
                    progress=not args.no_progress, init=args.init)

@@ -170,26 +170,52 @@ def paired(units, results, cfg: CoverageConfig) -> dict:
             if both:
                 va = np.array([views[0][k] for k in both], float)
                 vb = np.array([views[1][k] for k in both], float)
+                low, high = object_interval([k[0] for k in both], va - vb)
                 out[str(alpha)][f"{a} vs {b}"] = {
                     "n": len(both), "a": float(va.mean()), "b": float(vb.mean()),
-                    "diff": float((va - vb).mean()), "fewer": int((va < vb).sum()),
-                    "more": int((va > vb).sum())}
+                    "diff": float((va - vb).mean()), "ci95": [low, high],
+                    "fewer": int((va < vb).sum()), "more": int((va > vb).sum())}
     return out
+
+
+def object_interval(objects: list[str], diffs: np.ndarray) -> tuple[float, float]:
+    """95 % confidence interval of the mean paired difference, with the objects as the sample.
+
+    An object's first-view episodes share its shape, so they are not independent: the interval
+    is Student's t over the per-object mean differences (each object weighted by its episodes,
+    so its centre is the episodes' mean). NaN with fewer than 2 objects."""
+    from scipy import stats
+
+    names = sorted(set(objects))
+    if len(names) < 2:
+        return float("nan"), float("nan")
+    index = np.array([names.index(o) for o in objects])
+    counts = np.bincount(index)
+    means = np.bincount(index, weights=diffs) / counts
+    centre = float(np.average(means, weights=counts))
+    # Spread of the weighted mean: the weighted residuals' variance, n / (n - 1) corrected.
+    w = counts / counts.sum()
+    se = float(np.sqrt(len(names) / (len(names) - 1) * np.sum(w ** 2 * (means - centre) ** 2)))
+    half = float(stats.t.ppf(0.975, len(names) - 1)) * se
+    return centre - half, centre + half
 
 
 def paired_table(pairs: dict, cfg: CoverageConfig) -> Table:
     header = ["Coverage", "Pair", "Episodes", "Views (first)", "Views (second)",
-              "Difference", "Fewer / more"]
+              "Difference", "95 % CI", "Fewer / more"]
     rows = [[f"{round(100 * float(alpha))}%",
              f"{planner_label(k.split(' vs ')[0])} vs {planner_label(k.split(' vs ')[1])}",
              str(v["n"]), f"{v['a']:.2f}", f"{v['b']:.2f}", f"{v['diff']:+.2f}",
+             "—" if np.isnan(v["ci95"][0]) else f"{v['ci95'][0]:+.2f} to {v['ci95'][1]:+.2f}",
              f"{v['fewer']} / {v['more']}"]
             for alpha, by_pair in pairs.items() for k, v in by_pair.items()]
     return Table("II-c", "Paired views to coverage: each planner against its counterpart on the "
                  "same episodes", header, rows,
                  ["episodes both planners measure at the level, infeasible ones left out; "
-                  f"unreached = {cfg.max_views} views; fewer / more: episodes where the first "
-                  "needs fewer / more views than the second."])
+                  f"unreached = {cfg.max_views} views; 95 % CI: of the mean difference, "
+                  "Student's t over the objects (an object's episodes are not independent); "
+                  "fewer / more: episodes where the first needs fewer / more views than the "
+                  "second."])
 
 
 def step_times(units, results, cfg: CoverageConfig) -> Table:

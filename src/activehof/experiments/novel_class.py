@@ -12,6 +12,11 @@ Training on one class uses a class view of the training dataset (``--train-data`
 train objects, whose folders link to the original dataset's; ``<recipe>`` is a digest of the
 training data and recipe, so another recipe trains fresh models. A separate training dataset must
 not hold any of the test objects (the same generator seed or mesh file): checked before training.
+
+The budget has two stages, as the shipped ``default`` had: a first run (``cpu-long``: many
+samples, 512 points each) learns the coarse shapes, then a fine-tune from it with 4x the points
+(``cpu-dense``) sharpens the surfaces (docs/model.md, "What limits the surface"). The fine-tune
+lives in ``<class>-only-<preset>-from-<steps>``, so more first-stage steps fine-tune afresh.
 """
 
 from __future__ import annotations
@@ -62,12 +67,18 @@ class NovelClassConfig(SweepSettings):
     train split). A larger one, drawn with another seed, gives each class more objects."""
     train_config: str = "cpu-long"
     """Trainer preset of the models trained here."""
-    train_steps: int | None = 3000
-    """Training steps (None: the preset's). The default budget: 3000 steps of ``cpu-long``
-    (batch 32, 96k samples, about 35 minutes per model on a 2-core CPU)."""
+    train_steps: int | None = 4500
+    """First-stage training steps (None: the preset's). With the fine-tune below, the default
+    budget is 4500 steps of ``cpu-long`` (batch 32, 144k samples, about 54 minutes per model
+    on a 2-core CPU), then 1500 steps of ``cpu-dense`` (batch 16 at 2048 points, 24k samples,
+    about 16 minutes)."""
     train_points: int | None = None
-    """Predicted and true points per sample in the training loss (None: the preset's); more
-    points give sharper surfaces (docs/model.md, "What limits the surface")."""
+    """Predicted and true points per sample in the first stage's loss (None: the preset's);
+    more points give sharper surfaces (docs/model.md, "What limits the surface")."""
+    finetune_config: str = "cpu-dense"
+    """Trainer preset of the second stage, a fine-tune of the first stage's model."""
+    finetune_steps: int = 1500
+    """Second-stage steps; 0 trains one stage only."""
     views: tuple[int, ...] = tuple(range(1, 8))
     points: int | None = None
     alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
@@ -75,7 +86,8 @@ class NovelClassConfig(SweepSettings):
 
 def default_config(quick: bool) -> NovelClassConfig:
     if quick:
-        return NovelClassConfig(train_config="tiny", train_steps=2, views=(1, 2, 3), points=512,
+        return NovelClassConfig(train_config="tiny", train_steps=2, finetune_config="tiny",
+                                finetune_steps=1, views=(1, 2, 3), points=512,
                                 max_views=5, candidates=10, seeds=1, gt_points=1024,
                                 gt_reference=64)
     return NovelClassConfig()
@@ -130,23 +142,41 @@ def recipe_folder(ctx: Context, train_set, cfg: NovelClassConfig) -> Path:
 
 
 def ensure_trained(ctx: Context, dataset, class_name: str, cfg: NovelClassConfig) -> str:
-    """The run folder of the ``class_name``-only model, trained (or resumed) when not done.
+    """The run folder of the ``class_name``-only model (the fine-tune's, with a second stage),
+    each stage trained (or resumed) when not done.
 
     dataset: the training dataset (``--train-data``, or the test dataset)."""
     from activehof.model.config import get_preset
-    from activehof.model.train import train
 
     folder = recipe_folder(ctx, dataset, cfg)
+    data = folder / f"data-{class_name}"
     run = folder / f"{class_name}-only"
     steps = cfg.train_steps or get_preset(cfg.train_config).train.steps
+    points = {"n_points": cfg.train_points, "n_target": cfg.train_points}
+    _train_stage(ctx, dataset, class_name, data, run, cfg.train_config, steps, overrides=points)
+    if cfg.finetune_steps == 0:
+        return str(run)
+    tuned = folder / f"{class_name}-only-{cfg.finetune_config}-from-{steps}"
+    _train_stage(ctx, dataset, class_name, data, tuned, cfg.finetune_config,
+                 cfg.finetune_steps, init=run)
+    return str(tuned)
+
+
+def _train_stage(ctx: Context, dataset, class_name: str, data: Path, run: Path, preset: str,
+                 steps: int, overrides: dict | None = None, init: Path | None = None) -> None:
+    """Train ``run`` to ``steps`` (resuming a partial run) unless it is there already."""
+    from activehof.model.train import train
+
     state = run / "state.json"
     done = read_json(state, "experiment state")["step"] if state.exists() else 0
+    if done > steps:
+        # Its weights are those of the longer run: reporting them as `steps` would be wrong.
+        raise ValueError(f"{run} was trained for {done} steps, more than the {steps} asked for; "
+                         f"ask for >= {done} steps, or use another --out to train {steps}")
     if done < steps or not (run / "model.safetensors").exists():
-        data = class_view(dataset, class_name, folder / f"data-{class_name}")
-        points = {"n_points": cfg.train_points, "n_target": cfg.train_points}
-        train(data, run, cfg.train_config, steps=steps, device=ctx.device,
-              resume=state.exists(), progress=ctx.progress, overrides=points)
-    return str(run)
+        class_view(dataset, class_name, data)
+        train(data, run, preset, steps=steps, device=ctx.device, resume=state.exists(),
+              progress=ctx.progress, overrides=overrides, init=init)
 
 
 def make_tables(iou: dict, views: dict, cfg: NovelClassConfig, n_objects: int) -> list[Table]:
