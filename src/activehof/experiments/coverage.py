@@ -186,10 +186,9 @@ def object_interval(objects: list[str], diffs: np.ndarray) -> tuple[float, float
     so its centre is the episodes' mean). NaN with fewer than 2 objects."""
     from scipy import stats
 
-    names = sorted(set(objects))
+    names, index = np.unique(np.asarray(objects), return_inverse=True)
     if len(names) < 2:
         return float("nan"), float("nan")
-    index = np.array([names.index(o) for o in objects])
     counts = np.bincount(index)
     means = np.bincount(index, weights=diffs) / counts
     centre = float(np.average(means, weights=counts))

@@ -94,6 +94,16 @@ current pose (node 0) and the poses: :func:`angle_costs`, or a robot's joint-spa
 (:meth:`activehof.robot.RobotSensor.tour_costs`)."""
 
 
+def check_cover_alternatives(order: str, alternatives: int) -> None:
+    """Raise unless ``alternatives`` is >= 1 and, above 1, comes with a tour order (alternative
+    covers are compared by the length of their tour; the gain order would ignore them)."""
+    if alternatives < 1:
+        raise ValueError(f"cover alternatives must be >= 1 cover, got {alternatives}")
+    if alternatives > 1 and order == "gain":
+        raise ValueError("cover alternatives are compared by the length of their tour: use "
+                         "the cover order 'tour' (or 'arm-tour' on a robot) with them")
+
+
 class ReplannedCoverChoice:
     """Visit the minimum cover of the rest of X, solved again at every step.
 
@@ -115,11 +125,7 @@ class ReplannedCoverChoice:
             raise ValueError(f"unknown cover order {order!r}; use one of {COVER_ORDERS}")
         if time_limit <= 0:
             raise ValueError(f"the solve time limit must be > 0 seconds, got {time_limit}")
-        if alternatives < 1:
-            raise ValueError(f"alternatives must be >= 1 cover, got {alternatives}")
-        if alternatives > 1 and order == "gain":
-            raise ValueError("alternative covers are compared by the length of their tour: use "
-                             "order 'tour' or 'arm-tour' with them")
+        check_cover_alternatives(order, alternatives)
         if order == "arm-tour" and tour_costs is None:
             raise ValueError("the arm-tour cover order prices moves in joint space: it needs a "
                              "robot (a scene whose reach has tour_costs); use order 'tour'")

@@ -29,6 +29,7 @@ from activehof.planning.base import (
     UnreachableCoverageError,
     check_alpha,
 )
+from activehof.planning.cover import check_cover_alternatives
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.snapshot import PlannerSnapshot
 
@@ -87,11 +88,7 @@ class EpisodeSettings:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
         if self.motion_weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
-        if self.cover_alternatives < 1:
-            raise ValueError(f"cover_alternatives must be >= 1, got {self.cover_alternatives}")
-        if self.cover_alternatives > 1 and self.cover_order == "gain":
-            raise ValueError("cover alternatives are compared by the length of their tour: use "
-                             "the cover order 'tour' (or 'arm-tour' on a robot) with them")
+        check_cover_alternatives(self.cover_order, self.cover_alternatives)
 
 
 @dataclass(frozen=True)
