@@ -21,6 +21,7 @@ from activehof.reconstruction.depth_fusion import (
     fuse_depth,
     fuse_points,
     measured_points,
+    predicted_draws,
 )
 
 SIZE = 64
@@ -205,3 +206,33 @@ def test_belief_surface_lies_on_the_voxel_faces_and_faces_outwards():
     np.testing.assert_allclose(surface.bounds, [lo, hi], atol=1e-9)
     assert surface.volume > 0  # outward normals
     assert abs(surface.volume - np.prod(hi - lo)) < 0.05 * np.prod(hi - lo)  # filled solid
+
+
+def test_silhouette_fusion_reads_no_depth_and_trims_the_blob_to_the_visual_hull(cup):
+    """use_depth=False (active-hof-hull): a blob much larger than the cup is cut down to the
+    cup's visual hull by the masks alone, the depth is never read, and (masks cannot show a
+    cavity) the lid over the opening stays."""
+    blob = sample_surface(trimesh.creation.icosphere(3, radius=0.12), 12000, seed=0)[0]
+    blob += [0.0, 0.0, 0.05]
+    views = [view(cup, azimuth, 10) for azimuth in (0, 90, 180, 270)] + [view(cup, 30, 70)]
+    config = DepthFusionConfig(resolution=40, use_depth=False)
+    surface = fuse_depth(blob, views, config)
+    assert surface.is_watertight
+    radial = np.linalg.norm(surface.vertices[:, :2], axis=1)
+    voxel = 0.24 * 1.2 / 40
+    assert radial.max() < 0.05 + 3 * voxel  # the cup's 5 cm radius, not the blob's 12 cm
+    assert surface.vertices[:, 2].max() < 0.10 + 3 * voxel
+    assert ((radial < 0.03) & (surface.vertices[:, 2] > 0.09)).any()  # the lid is kept
+    for o in views:
+        o.depth[:] = np.random.default_rng(1).uniform(0.0, 1.0, o.depth.shape)
+    np.testing.assert_array_equal(fuse_depth(blob, views, config).vertices, surface.vertices)
+    # Points of the blob's surface all lie outside the hull; most of the cup's own hull is kept.
+    hull = sample_surface(cup.convex_hull, 3000, seed=0)[0]
+    assert len(np.unique(fuse_points(hull, views, 3000, seed=0, config=config), axis=0)) > 1500
+    with pytest.raises(ValueError, match="no points"):
+        fuse_points(blob, views, 3000, config=config)
+
+
+def test_only_a_silhouette_reconstruction_draws_extra_predicted_points():
+    assert predicted_draws(500, DepthFusionConfig()) == 500
+    assert predicted_draws(500, DepthFusionConfig(use_depth=False)) == 1000

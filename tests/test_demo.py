@@ -23,7 +23,7 @@ def demo(tmp_path_factory) -> tuple[dict, object]:
 def test_demo_runs_with_the_shipped_model(demo):
     result, tmp_path = demo
     rows = {r["planner"]: r for r in result["planners"]}
-    assert set(rows) == {"active-hof", "active-hof-depth", "oracle", "info-gain"}
+    assert set(rows) == {"active-hof", "active-hof-hull", "active-hof-depth", "oracle", "info-gain"}
     for row in rows.values():
         assert row["stopped_by"] in ("true", "cap")
         assert row["stopped_by"] == "cap" or row["coverage_true"] >= 0.6

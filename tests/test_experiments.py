@@ -157,9 +157,9 @@ def test_ray_gives_the_in_process_results(exp_data, tiny_model, tmp_path):
 
 TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick runs below
     "entropy": {"I": (6, 6)},
-    # II-c: 3 levels x 3 pairs; II-d: one row per planner
-    "coverage": {"II": (3, 12), "II-a": (3, 12), "II-b": (3, 12), "II-c": (9, 8),
-                 "II-d": (8, 3)},
+    # II-c: 3 levels x 5 pairs; II-d: one row per planner
+    "coverage": {"II": (3, 14), "II-a": (3, 14), "II-b": (3, 14), "II-c": (15, 8),
+                 "II-d": (10, 3)},
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
     "robot": {"VIII": (9, 7)},
@@ -194,7 +194,7 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
     shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
     expected = dict(TABLE_SHAPES[name])
     if name == "coverage" and not REAL_DEV.exists():
-        expected = {"II": (3, 12), "II-c": (9, 8), "II-d": (8, 3)}
+        expected = {"II": (3, 14), "II-c": (15, 8), "II-d": (10, 3)}
     assert shapes == expected
     assert (out / "results.csv").read_text().count("\n") >= 2
     md = (out / "tables.md").read_text()

@@ -390,13 +390,17 @@ def test_train_and_eval_cli(dataset_dir, tmp_path, capsys):
     assert ceiling["fscore"] > max(stats["fscore"] for stats in result["per_k"].values())
     assert (tmp_path / "ev" / "summary.md").read_text().startswith("| k |")
     assert "ceiling" in (tmp_path / "ev" / "summary.md").read_text()
-    # Corrected by the views' depth, the (barely trained) prediction gets much closer.
+    # Corrected by the views' depth, the (barely trained) prediction gets much closer; kept
+    # inside the masks' visual hull, the blob loses its points off the object.
+    for correction in ("depth", "hull"):
+        assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),
+                     "--views", "1..2", "--points", "200", f"--{correction}", "--json"]) == 0
+        fused = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert fused["correction"] == correction
+        for k in ("1", "2"):
+            assert fused["per_k"][k]["chamfer_l1"] < result["per_k"][k]["chamfer_l1"]
     assert main(["eval", "recon", "--model", str(run), "--data", str(dataset_dir),
-                 "--views", "1..2", "--points", "200", "--depth", "--json"]) == 0
-    fused = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert fused["depth"] is True
-    for k in ("1", "2"):
-        assert fused["per_k"][k]["chamfer_l1"] < result["per_k"][k]["chamfer_l1"]
+                 "--hull", "--depth"]) == 2  # one correction at a time
     figure = tmp_path / "recon.png"
     assert main(["eval", "figure", "--model", str(run), "--data", str(dataset_dir),
                  "--objects", "2", "--views", "2", "--out", str(figure)]) == 0

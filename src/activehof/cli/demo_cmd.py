@@ -1,12 +1,13 @@
 """``activehof demo``: Active-HOF against two baselines on a built-in shoe, in about a minute.
 
 Generates procedural shoe ``--seed`` (a sneaker) and runs Active-HOF (Algorithm 1), Active-HOF
-with depth (the prediction corrected by the measured depth), the oracle (greedy on the true
-surface) and the information-gain baseline until the true coverage reaches
-``--coverage`` or 20 views: views to alpha of the true surface, the paper's Table II measure.
-The table also gives the view at which each planner's own stopping rule (its predicted
-coverage >= alpha) fired, so over- or under-confidence shows. Writes each planner's images and
-poses, the coverage plot and Active-HOF's reconstruction under ``--out``.
+hull (the prediction carved by the masks), Active-HOF with depth (the prediction corrected by
+the measured depth), the oracle (greedy on the true surface) and the information-gain baseline
+until the true coverage reaches ``--coverage`` or 20 views: views to alpha of the true surface,
+the paper's Table II measure. The table also gives the view at which each planner's own
+stopping rule (its predicted coverage >= alpha) fired, so over- or under-confidence shows.
+Writes each planner's images and poses, the coverage plot and Active-HOF's reconstruction under
+``--out``.
 """
 
 from __future__ import annotations
@@ -24,15 +25,15 @@ from activehof.cli.common import (
     output_folder,
 )
 
-DEMO_PLANNERS = ("active-hof", "active-hof-depth", "oracle", "info-gain")
+DEMO_PLANNERS = ("active-hof", "active-hof-hull", "active-hof-depth", "oracle", "info-gain")
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "demo", help="Active-HOF (with and without depth) vs oracle vs info-gain on a shoe",
+        "demo", help="Active-HOF (Algorithm 1, hull, with depth) vs oracle vs info-gain on a shoe",
         description="Plan views of a built-in procedural shoe with Active-HOF, Active-HOF "
-                    "with depth and two baselines; print views / true coverage / time and "
-                    "write images, a coverage plot and the reconstruction.")
+                    "hull, Active-HOF with depth and two baselines; print views / true "
+                    "coverage / time and write images, a coverage plot and the reconstruction.")
     p.add_argument("--out", type=output_folder, default=Path("activehof-demo"),
                    help="output folder")
     p.add_argument("--model", default="default", help="shipped model name or weights path")

@@ -36,9 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed of view order and unit-ball points")
     r.add_argument("--threads", type=positive_int, default=None, help="CPU threads for torch")
     r.add_argument("--device", type=device_name, default=None, help="auto, cpu or cuda")
-    r.add_argument("--depth", action="store_true",
-                   help="correct each prediction with the views' depth images (the shape "
-                        "Active-HOF with depth plans on)")
+    _correction_options(r)
     r.add_argument("--out", type=output_folder, default=None,
                    help="write per_object.csv, summary.json and summary.md here")
     r.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -56,10 +54,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--views", type=positive_int, default=3, help="input views k")
     f.add_argument("--seed", type=non_negative_int, default=0,
                    help="seed of view order and unit-ball points")
-    f.add_argument("--depth", action="store_true",
-                   help="correct the prediction with the views' depth (as eval recon --depth)")
+    _correction_options(f)
     f.add_argument("--out", type=output_file, required=True, help="PNG file to write")
     f.set_defaults(func=run_figure)
+
+
+def _correction_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--depth", dest="correction", action="store_const", const="depth",
+                       default="none",
+                       help="correct each prediction with the views' depth images (the shape "
+                            "Active-HOF with depth plans on)")
+    group.add_argument("--hull", dest="correction", action="store_const", const="hull",
+                       help="keep only the predicted points inside every view's mask (the "
+                            "silhouettes: what active-hof-hull plans on; RGB only)")
 
 
 def run_recon(args: argparse.Namespace) -> int:
@@ -74,11 +82,11 @@ def run_recon(args: argparse.Namespace) -> int:
     model, _ = load_model(args.model, device=args.device)
     result = evaluate_recon(model, Dataset(args.data), list(args.views), split=args.split,
                             n_points=args.points, seed=args.seed, progress=not args.json,
-                            depth=args.depth)
+                            correction=args.correction)
     if args.out is not None:
         write_report(result, args.out)
     if args.json:
-        print_json({"model": args.model, "split": args.split, "depth": args.depth,
+        print_json({"model": args.model, "split": args.split, "correction": args.correction,
                     "objects": result["objects"],
                     "per_k": {str(k): v for k, v in result["per_k"].items()},
                     "ceiling": result["ceiling"]})
@@ -118,11 +126,11 @@ def run_figure(args: argparse.Namespace) -> int:
     rows = []
     for oid in _pick_objects(dataset, args.split, args.objects):
         preds, true, order = reconstruct_object(predictor, dataset, oid, [args.views],
-                                                seed=args.seed, depth=args.depth)
+                                                seed=args.seed, correction=args.correction)
         views = dataset.views(oid)
         images = [np.where(views.mask[v][..., None], views.rgb[v], 0) for v in order]
         pred = preds[args.views]
-        source = "RGB-D" if args.depth else "RGB"
+        source = {"none": "RGB", "hull": "RGB + hull", "depth": "RGB-D"}[args.correction]
         rows.append(ReconstructionRow(oid, images, pred, true,
                                       f"k={args.views} {source}, IoU "
                                       f"{occupancy_iou(pred, true, 32):.2f}"))

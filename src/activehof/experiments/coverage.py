@@ -37,15 +37,18 @@ from activehof.experiments.episodes import (
 )
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt_pair
-from activehof.planning.registry import planner_spec
+from activehof.planning.registry import REGISTRY, planner_spec
 
 NAME = "coverage"
-PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-depth", "active-hof-cover",
-            "active-hof-depth-cover", "set-cover", "random")
-PAIRS = (("active-hof-cover", "active-hof"), ("active-hof-depth-cover", "active-hof-depth"),
+PLANNERS = ("oracle", "info-gain", "active-hof", "active-hof-hull", "active-hof-depth",
+            "active-hof-cover", "active-hof-hull-cover", "active-hof-depth-cover", "set-cover",
+            "random")
+PAIRS = (("active-hof-hull", "active-hof"),
+         *((spec.cover_variant, spec.name) for spec in REGISTRY.values() if spec.cover_variant),
          ("set-cover", "oracle"))
-"""Planners compared episode by episode (same object, first view and seed): each cover planner
-with its greedy counterpart, and the exact optimum on the true surface with the greedy oracle."""
+"""Planners compared episode by episode (same object, first view and seed): the silhouette-carved
+belief with Algorithm 1's, each cover planner with its greedy counterpart (the registry's
+``cover_variant``), and the exact optimum on the true surface with the greedy oracle."""
 
 
 def planner_label(planner: str) -> str:
@@ -264,9 +267,11 @@ def findings(summary: dict, cfg: CoverageConfig) -> list[str]:
     compare("oracle", "active-hof", 3)
     compare("set-cover", "oracle", None)
     compare("active-hof", "random", None)
+    compare("active-hof-hull", "info-gain", None)
+    compare("active-hof-hull", "active-hof", None)
     compare("active-hof-depth", "active-hof", None)
     levels = list(summary)
-    for planner in ("active-hof", "active-hof-depth"):
+    for planner in ("active-hof", "active-hof-hull", "active-hof-depth"):
         ratio(planner, "oracle", levels)
         ratio("info-gain", planner, levels[-1:])
     return lines

@@ -29,7 +29,7 @@ from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
 from activehof.objects.mesh import load_mesh, sample_surface
-from activehof.reconstruction.depth_fusion import fuse_points
+from activehof.reconstruction.depth_fusion import DepthFusionConfig, fuse_points, predicted_draws
 
 METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
 
@@ -58,17 +58,30 @@ def view_order(object_id: str, n_views: int, seed: int) -> np.ndarray:
     return np.random.default_rng([seed, zlib.crc32(object_id.encode())]).permutation(n_views)
 
 
+CORRECTIONS: dict[str, DepthFusionConfig | None] = {
+    "none": None, "hull": DepthFusionConfig(use_depth=False), "depth": DepthFusionConfig()}
+"""How a prediction may be corrected by the views it came from: not at all; by the masks
+(the predicted points inside every silhouette, what ``active-hof-hull`` plans on); by the depth
+(the measured points plus the predicted points no image shows to be empty)."""
+
+
+def _correction(name: str) -> DepthFusionConfig | None:
+    if name not in CORRECTIONS:
+        raise ValueError(f"unknown correction {name!r}; choose one of {', '.join(CORRECTIONS)}")
+    return CORRECTIONS[name]
+
+
 def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
-                       n_points: int | None = None, seed: int = 0, depth: bool = False
+                       n_points: int | None = None, seed: int = 0, correction: str = "none"
                        ) -> tuple[dict[int, np.ndarray], np.ndarray, list[int]]:
     """Reconstruct one object from its first k views (in :func:`view_order`) for every k.
 
     Returns ({k: predicted points (N, 3)}, true points (M, 3), the view indices fed in order).
-    N defaults to M. With ``depth`` the prediction is corrected by the views' depth images
-    (:func:`activehof.reconstruction.depth_fusion.fuse_points`: the measured points plus the
-    predicted points no image shows to be empty). Raises ValueError if the object has fewer
-    views than max(ks).
+    N defaults to M. ``correction`` (one of :data:`CORRECTIONS`) corrects each prediction with
+    the views fed so far (:func:`activehof.reconstruction.depth_fusion.fuse_points`). Raises
+    ValueError if the object has fewer views than max(ks).
     """
+    fusion = _correction(correction)
     views = dataset.views(object_id)
     if max(ks) > len(views):
         raise ValueError(f"object {object_id} has {len(views)} views, fewer than k = {max(ks)}")
@@ -82,8 +95,9 @@ def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, k
         predictor.add(seen[-1])
         if i + 1 in ks:
             n = n_points or len(true)
-            if depth:
-                preds[i + 1] = fuse_points(predictor.sample(n, seed=seed), seen, n, seed)
+            if fusion is not None:
+                predicted = predictor.sample(predicted_draws(n, fusion), seed=seed)
+                preds[i + 1] = fuse_points(predicted, seen, n, seed, fusion)
             else:
                 preds[i + 1] = predictor.sample(n, seed=seed)
     return preds, true, order
@@ -91,10 +105,10 @@ def reconstruct_object(predictor: Predictor, dataset: Dataset, object_id: str, k
 
 def evaluate_object(predictor: Predictor, dataset: Dataset, object_id: str, ks: list[int],
                     n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
-                    depth: bool = False) -> list[dict]:
+                    correction: str = "none") -> list[dict]:
     """Metric rows (object, k, IoU, Chamfer-L1/L2, F-score, precision, recall, tau) per k."""
     preds, true, _ = reconstruct_object(predictor, dataset, object_id, ks, n_points, seed,
-                                        depth)
+                                        correction)
     return [{"object": object_id, "k": k, **reconstruction_metrics(pred, true, iou_resolution)}
             for k, pred in preds.items()]
 
@@ -122,15 +136,16 @@ def reconstruction_metrics(pred: np.ndarray, true: np.ndarray, iou_resolution: i
 
 def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str = "test",
                    n_points: int | None = None, seed: int = 0, iou_resolution: int = 32,
-                   progress: bool = True, depth: bool = False) -> dict:
+                   progress: bool = True, correction: str = "none") -> dict:
     """Evaluate on every object of ``split``; returns {"rows": [...], "per_k": {k: summary}}.
 
     n_points: predicted points per reconstruction (default: as many as the true points).
-    depth: correct each prediction with the views' depth (see :func:`reconstruct_object`).
+    correction: how each prediction is corrected by its views (:data:`CORRECTIONS`).
     Each row: object id, k, and the metrics of :data:`METRICS` (+ precision, recall, tau).
     per_k[k]: mean of each metric, its std (``<metric>_std``) and the object count ``n``;
     ``ceiling``: the same summary for a perfect reconstruction (:func:`ceiling_metrics`).
     """
+    _correction(correction)
     ids = dataset.object_ids(split)
     if not ids:
         raise ValueError(f"{dataset.root} has no objects in split {split!r}")
@@ -138,10 +153,11 @@ def evaluate_recon(model: MultiHOF, dataset: Dataset, ks: list[int], split: str 
     rows, perfect = [], []
     for oid in tqdm(ids, desc=f"eval {split}", disable=not progress, leave=False):
         rows += evaluate_object(predictor, dataset, oid, ks, n_points, seed, iou_resolution,
-                                depth)
+                                correction)
         perfect.append(ceiling_metrics(dataset, oid, n_points, seed, iou_resolution))
     per_k = {k: _summary([r for r in rows if r["k"] == k]) for k in ks}
-    return {"split": split, "views": ks, "seed": seed, "depth": depth, "objects": len(ids),
+    return {"split": split, "views": ks, "seed": seed, "correction": correction,
+            "objects": len(ids),
             "rows": rows, "per_k": per_k, "ceiling": _summary(perfect)}
 
 

@@ -30,7 +30,12 @@ from activehof.geometry.raycast import MeshRaycaster
 from activehof.objects.mesh import sample_surface
 from activehof.planning.coverage import Visibility, make_visibility
 from activehof.planning.ground_truth import GroundTruth
-from activehof.reconstruction.depth_fusion import DepthFusionConfig, fuse_depth, fuse_points
+from activehof.reconstruction.depth_fusion import (
+    DepthFusionConfig,
+    fuse_depth,
+    fuse_points,
+    predicted_draws,
+)
 
 
 class PredictorLike(Protocol):
@@ -223,5 +228,5 @@ class DepthFusedBelief(_DerivedBelief):
 
     def reconstruction(self, n: int, seed: int = 0) -> np.ndarray:
         """The prediction from every image, corrected by their depth (:func:`fuse_points`)."""
-        points = self.prediction.reconstruction(n, seed=seed)
+        points = self.prediction.reconstruction(predicted_draws(n, self.fusion), seed=seed)
         return fuse_points(points, self._observations, n, seed, self.fusion)

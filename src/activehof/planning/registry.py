@@ -150,6 +150,9 @@ COVER_CANDIDATES = 256
 """The cover planners solve over one fixed set this dense (issue 15: a cover is executed from
 the views it was solved over, so the one set must offer what fresh samples would)."""
 
+_SILHOUETTES = DepthFusionConfig(use_depth=False)
+"""The hull planners' belief: the prediction carved by the masks, the depth never read."""
+
 # The spread rule past the own estimate (tie tolerance 0.05) helps a prediction that misses the
 # cavity; the depth-corrected shape knows what is unexplained, and exact greedy did better with
 # it (docs/planning.md, "Active-HOF with depth").
@@ -168,6 +171,11 @@ register_planner(PlannerSpec(
     _active_hof(True, DepthFusionConfig(), 0.0), needs_predictor=True, reads_depth=True,
     cover_variant="active-hof-depth-cover"))
 register_planner(PlannerSpec(
+    "active-hof-hull", "Active-HOF hull",
+    "Algorithm 1 on the prediction carved by the silhouettes of the masked RGB images",
+    _active_hof(True, _SILHOUETTES, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
+    cover_variant="active-hof-hull-cover"))
+register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
     _active_hof(True, None, ActiveHOFConfig.tie_tolerance, cover=True), needs_predictor=True,
@@ -178,6 +186,12 @@ register_planner(PlannerSpec(
     "the minimum set cover of the rest of the depth-corrected prediction, re-solved every view",
     _active_hof(True, DepthFusionConfig(), 0.0, cover=True), needs_predictor=True,
     reads_depth=True, fixed_candidates=True, alpha_dependent=True, candidates=COVER_CANDIDATES))
+register_planner(PlannerSpec(
+    "active-hof-hull-cover", "Active-HOF hull cover",
+    "the minimum set cover of the rest of the silhouette-carved prediction, re-solved every view",
+    _active_hof(True, _SILHOUETTES, ActiveHOFConfig.tie_tolerance, cover=True),
+    needs_predictor=True, fixed_candidates=True, alpha_dependent=True,
+    candidates=COVER_CANDIDATES))
 register_planner(PlannerSpec(
     "oracle", "Vis. max. (GT points)",
     "the same greedy coverage on the true surface, exact ray casting",

@@ -25,7 +25,7 @@ Shapes: N points, K observations, (D, D, D) belief grid.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import trimesh
@@ -57,6 +57,9 @@ class DepthFusionConfig:
     floor: float | None = 0.0
     """Height of the table plane (docs/conventions.md: objects rest on z = 0): voxels whose
     centre lies below it are empty. None = no table."""
+    use_depth: bool = True
+    """Carve and complete with the depth readings; False = carve with the silhouettes (masks)
+    alone, so the belief is the prediction inside the visual hull of the masked RGB images."""
 
     def __post_init__(self) -> None:
         if self.resolution < 4:
@@ -65,6 +68,14 @@ class DepthFusionConfig:
             raise ValueError("depth-fusion tolerance, mask margin and closing must be >= 0")
         if self.predicted_points < 16:
             raise ValueError(f"predicted_points must be >= 16, got {self.predicted_points}")
+
+
+def _as_configured(observations: Sequence[Observation], config: DepthFusionConfig
+                   ) -> Sequence[Observation]:
+    """The observations as the fusion may read them: without depth unless ``use_depth``."""
+    if config.use_depth:
+        return observations
+    return [replace(o, depth=np.zeros_like(o.depth)) for o in observations]
 
 
 def measured_points(observations: Sequence[Observation]) -> np.ndarray:
@@ -90,6 +101,7 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     (with depth). Without any depth reading the prediction is carved by the silhouettes alone.
     """
     config = config or DepthFusionConfig()
+    observations = _as_configured(observations, config)
     predicted = np.asarray(predicted, dtype=np.float64)
     measured = measured_points(observations)
     grid = _belief_grid(predicted, measured, config)
@@ -113,11 +125,25 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
 
+SILHOUETTE_OVERSAMPLE = 2
+"""Predicted points drawn per reconstruction point when the masks alone carve (``use_depth``
+False): carving drops some, and redrawing the survivors with replacement would leave fewer
+distinct points than asked (2x raised IoU at k = 4 from 0.566 to 0.594, docs/model.md). With
+depth the measured points make up for them, and drawing more predicted ones only dilutes the
+measurements (IoU 0.691 -> 0.686 at k = 4)."""
+
+
+def predicted_draws(n: int, config: DepthFusionConfig) -> int:
+    """How many predicted points to give :func:`fuse_points` for an n-point reconstruction."""
+    return n if config.use_depth else SILHOUETTE_OVERSAMPLE * n
+
+
 def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: int,
                 seed: int = 0, config: DepthFusionConfig | None = None) -> np.ndarray:
     """A reconstruction (n, 3) from the prediction and the depth: the measured surface points
     plus the predicted points no image shows to be empty, n of them drawn at random (seeded).
 
+    predicted: draw :func:`predicted_draws` of them, so that enough survive the carving.
     Unlike :func:`fuse_depth` nothing is voxelized, so measured surface keeps its precision;
     where no image looked, the prediction stands (docs/model.md, ``eval recon --depth``). The
     measured points are not thinned: one per voxel (96^3 or 192^3) measured slightly worse.
@@ -125,6 +151,7 @@ def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: i
     config = config or DepthFusionConfig()
     if n < 1:
         raise ValueError(f"n must be a positive number of points, got {n}")
+    observations = _as_configured(observations, config)
     predicted = np.asarray(predicted, dtype=np.float64)
     measured = measured_points(observations)
     tolerance = config.tolerance_voxels * _belief_grid(predicted, measured, config).voxel_size
