@@ -277,11 +277,15 @@ def test_rerun_resumes_from_the_cache(quick_runs, exp_data, tiny_model, capsys):
 
 
 def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
+    preamble = tmp_path / "preamble.md"
+    preamble.write_text("Built with\n\n```bash\nactivehof data build --out d\n```\n")
     assert main(["experiment", "report", "--results", str(next(iter(quick_runs.values())).parent),
-                 "--out", str(tmp_path), "--json"]) == 0
+                 "--out", str(tmp_path), "--preamble", str(preamble), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["missing"] == [] and len(summary["experiments"]) == 5
     md = (tmp_path / "results.md").read_text()
+    assert md.startswith("# Results: the paper's experiments, reproduced\n\nBuilt with\n\n```bash")
+    assert "<pre>activehof data build --out d</pre>" in (tmp_path / "results.html").read_text()
     for shapes in TABLE_SHAPES.values():
         assert f"**Table {next(iter(shapes))}.**" in md
     assert md.count("Command: `activehof experiment ") == 5 and "Why ours differs" in md
@@ -295,6 +299,9 @@ def test_clear_errors(tmp_path, capsys):
     assert "fractions in (0, 1]" in capsys.readouterr().err
     assert main(["experiment", "report", "--results", str(tmp_path / "none"),
                  "--out", str(tmp_path)]) == 2
+    assert main(["experiment", "report", "--results", str(tmp_path), "--out", str(tmp_path),
+                 "--preamble", str(tmp_path / "missing.md")]) == 2
+    assert "no preamble file" in capsys.readouterr().err
 
 
 def test_robot_runs_active_hof_with_depth(exp_data, tiny_model, tmp_path, capsys):

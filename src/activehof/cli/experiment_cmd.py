@@ -180,6 +180,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--results", type=Path, required=True,
                    help="folder holding the experiments' --out folders")
     r.add_argument("--out", type=output_folder, default=Path("docs"), help="where to write (docs)")
+    r.add_argument("--preamble", type=Path, default=None,
+                   help="Markdown file written under the title (docs/results-preamble.md: how "
+                        "the datasets were built, on which machine)")
     r.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     r.set_defaults(func=run_report)
 
@@ -244,7 +247,13 @@ def run(args: argparse.Namespace) -> int:
 def run_report(args: argparse.Namespace) -> int:
     from activehof.experiments.report import build_report
 
-    summary = build_report(args.results, args.out)
+    preamble = None
+    if args.preamble is not None:
+        if not args.preamble.is_file():
+            raise ValueError(f"no preamble file at {args.preamble}; give a Markdown file, or "
+                             "leave --preamble out for the default line")
+        preamble = args.preamble.read_text()
+    summary = build_report(args.results, args.out, preamble)
     if args.json:
         print_json(summary)
     else:
