@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -15,7 +17,7 @@ from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.objects.mesh import sample_surface
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.scene import PlanningScene, plan
-from activehof.reconstruction.carving import observed_free, solid_from_surface
+from activehof.reconstruction.carving import carve, observed_free, solid_from_surface
 from activehof.reconstruction.depth_fusion import (
     DepthFusionConfig,
     fuse_depth,
@@ -236,3 +238,19 @@ def test_silhouette_fusion_reads_no_depth_and_trims_the_blob_to_the_visual_hull(
 def test_only_a_silhouette_reconstruction_draws_extra_predicted_points():
     assert predicted_draws(500, DepthFusionConfig()) == 500
     assert predicted_draws(500, DepthFusionConfig(use_depth=False)) == 1000
+
+
+def test_carve_fraction_keeps_what_only_a_few_masks_call_empty(box_mesh):
+    """A point that one of four images shows to be empty is carved by any single image
+    (fraction 0) but kept when carving needs more than 30 % of the images that see it."""
+    honest = view(box_mesh, 0, 89)
+    honest.depth[:] = 0.0
+    blind = [replace(honest, mask=np.ones_like(honest.mask)) for _ in range(3)]  # all object
+    beside = np.array([[0, 0.07, 0.02], [0, 0, 5.0]])  # off the box; behind the camera
+    assert carve(beside, [honest, *blind], 0.005).tolist() == [False, True]
+    assert carve(beside, [honest, *blind], 0.005, carve_fraction=0.2).tolist() == [False, True]
+    assert carve(beside, [honest, *blind], 0.005, carve_fraction=0.3).tolist() == [True, True]
+    with pytest.raises(ValueError, match="carve fraction"):
+        carve(beside, [honest], 0.005, carve_fraction=1.0)
+    with pytest.raises(ValueError, match="carve fraction"):
+        EpisodeSettings(carve_fraction=-0.1)

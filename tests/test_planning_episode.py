@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 from conftest import ShrunkSurface
 
@@ -207,15 +208,18 @@ def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
     assert result["html"] == str(out / "episode.html") and (out / "episode.html").is_file()
     code = main(["plan", str(mesh_path), "--coverage", "0", "--out", str(out)])
     assert code == 2 and "(0, 1]" in capsys.readouterr().err
+    code = main(["plan", str(mesh_path), "--carve-fraction", "1.5", "--out", str(out)])
+    assert code == 2 and "carve fraction must be in [0, 1)" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("planner", ["active-hof", "active-hof-depth"])
+@pytest.mark.parametrize("planner", ["active-hof", "active-hof-hull", "active-hof-depth"])
 def test_plan_cli_active_hof_writes_reconstruction(planner, tmp_path, capsys):
     from activehof.model.checkpoint import save_weights
     from activehof.model.config import ModelConfig
     from activehof.model.network import MultiHOF
 
     weights = tmp_path / "tiny.safetensors"
+    torch.manual_seed(0)  # the same untrained weights every run
     save_weights(weights, MultiHOF(ModelConfig(image_size=32, fov_x_deg=42.6, fov_y_deg=42.6,
                                                f_hidden=(32,), g2_hidden=(32,))))
     mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
@@ -223,19 +227,24 @@ def test_plan_cli_active_hof_writes_reconstruction(planner, tmp_path, capsys):
     mesh_path = tmp_path / "ball.ply"
     mesh.export(mesh_path)
     out = tmp_path / "out"
-    code = main(["plan", str(mesh_path), "--model", str(weights), "--candidates", "6",
-                 "--size", "32", "--max-views", "2", "--recon-points", "300", "--out",
-                 str(out), "--json", "--planner", planner])
+    argv = ["plan", str(mesh_path), "--model", str(weights), "--candidates", "6", "--size",
+            "32", "--max-views", "2", "--recon-points", "300", "--out", str(out), "--json",
+            "--planner", planner]
+    if planner == "active-hof-hull":  # carved only where both images that see it agree
+        argv += ["--carve-fraction", "0.5"]
+    code = main(argv)
     assert code == 0
     result = json.loads(capsys.readouterr().out)
     assert result["planner"] == planner and len(result["coverage_pred"]) == result["views"]
     cloud = trimesh.load(out / "reconstruction.ply")
     assert len(cloud.vertices) == 300
-    if planner == "active-hof-depth":
-        # The depth-corrected shape it planned on, around the measured ball.
+    if planner != "active-hof":
+        # The carved shape it planned on (with depth: around the measured ball; the hull only
+        # removes, so it keeps a part of the untrained prediction: tests/test_carving.py).
         belief = trimesh.load(out / "belief.ply")
         assert len(belief.faces) > 0
-        assert np.abs(belief.bounds.mean(axis=0) - [0, 0, 0.05]).max() < 0.02
+        if planner == "active-hof-depth":
+            assert np.abs(belief.bounds.mean(axis=0) - [0, 0, 0.05]).max() < 0.02
     else:
         assert not (out / "belief.ply").exists()
 

@@ -87,6 +87,10 @@ def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--cover-alternatives", type=positive_int, default=1, metavar="N",
                    help="with --cover-order tour: compare N minimum covers by the length of "
                         "their tour and visit the shortest (1)")
+    p.add_argument("--carve-fraction", type=float, default=0.0, metavar="F",
+                   help="active-hof-hull / -depth: carve a voxel when more than this share of "
+                        "the images that see it show it empty (0: any one; about 0.2 for real "
+                        "photographs, whose masks miss shadows)")
     p.add_argument("--model", default="default",
                    help="shipped model name or weights path (planners with a predictor)")
     p.add_argument("--out", type=output_folder, required=True, help="output folder")
@@ -118,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
         visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
         cover_order=args.cover_order, cover_alternatives=args.cover_alternatives,
-        progress=True, snapshots=True)
+        carve_fraction=args.carve_fraction, progress=True, snapshots=True)
     predictor = load_planner_predictor(args.planner, args.model)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)

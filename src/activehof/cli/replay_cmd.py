@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views, stop=args.stop,
                                seed=args.seed, cover_order=args.cover_order,
                                cover_alternatives=args.cover_alternatives,
+                               carve_fraction=args.carve_fraction,
                                progress=not args.json, snapshots=True)
     episode = episode_views(scene, planner_spec(args.planner), settings, views.camera_to_world)
     record, planner = plan(scene, args.planner, settings, predictor, episode)

@@ -72,6 +72,11 @@ class EpisodeSettings:
     visited); 1 = the first one solved."""
     cover_time_limit: float = 1.0
     """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
+    carve_fraction: float = 0.0
+    """Planners whose belief is carved by the images (``active-hof-hull``, ``active-hof-depth``
+    and their covers): a voxel is carved when more than this share of the images that see it
+    show it empty; 0 = any single image (exact masks); about 0.2 for real photographs, whose
+    masks miss shadowed parts (docs/captures.md)."""
     motion_weight: float = 0.0
     """Trade coverage against motion: utility = gain / |X| - weight * the move's cost (radians
     of joint motion on a robot); 0 = coverage only. Needs a scene whose reach prices moves."""
@@ -89,6 +94,8 @@ class EpisodeSettings:
         if self.motion_weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
         check_cover_alternatives(self.cover_order, self.cover_alternatives)
+        if not 0.0 <= self.carve_fraction < 1.0:
+            raise ValueError(f"the carve fraction must be in [0, 1), got {self.carve_fraction}")
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ planner table all read :data:`REGISTRY`. Adding a planner = a module that builds
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
@@ -112,9 +112,10 @@ def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: 
                 cover: bool = False) -> Callable[[PlannerInputs], Planner]:
     def build(inputs: PlannerInputs) -> Planner:
         s = inputs.settings
+        carved = None if fusion is None else replace(fusion, carve_fraction=s.carve_fraction)
         config = ActiveHOFConfig(dynamic=dynamic, resolution=s.resolution,
                                  visibility=s.visibility, seed=s.seed, explore_after=s.alpha,
-                                 tie_tolerance=tie_tolerance, depth_fusion=fusion)
+                                 tie_tolerance=tie_tolerance, depth_fusion=carved)
         # Past its own target the cover planner chooses as its greedy counterpart does.
         choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order,
                                        GreedyChoice(tie_tolerance, s.alpha),

@@ -38,6 +38,13 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
     tolerance: metres in front of the measured depth within which a centre is not carved (the
     voxel may hold the surface); mask_margin: pixels the mask is grown by before carving.
     """
+    return _free_and_seen(centers, observation, tolerance, mask_margin)[0]
+
+
+def _free_and_seen(centers: np.ndarray, observation: Observation, tolerance: float,
+                   mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(free, seen): the centres the observation shows to be empty, and those it sees at all
+    (they project into the image, in front of the camera)."""
     if tolerance < 0:
         raise ValueError(f"carving tolerance must be >= 0 metres, got {tolerance}")
     if mask_margin < 0:
@@ -62,17 +69,24 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
     no_reading = ~np.isfinite(raw) | (raw <= 0)
     off_object = ~mask[v, u] & (no_reading | (z[idx] < raw - tolerance))
     free[idx] = off_object | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
-    return free
+    return free, inside
 
 
 def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: float,
-          mask_margin: int = 1) -> NDArray[np.bool_]:
-    """(N,) bool: the points (N, 3) that no observation shows to be empty (the ones kept)."""
-    keep = np.ones(len(points), dtype=bool)
+          mask_margin: int = 1, carve_fraction: float = 0.0) -> NDArray[np.bool_]:
+    """(N,) bool: the points (N, 3) that the observations do not show to be empty (the ones
+    kept). A point is carved when more than ``carve_fraction`` of the observations that see it
+    show it empty: 0 = any single one (exact masks); more tolerates masks that miss parts of
+    the object (shadows in real photographs, docs/captures.md)."""
+    if not 0.0 <= carve_fraction < 1.0:
+        raise ValueError(f"carve fraction must be in [0, 1), got {carve_fraction}")
+    free_votes = np.zeros(len(points), dtype=np.int64)
+    seen = np.zeros(len(points), dtype=np.int64)
     for observation in observations:
-        idx = np.flatnonzero(keep)
-        keep[idx[observed_free(points[idx], observation, tolerance, mask_margin)]] = False
-    return keep
+        free, inside = _free_and_seen(points, observation, tolerance, mask_margin)
+        free_votes += free
+        seen += inside
+    return free_votes <= carve_fraction * seen
 
 
 def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> NDArray[np.bool_]:

@@ -60,6 +60,10 @@ class DepthFusionConfig:
     use_depth: bool = True
     """Carve and complete with the depth readings; False = carve with the silhouettes (masks)
     alone, so the belief is the prediction inside the visual hull of the masked RGB images."""
+    carve_fraction: float = 0.0
+    """A voxel is carved when more than this share of the images that see it show it empty:
+    0 = any single image (exact masks, as simulated); more keeps what some masks miss
+    (:func:`activehof.reconstruction.carving.carve`)."""
 
     def __post_init__(self) -> None:
         if self.resolution < 4:
@@ -68,6 +72,8 @@ class DepthFusionConfig:
             raise ValueError("depth-fusion tolerance, mask margin and closing must be >= 0")
         if self.predicted_points < 16:
             raise ValueError(f"predicted_points must be >= 16, got {self.predicted_points}")
+        if not 0.0 <= self.carve_fraction < 1.0:
+            raise ValueError(f"carve fraction must be in [0, 1), got {self.carve_fraction}")
 
 
 def _as_configured(observations: Sequence[Observation], config: DepthFusionConfig
@@ -111,7 +117,8 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
         solid &= centers[:, 2] >= config.floor
     inside = np.flatnonzero(solid)
     solid[inside] = carve(centers[inside], observations,
-                          config.tolerance_voxels * grid.voxel_size, config.mask_margin)
+                          config.tolerance_voxels * grid.voxel_size, config.mask_margin,
+                          config.carve_fraction)
     belief = ndimage.binary_fill_holes(solid.reshape(grid.dims) | occupancy(measured, grid))
     if not belief.any():
         raise ValueError("depth fusion left no surface: the images carve away the whole "
@@ -155,7 +162,8 @@ def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: i
     predicted = np.asarray(predicted, dtype=np.float64)
     measured = measured_points(observations)
     tolerance = config.tolerance_voxels * _belief_grid(predicted, measured, config).voxel_size
-    kept = predicted[carve(predicted, observations, tolerance, config.mask_margin)]
+    kept = predicted[carve(predicted, observations, tolerance, config.mask_margin,
+                           config.carve_fraction)]
     if config.floor is not None:
         kept = kept[kept[:, 2] >= config.floor]
     points = np.concatenate([kept, measured])
