@@ -254,3 +254,13 @@ def test_carve_fraction_keeps_what_only_a_few_masks_call_empty(box_mesh):
         carve(beside, [honest], 0.005, carve_fraction=1.0)
     with pytest.raises(ValueError, match="carve fraction"):
         EpisodeSettings(carve_fraction=-0.1)
+
+
+def test_a_voxel_hidden_behind_the_measured_surface_does_not_vote(box_mesh):
+    """Inside the box, behind its measured top, a point says nothing to the views from above;
+    the one image that shows it empty decides, whatever the fraction."""
+    above = view(box_mesh, 0, 89)
+    empty = replace(above, mask=np.zeros_like(above.mask), depth=np.zeros_like(above.depth))
+    inside = np.array([[0, 0, 0.02]])
+    assert carve(inside, [above, above], 0.005, carve_fraction=0.5).tolist() == [True]
+    assert carve(inside, [above, above, empty], 0.005, carve_fraction=0.5).tolist() == [False]

@@ -278,14 +278,15 @@ def test_rerun_resumes_from_the_cache(quick_runs, exp_data, tiny_model, capsys):
 
 def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
     preamble = tmp_path / "preamble.md"
-    preamble.write_text("Built with\n\n```bash\nactivehof data build --out d\n```\n")
+    preamble.write_text("Built with\n\n```bash\nactivehof data build --out d\n\nmore\n```\n")
     assert main(["experiment", "report", "--results", str(next(iter(quick_runs.values())).parent),
                  "--out", str(tmp_path), "--preamble", str(preamble), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["missing"] == [] and len(summary["experiments"]) == 5
     md = (tmp_path / "results.md").read_text()
     assert md.startswith("# Results: the paper's experiments, reproduced\n\nBuilt with\n\n```bash")
-    assert "<pre>activehof data build --out d</pre>" in (tmp_path / "results.html").read_text()
+    page = (tmp_path / "results.html").read_text()
+    assert "<p>Built with</p><pre>activehof data build --out d\n\nmore</pre>" in page
     for shapes in TABLE_SHAPES.values():
         assert f"**Table {next(iter(shapes))}.**" in md
     assert md.count("Command: `activehof experiment ") == 5 and "Why ours differs" in md

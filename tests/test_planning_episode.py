@@ -209,7 +209,7 @@ def test_plan_cli_writes_outputs(scene, tmp_path, capsys):
     code = main(["plan", str(mesh_path), "--coverage", "0", "--out", str(out)])
     assert code == 2 and "(0, 1]" in capsys.readouterr().err
     code = main(["plan", str(mesh_path), "--carve-fraction", "1.5", "--out", str(out)])
-    assert code == 2 and "carve fraction must be in [0, 1)" in capsys.readouterr().err
+    assert code == 2 and "--carve-fraction: must be in [0, 1)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("planner", ["active-hof", "active-hof-hull", "active-hof-depth"])

@@ -18,6 +18,7 @@ from scipy import ndimage
 
 from activehof.geometry.camera import Intrinsics, in_image, project
 from activehof.geometry.voxels import VoxelGrid
+from activehof.reconstruction.carving import kept_by_votes
 
 CARVE_FRACTION = 0.1
 """The importer's ``carve_fraction``: measured on the temple (docs/captures.md), 0 lost 3 cm of
@@ -42,8 +43,8 @@ def visual_hull(masks: list[np.ndarray], intrinsics: list[Intrinsics],
         idx = np.flatnonzero(inside)
         px = uv[idx].astype(np.int64)
         carved[idx[~mask[px[:, 1], px[:, 0]]]] += 1
-    keep = ((carved <= carve_fraction * seen) & (seen >= min_seen * len(masks))).reshape(
-        grid.dims)
+    keep = (kept_by_votes(carved, seen, carve_fraction)
+            & (seen >= min_seen * len(masks))).reshape(grid.dims)
     labels, count = ndimage.label(keep, structure=np.ones((3, 3, 3)))
     if count > 1:
         sizes = ndimage.sum_labels(keep, labels, index=np.arange(1, count + 1))

@@ -66,8 +66,9 @@ def _correction_options(parser: argparse.ArgumentParser) -> None:
                        help="correct each prediction with the views' depth images (the shape "
                             "Active-HOF with depth plans on)")
     group.add_argument("--hull", dest="correction", action="store_const", const="hull",
-                       help="keep only the predicted points inside every view's mask (the "
-                            "silhouettes: what active-hof-hull plans on; RGB only)")
+                       help="keep only the predicted points inside every view's mask and above "
+                            "the table (the silhouettes: what active-hof-hull plans on; RGB "
+                            "only)")
 
 
 def run_recon(args: argparse.Namespace) -> int:
@@ -117,7 +118,7 @@ def run_figure(args: argparse.Namespace) -> int:
 
     from activehof.data.store import Dataset
     from activehof.geometry.voxels import occupancy_iou
-    from activehof.model.evaluate import reconstruct_object
+    from activehof.model.evaluate import CORRECTION_LABELS, reconstruct_object
     from activehof.model.predictor import Predictor, load_model
     from activehof.viz.recon import ReconstructionRow, reconstruction_figure
 
@@ -130,7 +131,7 @@ def run_figure(args: argparse.Namespace) -> int:
         views = dataset.views(oid)
         images = [np.where(views.mask[v][..., None], views.rgb[v], 0) for v in order]
         pred = preds[args.views]
-        source = {"none": "RGB", "hull": "RGB + hull", "depth": "RGB-D"}[args.correction]
+        source = CORRECTION_LABELS[args.correction]
         rows.append(ReconstructionRow(oid, images, pred, true,
                                       f"k={args.views} {source}, IoU "
                                       f"{occupancy_iou(pred, true, 32):.2f}"))

@@ -20,6 +20,7 @@ from activehof.cli.common import (
     at_least,
     coverage_fraction,
     fmt_coverage,
+    fraction_below_one,
     last_coverage,
     non_negative_int,
     output_file,
@@ -53,7 +54,8 @@ def register(subparsers) -> None:
                    help="one candidate set for the whole episode (always so for set-cover)")
     p.add_argument("--visibility", choices=("fast", "hpr"), default="fast",
                    help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
-                        "active-hof-depth ray-casts its corrected mesh instead")
+                        "active-hof-hull and active-hof-depth (and their covers) ray-cast "
+                        "their carved mesh instead")
     p.add_argument("--radius", type=positive_float, help="view-space radius in metres")
     p.add_argument("--size", type=at_least(16), default=128, help="square image size in pixels")
     p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
@@ -87,10 +89,11 @@ def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--cover-alternatives", type=positive_int, default=1, metavar="N",
                    help="with --cover-order tour: compare N minimum covers by the length of "
                         "their tour and visit the shortest (1)")
-    p.add_argument("--carve-fraction", type=float, default=0.0, metavar="F",
-                   help="active-hof-hull / -depth: carve a voxel when more than this share of "
-                        "the images that see it show it empty (0: any one; about 0.2 for real "
-                        "photographs, whose masks miss shadows)")
+    p.add_argument("--carve-fraction", type=fraction_below_one, default=0.0, metavar="F",
+                   help="the hull and depth planners (and their covers): carve a voxel when "
+                        "more than this share of the images that see it show it empty (0: "
+                        "any one; about 0.2 for real photographs, whose masks miss shadows); "
+                        "the other planners do not carve")
     p.add_argument("--model", default="default",
                    help="shipped model name or weights path (planners with a predictor)")
     p.add_argument("--out", type=output_folder, required=True, help="output folder")
@@ -168,7 +171,7 @@ class Reconstruction(NamedTuple):
 def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_POINTS,
                   seed: int = 0) -> Reconstruction | None:
     """Write poses, images, the coverage CSV and (with a predictor) the reconstruction PLY,
-    plus ``belief.ply`` (the depth-corrected mesh it planned on) for Active-HOF with depth.
+    plus ``belief.ply`` (the carved mesh it planned on) for the hull and depth planners.
 
     Returns the reconstruction, or None for planners without a predictor.
     """
@@ -201,7 +204,7 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
     path = out / "reconstruction.ply"
     atomic_write_bytes(path, trimesh.PointCloud(points).export(file_type="ply"))
     mesh = belief.mesh() if isinstance(belief, MeshBelief) else None
-    if mesh is not None:  # active-hof-depth: the depth-corrected shape it planned on
+    if mesh is not None:  # the hull and depth planners: the carved shape they planned on
         atomic_write_bytes(out / "belief.ply", mesh.export(file_type="ply"))
     return Reconstruction(str(path), np.asarray(points))
 

@@ -36,7 +36,7 @@ from activehof.experiments.common import (
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt
 from activehof.planning.reachable import ReachableCandidates
-from activehof.planning.registry import planner_spec
+from activehof.planning.registry import REGISTRY, planner_spec
 
 if TYPE_CHECKING:  # activehof.robot needs Pinocchio: imported where a unit runs
     from activehof.capture.sensor import Observation
@@ -77,15 +77,16 @@ class RobotConfig:
     """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
     planner: str = "active-hof"
     """Any registered planner that a robot can run, i.e. one that does not plan on the true
-    surface: "active-hof" (Algorithm 1), "active-hof-depth" (the prediction corrected by the
-    cell's noisy depth, docs/planning.md), "info-gain", ..."""
+    surface: "active-hof" (Algorithm 1), "active-hof-hull" (the prediction carved by the
+    masks), "active-hof-depth" (the prediction corrected by the cell's noisy depth,
+    docs/planning.md), "info-gain", ..."""
     cover_alternatives: tuple[int, ...] = (4,)
     """With ``motion``: one cover-plus-tour variant per count, the shortest joint-space tour of
     that many minimum covers (``EpisodeSettings.cover_alternatives``)."""
     motion: bool = False
     """Also compare the arm's path (Table VIII-b) on the same episodes: greedy next-best-view
     (``planner``), the motion-aware wrapper around it, and the replanned cover of its belief
-    visited in a short tour (``active-hof-cover`` / ``active-hof-depth-cover``): by the angles
+    visited in a short tour (its registered ``cover_variant``): by the angles
     between views, by the arm's joint-space motion, and the shortest joint-space tour among
     several minimum covers (``cover_alternatives``)."""
 
@@ -326,8 +327,9 @@ def planner_runs(cfg: RobotConfig) -> dict[str, dict]:
         return runs
     cover = planner_spec(cfg.planner).cover_variant
     if cover is None:
+        with_cover = ", ".join(s.name for s in REGISTRY.values() if s.cover_variant)
         raise ValueError(f"the motion comparison needs a planner with a cover variant "
-                         f"(active-hof, active-hof-depth), got {cfg.planner!r}")
+                         f"({with_cover}), got {cfg.planner!r}")
     runs["greedy next-best-view"] = {**runs["configured"], "motion_weight": 0.0}
     runs["motion-aware greedy"] = {**runs["configured"],
                                    "motion_weight": cfg.motion_weight or MOTION_WEIGHT}

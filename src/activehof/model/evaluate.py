@@ -29,7 +29,12 @@ from activehof.model.metrics import point_metrics
 from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
 from activehof.objects.mesh import load_mesh, sample_surface
-from activehof.reconstruction.depth_fusion import DepthFusionConfig, fuse_points, predicted_draws
+from activehof.reconstruction.depth_fusion import (
+    SILHOUETTES,
+    DepthFusionConfig,
+    fuse_points,
+    predicted_draws,
+)
 
 METRICS = ("iou", "chamfer_l1", "chamfer_l2", "fscore")
 
@@ -59,10 +64,14 @@ def view_order(object_id: str, n_views: int, seed: int) -> np.ndarray:
 
 
 CORRECTIONS: dict[str, DepthFusionConfig | None] = {
-    "none": None, "hull": DepthFusionConfig(use_depth=False), "depth": DepthFusionConfig()}
+    "none": None, "hull": SILHOUETTES, "depth": DepthFusionConfig()}
 """How a prediction may be corrected by the views it came from: not at all; by the masks
 (the predicted points inside every silhouette, what ``active-hof-hull`` plans on); by the depth
-(the measured points plus the predicted points no image shows to be empty)."""
+(the measured points plus the predicted points no image shows to be empty). Both drop the
+points below the table."""
+
+CORRECTION_LABELS = {"none": "RGB", "hull": "RGB + hull", "depth": "RGB-D"}
+"""How figures name the source of a reconstruction with each correction."""
 
 
 def _correction(name: str) -> DepthFusionConfig | None:

@@ -50,8 +50,9 @@ class ActiveHOFConfig:
     """Own coverage estimate from which near-ties count (the registry sets the target α)."""
     depth_fusion: DepthFusionConfig | None = None
     """Correct P with the measured depth of every image so far
-    (:mod:`activehof.reconstruction.depth_fusion`); None = Algorithm 1, which uses the masked
-    RGB images only."""
+    (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
+    (``DepthFusionConfig(use_depth=False)``, Active-HOF hull); None = Algorithm 1, which plans
+    on the prediction as it is."""
 
 
 def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,

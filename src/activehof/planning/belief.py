@@ -191,7 +191,8 @@ class PredictionBelief(_DerivedBelief):
 
 
 class DepthFusedBelief(_DerivedBelief):
-    """A prediction corrected by the measured depth of every image so far (docs/planning.md).
+    """A prediction corrected by the measured depth of every image so far (docs/planning.md),
+    or, with ``fusion.use_depth`` False, carved by their masks alone (``active-hof-hull``).
 
     The wrapped prediction (its own ``n_points`` being ``fusion.predicted_points``) is carved and
     completed by the depth images into a mesh (:func:`fuse_depth`); P = ``n_points`` points

@@ -32,6 +32,7 @@ from activehof.planning.base import (
 from activehof.planning.cover import check_cover_alternatives
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.snapshot import PlannerSnapshot
+from activehof.reconstruction.carving import check_carve_fraction
 
 STOP_RULES = ("own", "true")
 
@@ -94,8 +95,7 @@ class EpisodeSettings:
         if self.motion_weight < 0:
             raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
         check_cover_alternatives(self.cover_order, self.cover_alternatives)
-        if not 0.0 <= self.carve_fraction < 1.0:
-            raise ValueError(f"the carve fraction must be in [0, 1), got {self.carve_fraction}")
+        check_carve_fraction(self.carve_fraction)
 
 
 @dataclass(frozen=True)

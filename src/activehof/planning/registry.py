@@ -23,7 +23,7 @@ from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.motion import PricesTours
 from activehof.planning.set_cover import SetCoverChoice
-from activehof.reconstruction.depth_fusion import DepthFusionConfig
+from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
 
 
 @dataclass(frozen=True)
@@ -151,9 +151,6 @@ COVER_CANDIDATES = 256
 """The cover planners solve over one fixed set this dense (issue 15: a cover is executed from
 the views it was solved over, so the one set must offer what fresh samples would)."""
 
-_SILHOUETTES = DepthFusionConfig(use_depth=False)
-"""The hull planners' belief: the prediction carved by the masks, the depth never read."""
-
 # The spread rule past the own estimate (tie tolerance 0.05) helps a prediction that misses the
 # cavity; the depth-corrected shape knows what is unexplained, and exact greedy did better with
 # it (docs/planning.md, "Active-HOF with depth").
@@ -174,7 +171,7 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "active-hof-hull", "Active-HOF hull",
     "Algorithm 1 on the prediction carved by the silhouettes of the masked RGB images",
-    _active_hof(True, _SILHOUETTES, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
+    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
     cover_variant="active-hof-hull-cover"))
 register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
@@ -190,7 +187,7 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "active-hof-hull-cover", "Active-HOF hull cover",
     "the minimum set cover of the rest of the silhouette-carved prediction, re-solved every view",
-    _active_hof(True, _SILHOUETTES, ActiveHOFConfig.tie_tolerance, cover=True),
+    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance, cover=True),
     needs_predictor=True, fixed_candidates=True, alpha_dependent=True,
     candidates=COVER_CANDIDATES))
 register_planner(PlannerSpec(

@@ -43,8 +43,9 @@ def observed_free(centers: np.ndarray, observation: Observation, tolerance: floa
 
 def _free_and_seen(centers: np.ndarray, observation: Observation, tolerance: float,
                    mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    """(free, seen): the centres the observation shows to be empty, and those it sees at all
-    (they project into the image, in front of the camera)."""
+    """(free, seen): the centres the observation shows to be empty, and those it can judge:
+    they project into the image, in front of the camera, and not behind a measured surface
+    (a voxel hidden there says nothing about whether it is empty, so it does not vote)."""
     if tolerance < 0:
         raise ValueError(f"carving tolerance must be >= 0 metres, got {tolerance}")
     if mask_margin < 0:
@@ -69,7 +70,9 @@ def _free_and_seen(centers: np.ndarray, observation: Observation, tolerance: flo
     no_reading = ~np.isfinite(raw) | (raw <= 0)
     off_object = ~mask[v, u] & (no_reading | (z[idx] < raw - tolerance))
     free[idx] = off_object | (np.isfinite(nearest) & (z[idx] < nearest - tolerance))
-    return free, inside
+    seen = inside.copy()
+    seen[idx] = free[idx] | ~(np.isfinite(nearest) & (z[idx] > nearest + tolerance))
+    return free, seen
 
 
 def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: float,
@@ -78,15 +81,28 @@ def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: fl
     kept). A point is carved when more than ``carve_fraction`` of the observations that see it
     show it empty: 0 = any single one (exact masks); more tolerates masks that miss parts of
     the object (shadows in real photographs, docs/captures.md)."""
-    if not 0.0 <= carve_fraction < 1.0:
-        raise ValueError(f"carve fraction must be in [0, 1), got {carve_fraction}")
+    check_carve_fraction(carve_fraction)
     free_votes = np.zeros(len(points), dtype=np.int64)
     seen = np.zeros(len(points), dtype=np.int64)
     for observation in observations:
-        free, inside = _free_and_seen(points, observation, tolerance, mask_margin)
+        free, judged = _free_and_seen(points, observation, tolerance, mask_margin)
         free_votes += free
-        seen += inside
-    return free_votes <= carve_fraction * seen
+        seen += judged
+    return kept_by_votes(free_votes, seen, carve_fraction)
+
+
+def check_carve_fraction(carve_fraction: float) -> float:
+    """``carve_fraction`` if it is a share in [0, 1), else a ValueError that says so."""
+    if not 0.0 <= carve_fraction < 1.0:
+        raise ValueError(f"carve fraction must be in [0, 1), got {carve_fraction}")
+    return carve_fraction
+
+
+def kept_by_votes(free_votes: np.ndarray, seen: np.ndarray, carve_fraction: float
+                  ) -> NDArray[np.bool_]:
+    """Kept: no more than ``carve_fraction`` of the ``seen`` images voted empty (a small slack,
+    so that 29 votes of 100 are not carved at 0.29 by a rounding of 0.29 * 100)."""
+    return free_votes <= carve_fraction * seen + 1e-9
 
 
 def solid_from_surface(occupied: np.ndarray, closing: int = 1) -> NDArray[np.bool_]:

@@ -35,7 +35,7 @@ from skimage.measure import marching_cubes
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import backproject_depth
 from activehof.geometry.voxels import VoxelGrid, occupancy
-from activehof.reconstruction.carving import carve, solid_from_surface
+from activehof.reconstruction.carving import carve, check_carve_fraction, solid_from_surface
 
 
 @dataclass(frozen=True)
@@ -72,8 +72,7 @@ class DepthFusionConfig:
             raise ValueError("depth-fusion tolerance, mask margin and closing must be >= 0")
         if self.predicted_points < 16:
             raise ValueError(f"predicted_points must be >= 16, got {self.predicted_points}")
-        if not 0.0 <= self.carve_fraction < 1.0:
-            raise ValueError(f"carve fraction must be in [0, 1), got {self.carve_fraction}")
+        check_carve_fraction(self.carve_fraction)
 
 
 def _as_configured(observations: Sequence[Observation], config: DepthFusionConfig
@@ -82,6 +81,15 @@ def _as_configured(observations: Sequence[Observation], config: DepthFusionConfi
     if config.use_depth:
         return observations
     return [replace(o, depth=np.zeros_like(o.depth)) for o in observations]
+
+
+def _nothing_left(config: DepthFusionConfig) -> str:
+    if config.use_depth:
+        return ("the images carve away the whole prediction and measured no object point "
+                "(check masks and poses)")
+    return ("the masks carve away the whole prediction, which lies outside what they show "
+            "(check masks and poses; with masks that miss parts of the object, raise the "
+            "carve fraction)")
 
 
 def measured_points(observations: Sequence[Observation]) -> np.ndarray:
@@ -121,8 +129,7 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
                           config.carve_fraction)
     belief = ndimage.binary_fill_holes(solid.reshape(grid.dims) | occupancy(measured, grid))
     if not belief.any():
-        raise ValueError("depth fusion left no surface: the images carve away the whole "
-                         "prediction and measured no object point (check masks and poses)")
+        raise ValueError(f"depth fusion left no surface: {_nothing_left(config)}")
     # Padding closes the surface where the belief touches the grid's edge.
     verts, faces, _, _ = marching_cubes(np.pad(belief, 1).astype(np.float32), level=0.5,
                                         spacing=(grid.voxel_size,) * 3)
@@ -131,6 +138,10 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     # skimage winds the faces inwards for a solid marked 1; flip them so normals point outwards.
     return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
+
+SILHOUETTES = DepthFusionConfig(use_depth=False)
+"""The prediction carved by the masks alone, the depth never read (``active-hof-hull``,
+``eval recon --hull``)."""
 
 SILHOUETTE_OVERSAMPLE = 2
 """Predicted points drawn per reconstruction point when the masks alone carve (``use_depth``
@@ -168,7 +179,6 @@ def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: i
         kept = kept[kept[:, 2] >= config.floor]
     points = np.concatenate([kept, measured])
     if len(points) == 0:
-        raise ValueError("depth fusion left no points: the images carve away the whole "
-                         "prediction and measured no object point (check masks and poses)")
+        raise ValueError(f"depth fusion left no points: {_nothing_left(config)}")
     rng = np.random.default_rng(seed)
     return points[rng.choice(len(points), n, replace=len(points) < n)]
