@@ -143,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
 
         write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
     summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
+               "carve_fraction": args.carve_fraction,
                "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),
                "out": str(args.out), "reconstruction": None if recon is None else recon.path,
                "html": str(html),

@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     write_episode_page(html, [PageEpisode(record.planner, record)], scene.mesh,
                        scene.intrinsics, f"{args.capture.name}: {record.planner} (replay)")
     summary = {**record.to_dict(), "wall_seconds": wall, "capture": str(args.capture),
+               "carve_fraction": args.carve_fraction,
                "candidates": len(views.camera_to_world),
                "ground_truth": "visual hull (externally visible surface)",
                "depth": "rendered from the visual hull" if rendered_depth else None,
