@@ -84,10 +84,13 @@ def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: fl
     check_carve_fraction(carve_fraction)
     free_votes = np.zeros(len(points), dtype=np.int64)
     seen = np.zeros(len(points), dtype=np.int64)
+    active = np.arange(len(points))
     for observation in observations:
-        free, judged = _free_and_seen(points, observation, tolerance, mask_margin)
-        free_votes += free
-        seen += judged
+        free, judged = _free_and_seen(points[active], observation, tolerance, mask_margin)
+        free_votes[active] += free
+        seen[active] += judged
+        if carve_fraction == 0:  # one vote carves for good: later images skip those points
+            active = active[~free]
     return kept_by_votes(free_votes, seen, carve_fraction)
 
 
