@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 import trimesh
 
+from activehof.planning.checks import ShrunkSurface  # noqa: F401 (the tests' stand-in)
+
 REAL_DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-dev"
 
 
@@ -29,24 +31,3 @@ def box_mesh() -> trimesh.Trimesh:
 def real_meshes(real_dev) -> list[Path]:
     """The mesh.obj of every real development object."""
     return sorted(real_dev.glob("*/mesh.obj"))
-
-
-class ShrunkSurface:
-    """A perfect stand-in for activehof.model.Predictor: samples the true surface, shrunk
-    towards the centre until it has seen a few views (so that P changes with every view)."""
-
-    def __init__(self, mesh: trimesh.Trimesh):
-        self.mesh, self.num_views = mesh, 0
-
-    def reset(self, origin=None) -> None:
-        self.num_views = 0
-
-    def add(self, observation) -> None:
-        self.num_views += 1
-
-    def sample(self, n: int, seed: int = 0):
-        from activehof.objects.mesh import sample_surface
-
-        points = sample_surface(self.mesh, n, seed=seed)[0]
-        center = self.mesh.bounds.mean(axis=0)
-        return center + (points - center) * min(1.0, 0.7 + 0.1 * self.num_views)

@@ -17,7 +17,7 @@ from activehof.planning.registry import REGISTRY
 PACKAGE = Path(activehof.__file__).parent
 
 LAYERS: list[set[str]] = [
-    {"io"},
+    {"io", "configs"},
     {"plotting", "workers", "geometry"},
     {"objects"},
     {"capture"},

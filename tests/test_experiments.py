@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import time
 from pathlib import Path
@@ -162,7 +163,8 @@ TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick run
                  "II-d": (10, 3)},
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
-    "robot": {"VIII": (9, 7)},
+    "robot": {"VIII": (10, 7)},
+    "stopping": {"IX": (6, 11)},  # quick: active-hof x 3 levels x (calibrated, own)
 }
 
 
@@ -203,6 +205,47 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
                                    for f in data["figures"])
     assert data["findings"]
     assert list((out / "units").glob("*.json"))
+
+
+def test_stopping_fits_a_calibration_on_training_objects_and_stops_on_it(
+        quick_runs, tiny_model, exp_data, tmp_path):
+    import shutil
+
+    from activehof.data.store import Dataset
+    from activehof.model.checkpoint import ModelLoadError
+    from activehof.model.predictor import load_predictor
+
+    out = quick_runs["stopping"]
+    data = json.loads((out / "results.json").read_text())
+    fitted = Path(data["settings"]["calibration"])
+    calibration = json.loads(fitted.read_text())
+    train = set(Dataset(exp_data).object_ids("train"))
+    assert set(calibration["settings"]["objects"]) <= train  # never a test object
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    calibrated = [r for r in rows if r["stop"] == "calibrated"]
+    assert calibrated and all(r["stopped_by"] in ("calibrated", "cap") for r in calibrated)
+    # The calibration read from beside the weights, and refused for other weights.
+    model = tmp_path / "run"
+    shutil.copytree(tiny_model, model)
+    shutil.copy(fitted, model / "model.calibration.json")
+    assert load_predictor(model).calibration.for_planner("active-hof") is not None
+    broken = json.loads(fitted.read_text()) | {"model": "0" * 64}
+    (model / "model.calibration.json").write_text(json.dumps(broken))
+    with pytest.raises(ModelLoadError, match="fitted for other weights"):
+        load_predictor(model)
+
+
+def test_calibrate_command_writes_the_file_it_names(tiny_model, exp_data, tmp_path, capsys):
+    out = tmp_path / "cal.json"
+    argv = ["calibrate", "--model", str(tiny_model), "--data", str(exp_data), "--quick",
+            "--planners", "active-hof-hull", "--out", str(out), "--work", str(tmp_path / "w"),
+            "--workers", "1", "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["file"] == str(out) and set(summary["planners"]) == {"active-hof-hull"}
+    assert summary["planners"]["active-hof-hull"]["episodes"] == 2  # 2 objects x 2 seeds, half
+    assert main(["calibrate", "--model", str(tiny_model), "--planners", "oracle", "--quick",
+                 "--out", str(out)]) == 2  # no learned belief to calibrate
 
 
 def test_quick_numbers_are_consistent(quick_runs):
@@ -282,14 +325,15 @@ def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
     assert main(["experiment", "report", "--results", str(next(iter(quick_runs.values())).parent),
                  "--out", str(tmp_path), "--preamble", str(preamble), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["missing"] == [] and len(summary["experiments"]) == 5
+    assert summary["missing"] == [] and len(summary["experiments"]) == len(EXPERIMENTS)
     md = (tmp_path / "results.md").read_text()
     assert md.startswith("# Results: the paper's experiments, reproduced\n\nBuilt with\n\n```bash")
     page = (tmp_path / "results.html").read_text()
     assert "<p>Built with</p><pre>activehof data build --out d\n\nmore</pre>" in page
     for shapes in TABLE_SHAPES.values():
         assert f"**Table {next(iter(shapes))}.**" in md
-    assert md.count("Command: `activehof experiment ") == 5 and "Why ours differs" in md
+    assert (md.count("Command: `activehof experiment ") == len(EXPERIMENTS)
+            and "Why ours differs" in md)
     page = (tmp_path / "results.html").read_text()
     assert page.count("<table>") >= 8 and "<img src='figures/results/robot/robot_poses.png'" in page
     assert (tmp_path / "figures/results/entropy/entropy_map_40.png").is_file()

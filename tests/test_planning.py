@@ -180,10 +180,12 @@ def test_integrate_depth_and_rear_side_gain():
     front = view_at(vs, 0, 30)[0]
     m.integrate(SimulatedCamera(mesh, K).capture(front))
     p = m.probability
-    face_point = np.array([[0.0499, 0.0, 0.05]])  # on the +x face, which the camera sees
+    # The +x face, which the camera sees, lies on the boundary x = 0.05 between two voxels:
+    # its hits fall into one of them (which one, the last float bit of the hit decides).
+    face = np.array([[0.0499, 0.0, 0.05], [0.0501, 0.0, 0.05]])
     gap = np.array([[0.075, 0.0, 0.05]])  # between the camera and that face
     inside = np.array([[-0.02, 0.0, 0.05]])  # behind the face
-    assert p[grid.flat_index(face_point)[0]] > 0.5
+    assert p[grid.flat_index(face)].max() > 0.5
     assert p[grid.flat_index(gap)[0]] < 0.5
     assert not m.observed[grid.flat_index(inside)[0]]
     coarse = K.resized(16, 16)

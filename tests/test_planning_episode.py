@@ -151,7 +151,7 @@ def test_errors(scene, tmp_path):
     views = EpisodeViews(first_view(vs, 0), cands)
     with pytest.raises(UnreachableCoverageError):
         EpisodeSettings(alpha=1.5)
-    with pytest.raises(ValueError, match="stopping rule"):
+    with pytest.raises(ValueError, match="EpisodeSettings.stop = .never. is not allowed"):
         EpisodeSettings(stop="never")
     with pytest.raises(ValueError, match="max_views"):
         EpisodeSettings(max_views=0)

@@ -1,8 +1,9 @@
 """A simulated RGB-D camera that renders a textured mesh on the CPU by ray casting.
 
-Why ray casting and not OpenGL: on a machine without a GPU, OpenGL runs on llvmpipe; Open3D's
-Embree ray caster with a texture lookup renders 128^2 RGB + mask + depth images several times
-faster (benchmarks/capture.py measures both in the same run).
+Why ray casting and not OpenGL: on a machine without a GPU, OpenGL runs on llvmpipe; Embree's
+ray caster (through embreex, :mod:`activehof.geometry.raycast`) with a texture lookup renders
+128^2 RGB + mask + depth images several times faster (benchmarks/capture.py measures both in
+the same run).
 """
 
 from __future__ import annotations

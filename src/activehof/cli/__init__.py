@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "activehof.cli.plan_cmd",
     "activehof.cli.demo_cmd",
     "activehof.cli.experiment_cmd",
+    "activehof.cli.calibrate_cmd",
     "activehof.cli.import_cmd",
     "activehof.cli.replay_cmd",
 )

@@ -5,7 +5,9 @@ hull (the prediction carved by the masks), Active-HOF with depth (the prediction
 the measured depth), the oracle (greedy on the true surface) and the information-gain baseline
 until the true coverage reaches ``--coverage`` or 20 views: views to alpha of the true surface,
 the paper's Table II measure. The table also gives the view at which each planner's own
-stopping rule (its predicted coverage >= alpha) fired, so over- or under-confidence shows.
+stopping rule (its predicted coverage >= alpha) fired, so over- or under-confidence shows, and
+where the calibrated stop (the default of ``plan`` and ``replay``: the lower bound on the true
+coverage reaches alpha) fired, with the true coverage there.
 Writes each planner's images and poses, the coverage plot and Active-HOF's reconstruction under
 ``--out``.
 """
@@ -63,10 +65,15 @@ def run(args: argparse.Namespace) -> int:
         wall = time.perf_counter() - t0
         write_episode(record, planner, args.out / name, seed=args.seed)
         records[name] = record
+        calibrated = next((k for k, step in enumerate(record.steps, 1)
+                           if step.calibrated_stop), None)
         rows.append({"planner": name, "views": record.views,
                      "coverage_true": last_coverage(record.coverage_true),
                      "coverage_pred": last_coverage(record.coverage_pred),
                      "own_rule_view": first_reach(record.coverage_pred, args.coverage),
+                     "calibrated_view": calibrated,
+                     "coverage_true_at_calibrated": None if calibrated is None
+                     else record.steps[calibrated - 1].coverage_true,
                      "stopped_by": record.stopped_by, "seconds": wall})
     plot_coverage(records, args.coverage, args.out / "coverage.png")
     page_bytes = write_episode_page(
@@ -79,14 +86,20 @@ def run(args: argparse.Namespace) -> int:
                     "html": str(args.out / "episode.html"), "html_bytes": page_bytes})
         return 0
     print(f"shoe seed {args.seed}, target coverage {args.coverage:.0%}, max 20 views")
-    print(f"{'planner':<16} {'views':>5} {'true cov.':>9} {'own rule at':>11} {'time (s)':>8}")
+    print(f"{'planner':<16} {'views':>5} {'true cov.':>9} {'own rule at':>11} "
+          f"{'calibrated at':>13} {'(true there)':>12} {'time (s)':>8}")
     for row in rows:
         own = "-" if row["own_rule_view"] is None else f"view {row['own_rule_view']}"
+        cal = "-" if row["calibrated_view"] is None else f"view {row['calibrated_view']}"
+        there = ("" if row["calibrated_view"] is None
+                 else f"({fmt_coverage(row['coverage_true_at_calibrated'])})")
         views = f"{row['views']}" if row["stopped_by"] == "true" else f">{row['views']}"
         true = fmt_coverage(row["coverage_true"])  # n/a: no ground truth
-        print(f"{row['planner']:<16} {views:>5} {true:>9} {own:>11} {row['seconds']:>8.1f}")
+        print(f"{row['planner']:<16} {views:>5} {true:>9} {own:>11} {cal:>13} {there:>12} "
+              f"{row['seconds']:>8.1f}")
     print("views: to the true coverage target (> = not reached in 20); own rule at: the view "
-          "where the planner's own estimate first reached it")
+          "where the planner's own estimate first reached it; calibrated at: where the "
+          "calibrated stop fired (the learned planners; - = not within these views)")
     print(f"images, coverage.png and active-hof/reconstruction.ply in {args.out}; open "
           f"{args.out / 'episode.html'} ({page_bytes / 2**20:.1f} MB) in a browser to see the "
           "episodes in 3D")

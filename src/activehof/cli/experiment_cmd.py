@@ -58,6 +58,12 @@ def _counts(text: str) -> tuple[int, ...]:
     return values
 
 
+def _stop_rule(text: str) -> str:
+    if text not in ("calibrated", "own"):
+        raise argparse.ArgumentTypeError(f"a robot stops on 'calibrated' or 'own', got {text!r}")
+    return text
+
+
 def _names(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
@@ -102,6 +108,8 @@ OPTIONS: dict[str, list[Option]] = {
                     ("--alphas", "alphas", _fractions, "true mug coverage levels"),
                     *PLANNING],
     "robot": [("--alpha", "alpha", coverage_fraction, "predicted coverage to reach (0.8)"),
+              ("--stop", "stop", _stop_rule, "calibrated (default: the model's calibrated "
+               "bound on the true coverage) or own (the paper's rule: the own estimate)"),
               ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
               ("--motion-weight", "motion_weight", float,
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
@@ -111,6 +119,11 @@ OPTIONS: dict[str, list[Option]] = {
                "with --motion: the cover-plus-tour rows, each the shortest arm tour of this "
                "many minimum covers (4)"),
               *PLANNING],
+    "stopping": [("--planners", "planners", _names, "learned planners, comma-separated"),
+                 ("--alphas", "alphas", _fractions, "coverage targets (0.7,0.8,0.9)"),
+                 ("--delta", "delta", positive_float,
+                  "the bound may fail in at most this share of episodes (0.1)"),
+                 *PLANNING],
 }
 
 SWITCHES: dict[str, list[tuple[str, str, bool, str]]] = {
@@ -218,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
 
     module = importlib.import_module(EXPERIMENTS[args.experiment])
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
-    if args.data is None:
+    if args.data is None and getattr(module, "NEEDS_DATA", True):
         from activehof.data.default import default_dataset
 
         args.data = default_dataset("quick" if args.quick else "full", args.cache,

@@ -10,9 +10,10 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import sys
 import time
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, cast
 
 import numpy as np
 
@@ -81,8 +82,11 @@ def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--max-views", type=positive_int, default=20,
                    help="hard limit on views (default 20)")
     p.add_argument("--seed", type=non_negative_int, default=0, help=seed_help)
-    p.add_argument("--stop", choices=("own", "true"), default="own",
-                   help="own: the planner's coverage estimate; true: the true coverage")
+    p.add_argument("--stop", choices=("calibrated", "own", "true"), default=None,
+                   help="calibrated: the calibrated lower bound on the true coverage "
+                        "(activehof calibrate; the default where the model has one for the "
+                        "planner); own: the planner's own estimate (the paper's rule, the "
+                        "default otherwise); true: the true coverage")
     p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
                    help="cover planners: visit the view of the cover with the largest new "
                         "coverage (gain) or the first of a short tour from the camera (tour)")
@@ -114,19 +118,41 @@ def load_planner_predictor(planner: str, model: str):
     return load_predictor(model)
 
 
+if TYPE_CHECKING:
+    from activehof.planning.episode import StopRule
+
+
+def resolve_stop(requested: str | None, planner: str, predictor) -> StopRule:
+    """The stopping rule to run: ``requested``, else "calibrated" where the predictor's model
+    calibrates the planner (or the planner plans without a model), else "own" with a note."""
+    from activehof.planning.registry import planner_spec
+    from activehof.planning.scene import find_calibration
+
+    if requested is not None:
+        return cast("StopRule", requested)  # argparse's choices checked it
+    spec = planner_spec(planner)
+    if not spec.needs_predictor or find_calibration(
+            spec, getattr(predictor, "calibration", None)) is not None:
+        return "calibrated"
+    print(f"note: the model has no calibration for {planner}: stopping on its own estimate "
+          "(fit one with `activehof calibrate`)", file=sys.stderr)
+    return "own"
+
+
 def run(args: argparse.Namespace) -> int:
     from activehof.objects.mesh import load_mesh
     from activehof.planning.episode import EpisodeSettings
     from activehof.planning.scene import PlanningScene, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
+    predictor = load_planner_predictor(args.planner, args.model)
     settings = EpisodeSettings(
-        alpha=args.coverage, max_views=args.max_views, stop=args.stop, seed=args.seed,
+        alpha=args.coverage, max_views=args.max_views,
+        stop=resolve_stop(args.stop, args.planner, predictor), seed=args.seed,
         candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
         visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
         cover_order=args.cover_order, cover_alternatives=args.cover_alternatives,
         carve_fraction=args.carve_fraction, progress=True, snapshots=True)
-    predictor = load_planner_predictor(args.planner, args.model)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)
     t0 = time.perf_counter()
@@ -186,17 +212,20 @@ def write_episode(record, planner, out: Path, recon_points: int = DEFAULT_RECON_
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(["view", "index", "coverage_pred", "coverage_true", "seconds",
-                     "capture_seconds", "views_left"])
-    for k, s in enumerate(record.steps):
-        writer.writerow([k, s.index, "" if s.coverage_pred is None else f"{s.coverage_pred:.6f}",
-                         "" if s.coverage_true is None else f"{s.coverage_true:.6f}",
-                         f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}",
-                         "" if s.views_left is None else s.views_left])
-    atomic_write_bytes(out / "coverage.csv", text.getvalue().encode())
-    from activehof.planning.belief import MeshBelief, Reconstructing
-    from activehof.planning.greedy import CoveragePlanner
+                     "capture_seconds", "views_left", "coverage_estimate", "coverage_bound"])
 
-    belief = planner.belief if isinstance(planner, CoveragePlanner) else None
+    def share(value: float | None) -> str:
+        return "" if value is None else f"{value:.6f}"
+
+    for k, s in enumerate(record.steps):
+        writer.writerow([k, s.index, share(s.coverage_pred), share(s.coverage_true),
+                         f"{s.seconds:.4f}", f"{s.capture_seconds:.4f}",
+                         "" if s.views_left is None else s.views_left,
+                         share(s.coverage_estimate), share(s.coverage_bound)])
+    atomic_write_bytes(out / "coverage.csv", text.getvalue().encode())
+    from activehof.planning.belief import HoldsBelief, MeshBelief, Reconstructing
+
+    belief = planner.belief if isinstance(planner, HoldsBelief) else None
     if not isinstance(belief, Reconstructing):
         return None
     import trimesh

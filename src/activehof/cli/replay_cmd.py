@@ -30,7 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from activehof.captures.replay import CapturedViews, reconstruction_report, replay_scene
-    from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
+    from activehof.cli.plan_cmd import (
+        load_planner_predictor,
+        plot_coverage,
+        resolve_stop,
+        write_episode,
+    )
     from activehof.planning.episode import EpisodeSettings
     from activehof.planning.registry import planner_spec
     from activehof.planning.scene import episode_views, plan
@@ -41,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     scene = replay_scene(views, rendered_depth, seed=args.seed)
     predictor = load_planner_predictor(args.planner, args.model)
     t0 = time.perf_counter()
-    settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views, stop=args.stop,
+    settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views,
+                               stop=resolve_stop(args.stop, args.planner, predictor),
                                seed=args.seed, cover_order=args.cover_order,
                                cover_alternatives=args.cover_alternatives,
                                carve_fraction=args.carve_fraction,

@@ -13,5 +13,6 @@ EXPERIMENTS = {
     "multiview": "activehof.experiments.multiview",
     "novel-class": "activehof.experiments.novel_class",
     "robot": "activehof.experiments.robot",
+    "stopping": "activehof.experiments.stopping",
 }
 """Experiment name (the CLI's NAME) -> module."""

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 
 from activehof.experiments.common import Context, predictor, source_dict, source_from_dict
 from activehof.experiments.runner import Unit
-from activehof.planning.episode import EpisodeSettings, first_reach
+from activehof.planning.episode import EpisodeSettings, StopRule, first_reach
 from activehof.planning.registry import planner_spec
 
 
@@ -32,6 +32,14 @@ def _scene(source_json: str, size: int, gt_points: int, gt_reference: int,
                                    depth_noise=DepthNoise() if depth_noise else None)
 
 
+@functools.lru_cache(maxsize=2)
+def _calibration(path: str):
+    """One calibration per file and process (experiment stopping passes its file)."""
+    from activehof.model.calibration import CoverageCalibration
+
+    return CoverageCalibration.load(path)
+
+
 @dataclass(frozen=True)
 class EpisodeParams:
     """The params of one episode unit, typed; the unit holds them as plain data
@@ -45,7 +53,7 @@ class EpisodeParams:
     seed: int
     alpha: float
     """The level the episode runs to."""
-    stop: str
+    stop: StopRule
     config: dict
     """``SweepSettings.planning()``: max_views, candidates, size, ground truth, resolution."""
     model: str
@@ -87,6 +95,8 @@ def episode_unit(params: dict) -> dict:
     p = EpisodeParams.from_dict(params)
     scene = scene_for(p)
     net = predictor(p.model, p.device) if planner_spec(p.planner).needs_predictor else None
+    if net is not None and p.config.get("calibration_file"):
+        net.calibration = _calibration(p.config["calibration_file"])
     try:
         record, _ = plan(scene, p.planner, p.settings(), net)
     except UnreachableCoverageError as exc:
@@ -94,11 +104,15 @@ def episode_unit(params: dict) -> dict:
     return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
             "coverage_true": record.coverage_true, "coverage_pred": record.coverage_pred,
             "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction,
-            "views_left": [step.views_left for step in record.steps]}
+            "views_left": [step.views_left for step in record.steps],
+            "coverage_estimate": [step.coverage_estimate for step in record.steps],
+            "coverage_bound": record.coverage_bound,
+            "evidence": [None if step.evidence is None else asdict(step.evidence)
+                         for step in record.steps]}
 
 
 def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,
-                   stop: str, config: dict, model: str, sha: str | None, **labels) -> dict:
+                   stop: StopRule, config: dict, model: str, sha: str | None, **labels) -> dict:
     """The plain-data params of an :class:`EpisodeParams` unit (coverage, multiview and
     novel-class share it). source: an ObjectSource; labels: more keys that only label it."""
     return EpisodeParams(source_dict(source), group, planner, seed, alpha, stop, config, model,

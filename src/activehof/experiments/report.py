@@ -16,13 +16,14 @@ from pathlib import Path
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes
 
-ORDER = ("entropy", "coverage", "multiview", "novel-class", "robot")
+ORDER = ("entropy", "coverage", "multiview", "novel-class", "robot", "stopping")
 TITLES = {
     "entropy": "Experiment 1: visibility and reconstruction quality (Table I, Fig. 3)",
     "coverage": "Experiment 2: visibility-based coverage (Table II, Fig. 4)",
     "multiview": "Experiment 3: single vs multi-view reconstruction (Tables III-V)",
     "novel-class": "Experiment 4: generalisation to a novel class (Tables VI-VII)",
     "robot": "Experiment 5: the robot system (Table VIII)",
+    "stopping": "Stopping at a coverage target: the calibrated stop (Table IX, Fig. 9; ours)",
 }
 WHY = {
     "entropy": "The paper reconstructs photographs of real shoes with its trained ResNet-34 "
@@ -41,6 +42,8 @@ WHY = {
                    "real shoes; their IoU is on our 32^3 grid.",
     "robot": "Ours is the simulated Jaco2 cell (IK reachability, noisy simulated depth, "
              "table-plane segmentation) on procedural shoes, not the physical robot.",
+    "stopping": "The paper stops on its own estimate and reports no stopping figure; the "
+                "calibration is ours, fitted on procedural training objects.",
 }
 
 

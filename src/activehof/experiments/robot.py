@@ -12,7 +12,8 @@ true coverage at the stop.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import sys
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,6 +36,7 @@ from activehof.experiments.common import (
 )
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt
+from activehof.planning.episode import StopRule
 from activehof.planning.reachable import ReachableCandidates
 from activehof.planning.registry import REGISTRY, planner_spec
 
@@ -75,6 +77,9 @@ class RobotConfig:
     resolution: int = 24
     motion_weight: float = 0.0
     """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
+    stop: StopRule = "calibrated"
+    """"calibrated": the model's calibrated lower bound on the true coverage reaches alpha
+    (docs/planning.md); "own": the planner's own estimate does (the paper's rule)."""
     planner: str = "active-hof"
     """Any registered planner that a robot can run, i.e. one that does not plan on the true
     surface: "active-hof" (Algorithm 1), "active-hof-hull" (the prediction carved by the
@@ -197,7 +202,7 @@ def robot_unit(params: dict) -> dict:
     sensor = SegmentationAudit(cell)
     truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
     scene = PlanningScene(mesh, intr, space, sensor, truth, reach=cell)
-    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop="own",
+    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop=cfg["stop"],
                                seed=seed, candidates=cfg["candidates"],
                                resolution=cfg["resolution"], cover_order=run["cover_order"],
                                cover_alternatives=run.get("cover_alternatives", 1),
@@ -210,7 +215,7 @@ def robot_unit(params: dict) -> dict:
     record, _ = plan(scene, run["planner"], settings, net, views)
     offered = sum(e.candidates for e in candidates.log)
     return {"views": record.views, "stopped_by": record.stopped_by,
-            "reached": record.stopped_by == "own", "coverage_pred": record.coverage_pred,
+            "reached": record.stopped_by != "cap", "coverage_pred": record.coverage_pred,
             "coverage_true": record.coverage_true, "unreachable": candidates.unreachable,
             "offered": offered, "steps": len(candidates.log),
             "motion_cost": cell.motion_cost(), "step_costs": cell.step_costs().tolist(),
@@ -222,8 +227,9 @@ def robot_unit(params: dict) -> dict:
 def summarize(units: list[Unit], results: list[dict]) -> dict:
     out = {}
     for kind in SHOE_TYPES:
-        rs = [r for u, r in zip(units, results, strict=True)
-              if u.params["shoe"]["type"] == kind and "error" not in r]
+        pairs = [(u, r) for u, r in zip(units, results, strict=True)
+                 if u.params["shoe"]["type"] == kind and "error" not in r]
+        rs = [r for _, r in pairs]
         # An episode capped before 80 % counts with its views (the cap), as in Table II.
         views = mean_std(r["views"] for r in rs)
         out[kind] = {
@@ -238,7 +244,9 @@ def summarize(units: list[Unit], results: list[dict]) -> dict:
                                              for r in rs)[0],
             "seg_iou": mean_std(v for r in rs for v in r["seg_iou"])[0],
             "true_coverage": mean_std(r["coverage_true"][-1] for r in rs
-                                      if r.get("coverage_true"))[0]}
+                                      if r.get("coverage_true"))[0],
+            "true_reached": sum(r["coverage_true"][-1] >= u.params["config"]["alpha"] - 1e-12
+                                for u, r in pairs if r.get("coverage_true"))}
     return out
 
 
@@ -257,7 +265,8 @@ def make_table(summary: dict, shoes: list[dict], cfg: RobotConfig) -> Table:
             row("unreachable cand. / step", [fmt(x["unreachable_per_step"], 1) for x in s]),
             row("motion cost (rad, L1)", [fmt(x["motion_cost"], 2) for x in s]),
             row("segmentation IoU", [fmt(x["seg_iou"]) for x in s]),
-            row("true cov. at stop", [fmt(x["true_coverage"]) for x in s])]
+            row("true cov. at stop", [fmt(x["true_coverage"]) for x in s]),
+            row("stopped at true >= target", [f"{x['true_reached']}/{x['n']}" for x in s])]
     origin = ", ".join(f"{sh['type']}: {sh['object_id']}" for sh in shoes)
     return Table("VIII", "Views to cover 80 % of the reconstruction for each type of shoe "
                          "(first three: train split, last three: test split)",
@@ -385,11 +394,27 @@ def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) 
                   "reaches the target or the view cap."])
 
 
+def calibrated_or_own(ctx: Context, cfg: RobotConfig) -> RobotConfig:
+    """The config with the calibrated stop where the model calibrates the planner, else with
+    the own-estimate rule (said on stderr): a model of one's own need not be calibrated."""
+    from activehof.model.predictor import model_calibration
+    from activehof.planning.scene import find_calibration
+
+    spec = planner_spec(cfg.planner)
+    if cfg.stop != "calibrated" or not spec.needs_predictor or find_calibration(
+            spec, model_calibration(ctx.model)) is not None:
+        return cfg
+    print(f"experiment robot: the model has no calibration for {cfg.planner}; stopping on "
+          "its own estimate (fit one with `activehof calibrate`)", file=sys.stderr)
+    return replace(cfg, stop="own")
+
+
 def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
     dataset = require_data(ctx, "experiment robot")
     cfg = with_dataset_size(cfg, dataset)
     shoes = pick_shoes(dataset)
+    cfg = calibrated_or_own(ctx, cfg)
     runs = planner_runs(cfg)
     sha = (model_identity(ctx.model)
            if any(planner_spec(r["planner"]).needs_predictor for r in runs.values()) else None)

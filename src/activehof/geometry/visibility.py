@@ -372,11 +372,13 @@ def _splat(p: np.ndarray, n: np.ndarray, poses: np.ndarray, window: np.ndarray, 
 
 
 _FAR = np.float32(np.finfo(np.float32).max)
-# The kernels see only finite inputs, but they compare with +-inf, so no "nnan"/"ninf".
-_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+# No fast-math: with reassociation a sum (the mean depth) depends on the CPU's vector width and
+# approximate reciprocals on its instruction set, so a point's pixel, and a choice, could follow
+# the machine (issue 31). Strict IEEE float32 ran as fast here (benchmarks/visibility.py --quick:
+# 56-65 ms against 60-70 ms with fast-math, 8192 points x 256 views).
+@numba.njit(parallel=True, cache=True)
 def _splat_kernel(p: np.ndarray, n: np.ndarray, cull: np.ndarray, w2c: np.ndarray,
                   centres: np.ndarray, window: np.ndarray, spacing: float, pixel: float,
                   radius: int, depth_tol: float, slope: float, max_tol: float,

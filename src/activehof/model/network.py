@@ -210,9 +210,14 @@ class MultiHOF(nn.Module):
 
 
 def sample_unit_ball(batch: int, n: int, generator: torch.Generator | None = None,
-                     device: torch.device | str = "cpu") -> torch.Tensor:
-    """(batch, n, 3) points uniform in the unit ball."""
-    d = torch.randn(batch, n, 3, generator=generator)
+                     device: torch.device | str = "cpu",
+                     dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """(batch, n, 3) points uniform in the unit ball, drawn on the CPU in ``dtype``.
+
+    float64 draws are the same on every CPU; float32 ones differ by an ulp between CPU kernels
+    (AVX2, AVX-512), since torch vectorises float32 randn, norm and pow by the CPU found.
+    """
+    d = torch.randn(batch, n, 3, generator=generator, dtype=dtype)
     d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    r = torch.rand(batch, n, 1, generator=generator) ** (1.0 / 3.0)
+    r = torch.rand(batch, n, 1, generator=generator, dtype=dtype) ** (1.0 / 3.0)
     return (d * r).to(device)

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from activehof.capture.sensor import Observation, require_object_in_view
+from activehof.model.calibration import CoverageCalibration, calibration_path
 from activehof.model.checkpoint import ModelLoadError, load_weights, sha256_file
 from activehof.model.config import ModelConfig, model_config_from_dict
 from activehof.model.device import resolve_device
@@ -75,14 +76,42 @@ def load_model(name_or_path: str | Path = "default",
 
 
 def load_predictor(name_or_path: str | Path = "default", device: str | None = None) -> Predictor:
-    """A :class:`Predictor` for :func:`load_model`'s network."""
-    return Predictor(load_model(name_or_path, device)[0])
+    """A :class:`Predictor` for :func:`load_model`'s network, with the calibration of its
+    planners' coverage estimates when one lies beside the weights
+    (:func:`~activehof.model.calibration.calibration_path`; ``Predictor.calibration``)."""
+    predictor = Predictor(load_model(name_or_path, device)[0])
+    predictor.calibration = load_calibration(resolve_weights(name_or_path))
+    return predictor
+
+
+def model_calibration(name_or_path: str | Path) -> CoverageCalibration | None:
+    """The calibration shipped beside a model's weights (None: there is none)."""
+    return load_calibration(resolve_weights(name_or_path))
+
+
+def load_calibration(weights: Path) -> CoverageCalibration | None:
+    """The calibration beside a weights file (None: there is none). One fitted for other
+    weights is refused: it would state a confidence it does not have."""
+    path = calibration_path(weights)
+    if not path.is_file():
+        return None
+    calibration = CoverageCalibration.load(path)
+    if calibration.model != sha256_file(weights):
+        raise ModelLoadError(f"{path} was fitted for other weights than {weights} (sha256 "
+                             f"{calibration.model[:12]}...): refit it with `activehof calibrate "
+                             f"--model {weights}`, or delete it to plan without a calibration")
+    return calibration
 
 
 class Predictor:
     """Multi-HOF reconstruction from a growing set of observations.
 
     >>> p = load_predictor("default"); p.add(obs); points = p.sample(2048)  # (2048, 3) metres
+
+    The predictor computes in the model's dtype: float32 as loaded; a ``model.double()`` gives
+    predictions that agree across CPUs to ~1e-15 (float32 kernels are chosen by the CPU, so
+    their results differ by ~1e-7, which can move a point across a voxel boundary). The golden
+    planning test uses that (issue 31).
     """
 
     def __init__(self, model: MultiHOF, device: str | None = None):
@@ -90,7 +119,11 @@ class Predictor:
         if device is not None:
             self.model.to(resolve_device(device))
         self.model.eval()
-        self.device = next(model.parameters()).device
+        first = next(model.parameters())
+        self.device, self.dtype = first.device, first.dtype
+        self.calibration: CoverageCalibration | None = None
+        """The calibration of the planners' coverage estimates on this model (set by
+        :func:`load_predictor` from the file beside the weights; None: none)."""
         self.reset()
 
     def reset(self, origin: np.ndarray | None = None) -> None:
@@ -118,11 +151,11 @@ class Predictor:
         require_object_in_view(obs)
         img = to_network_images(obs.masked_rgb[None], obs.intrinsics, self.model.config)
         with torch.no_grad():
-            code = self.model.encode(img.float().div(255).to(self.device))[0]
+            code = self.model.encode(img.to(self.device, self.dtype).div(255))[0]
         self._codes.append(code)
         pose = np.array(obs.camera_to_world, dtype=np.float64)
         pose[:3, 3] -= self._origin  # in float64 first: world coordinates may be large
-        self._poses.append(torch.as_tensor(pose, dtype=torch.float32, device=self.device))
+        self._poses.append(torch.as_tensor(pose, dtype=self.dtype, device=self.device))
         self._theta = None
 
     def _pooled_theta(self) -> tuple[torch.Tensor, torch.Tensor]:
@@ -150,7 +183,7 @@ class Predictor:
             gen.seed()
         else:
             gen.manual_seed(int(seed))
-        x = sample_unit_ball(1, n, gen, self.device)
+        x = sample_unit_ball(1, n, gen, self.device, self.dtype)
         with torch.no_grad():
             pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
         return pts.double().cpu().numpy() + self._origin

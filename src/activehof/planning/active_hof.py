@@ -12,9 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from activehof.configs import check_choices
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.belief import (
     DepthFusedBelief,
+    PointVisibility,
     PredictionBelief,
     PredictorLike,
     ShapeBelief,
@@ -34,7 +36,7 @@ class ActiveHOFConfig:
     from the depth-corrected surface)."""
     resolution: int = 24
     """Voxels per edge of P's bounding cube."""
-    visibility: str = "fast"
+    visibility: PointVisibility = "fast"
     """Point-set visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper).
     With ``depth_fusion`` the visibility is exact ray casting against the corrected mesh."""
     reference_views: int = 64
@@ -53,6 +55,9 @@ class ActiveHOFConfig:
     (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
     (``DepthFusionConfig(use_depth=False)``, Active-HOF hull); None = Algorithm 1, which plans
     on the prediction as it is."""
+
+    def __post_init__(self) -> None:
+        check_choices(self)
 
 
 def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,

@@ -19,6 +19,7 @@ import numpy as np
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import FRAMING_MARGIN, ViewSpace
+from activehof.model.calibration import Evidence, PlannerCalibration
 from activehof.planning.snapshot import PlannerSnapshot
 
 
@@ -89,6 +90,25 @@ class EstimatesViewsLeft(Protocol):
 
     def views_left(self) -> int | None:
         """Views still to take to reach its target, the next one included (None: no estimate)."""
+        ...
+
+
+@runtime_checkable
+class ReportsEvidence(Protocol):
+    """A planner that reports what it knows after each view (its own coverage, how its belief
+    moved, what the masks contradict), and from it, with a :attr:`calibration`, a calibrated
+    estimate of the true coverage and its lower bound (:mod:`activehof.model.calibration`)."""
+
+    calibration: PlannerCalibration | None
+    """Maps the evidence to the estimate and the bound (None: no calibrated estimate)."""
+
+    def evidence(self) -> Evidence | None:
+        """The evidence after the views so far (None before ``reset``)."""
+        ...
+
+    def calibrated_coverage(self, alpha: float) -> tuple[float, float, bool] | None:
+        """(estimate, lower bound for target ``alpha``, whether the calibrated stop for alpha
+        fires now) of the true coverage (None without a calibration)."""
         ...
 
 

@@ -20,7 +20,7 @@ Shapes: N points (N, 3), world frame, metres.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, get_args, runtime_checkable
 
 import numpy as np
 import trimesh
@@ -37,11 +37,15 @@ from activehof.reconstruction.depth_fusion import (
     predicted_draws,
 )
 
+PointVisibility = Literal["fast", "hpr"]
+"""Point-set visibility of a prediction: "fast" (batched z-buffer) or "hpr" (Katz et al.)."""
+
 
 class PredictorLike(Protocol):
     """What a prediction belief needs of :class:`activehof.model.Predictor` (duck typing)."""
 
-    num_views: int
+    @property
+    def num_views(self) -> int: ...
 
     def reset(self, origin: np.ndarray | None = None) -> None: ...
 
@@ -73,6 +77,14 @@ class ShapeBelief(Protocol):
     def visibility(self) -> Visibility:
         """Which points of P each camera pose sees."""
         ...
+
+
+@runtime_checkable
+class HoldsBelief(Protocol):
+    """A planner that plans on a shape belief (the coverage planners, and wrappers of them)."""
+
+    @property
+    def belief(self) -> ShapeBelief | None: ...
 
 
 @runtime_checkable
@@ -153,8 +165,8 @@ class PredictionBelief(_DerivedBelief):
     """
 
     def __init__(self, predictor: PredictorLike, origin: np.ndarray, dynamic: bool = True,
-                 n_points: int = 4096, seed: int = 0, visibility: str = "fast"):
-        if visibility not in ("fast", "hpr"):
+                 n_points: int = 4096, seed: int = 0, visibility: PointVisibility = "fast"):
+        if visibility not in get_args(PointVisibility):
             raise ValueError(f"Active-HOF visibility must be 'fast' or 'hpr', got "
                              f"{visibility!r} (exact needs the true mesh)")
         if n_points < 16:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -34,7 +35,8 @@ from activehof.planning.set_cover import (
     solve_partial_cover,
 )
 
-COVER_ORDERS = ("gain", "tour", "arm-tour")
+CoverOrder = Literal["gain", "tour", "arm-tour"]
+COVER_ORDERS: tuple[str, ...] = get_args(CoverOrder)
 """Which view of the cover comes next (module docstring); "arm-tour" needs a robot."""
 
 

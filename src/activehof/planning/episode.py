@@ -6,50 +6,62 @@ Stopping rules, checked after every view:
   Planners without an estimate (random, uniform, info-gain) stop on the true coverage instead,
   when a ground truth is given; the record says which rule fired.
 * ``stop="true"``: the true coverage reaches alpha (needs a ground truth).
+* ``stop="calibrated"``: the calibrated lower bound on the true coverage reaches alpha
+  (:mod:`activehof.model.calibration`: true coverage >= alpha with the calibration's stated
+  confidence); planners without a calibration stop as with "own".
 * always: the hard limit of ``max_views`` views (20 by default, as in the paper).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from tqdm import tqdm
 
 from activehof.capture.sensor import Observation, Sensor, require_object_in_view
+from activehof.configs import check_choices
+from activehof.model.calibration import Evidence
 from activehof.planning.base import (
     CandidateSource,
     EstimatesViewsLeft,
     FixedCandidates,
     Planner,
+    ReportsEvidence,
     ScoresCandidates,
     Snapshots,
     UnreachableCoverageError,
     check_alpha,
 )
-from activehof.planning.cover import check_cover_alternatives
+from activehof.planning.belief import PointVisibility
+from activehof.planning.cover import CoverOrder, check_cover_alternatives
 from activehof.planning.ground_truth import GroundTruth
+from activehof.planning.info_gain import InfoGainMetric
 from activehof.planning.snapshot import PlannerSnapshot
 from activehof.reconstruction.carving import check_carve_fraction
 
-STOP_RULES = ("own", "true")
+StopRule = Literal["own", "true", "calibrated"]
+STOP_RULES: tuple[str, ...] = ("own", "true", "calibrated")
 
 
 @dataclass(frozen=True)
 class EpisodeSettings:
     """How one planning episode runs: its target, stopping rule, candidates and planner
-    settings. Validated on construction (an alpha outside (0, 1] raises
-    :class:`UnreachableCoverageError`)."""
+    settings. Validated on construction: an alpha outside (0, 1] raises
+    :class:`UnreachableCoverageError`, a string that is not one of its field's ``Literal``
+    values a ValueError naming the field and the values allowed."""
 
     alpha: float = 0.9
     """Coverage target in (0, 1]."""
     max_views: int = 20
     """Hard limit of views (the paper's 20)."""
-    stop: str = "own"
+    stop: StopRule = "own"
     """"own": the planner's own estimate reaches alpha (planners without one stop on the true
-    coverage); "true": the true coverage reaches alpha (needs a ground truth)."""
+    coverage); "true": the true coverage reaches alpha (needs a ground truth); "calibrated":
+    the calibrated lower bound on the true coverage reaches alpha (planners without a
+    calibration stop as with "own")."""
     seed: int = 0
     """Fixes the first view, the candidates of every step and the planners' random choices."""
     candidates: int | None = None
@@ -58,13 +70,13 @@ class EpisodeSettings:
     """ε-net: smallest visibility region as a fraction of W's area (None: 0.05, 60 views)."""
     fixed_candidates: bool = False
     """One candidate set for the whole episode (always so for planners that need it)."""
-    visibility: str = "fast"
+    visibility: PointVisibility = "fast"
     """Point visibility of Active-HOF: "fast" (z-buffer) or "hpr" (Katz et al.)."""
     resolution: int = 24
     """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
-    ig_metric: str = "rear-side-entropy"
+    ig_metric: InfoGainMetric = "rear-side-entropy"
     """Information metric of the info-gain planner."""
-    cover_order: str = "gain"
+    cover_order: CoverOrder = "gain"
     """Which view of their cover the cover planners visit next: "gain" (the largest new
     coverage), "tour" (the first of a short tour from the current camera, by the angles between
     views) or "arm-tour" (the same in joint space: needs a robot scene)."""
@@ -88,8 +100,7 @@ class EpisodeSettings:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", check_alpha(self.alpha))
-        if self.stop not in STOP_RULES:
-            raise ValueError(f"unknown stopping rule {self.stop!r}; use one of {STOP_RULES}")
+        check_choices(self)
         if self.max_views < 1:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
         if self.motion_weight < 0:
@@ -138,6 +149,17 @@ class EpisodeStep:
     snapshot: PlannerSnapshot | None = None
     """The planner's belief after this view, with the candidates and gains it was chosen from
     (``run_episode(..., snapshots=True)`` and a planner with ``snapshot()``; else None)."""
+    evidence: Evidence | None = None
+    """What the planner knew after this view, the calibration's input (planners with an own
+    estimate and a ``snapshot()``; else None)."""
+    coverage_estimate: float | None = None
+    """The calibrated estimate of the true coverage after this view (None without a
+    calibration)."""
+    coverage_bound: float | None = None
+    """The calibrated lower bound on the true coverage for the episode's target (None without
+    a calibration)."""
+    calibrated_stop: bool = False
+    """Whether the calibrated stop for the episode's target fired after this view."""
 
 
 @dataclass
@@ -149,7 +171,7 @@ class EpisodeRecord:
     max_views: int
     stop: str
     stopped_by: str = "cap"
-    """Which rule ended the episode: "own", "true" or "cap"."""
+    """Which rule ended the episode: "own", "true", "calibrated" or "cap"."""
     steps: list[EpisodeStep] = field(default_factory=list)
     observations: list[Observation] = field(default_factory=list, repr=False)
 
@@ -175,6 +197,12 @@ class EpisodeRecord:
         return None if None in values else [float(v) for v in values if v is not None]
 
     @property
+    def coverage_bound(self) -> list[float] | None:
+        """The calibrated lower bound after each view (None without a calibration)."""
+        values = [s.coverage_bound for s in self.steps]
+        return None if None in values else [float(v) for v in values if v is not None]
+
+    @property
     def seconds(self) -> float:
         """Total planner time (sensor time excluded)."""
         return float(sum(s.seconds for s in self.steps))
@@ -189,18 +217,25 @@ class EpisodeRecord:
             "planner": self.planner, "alpha": self.alpha, "max_views": self.max_views,
             "stop": self.stop, "stopped_by": self.stopped_by, "views": self.views,
             "coverage_true": self.coverage_true, "coverage_pred": self.coverage_pred,
-            "seconds": self.seconds,
+            "coverage_estimate": [s.coverage_estimate for s in self.steps],
+            "coverage_bound": self.coverage_bound, "seconds": self.seconds,
             "steps": [{"index": s.index, "pose": s.pose.tolist(),
                        "coverage_pred": s.coverage_pred, "coverage_true": s.coverage_true,
                        "seconds": s.seconds, "capture_seconds": s.capture_seconds,
-                       "views_left": s.views_left}
+                       "views_left": s.views_left,
+                       "evidence": None if s.evidence is None else asdict(s.evidence),
+                       "coverage_estimate": s.coverage_estimate,
+                       "coverage_bound": s.coverage_bound}
                       for s in self.steps],
         }
 
 
 def _stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | None:
     step = record.steps[-1]
-    if record.stop == "own" and planner_has_estimate:
+    if record.stop == "calibrated" and step.coverage_bound is not None:
+        if step.calibrated_stop:
+            return "calibrated"
+    elif record.stop in ("own", "calibrated") and planner_has_estimate:
         if step.coverage_pred is not None and step.coverage_pred >= record.alpha:
             return "own"
     elif step.coverage_true is not None and step.coverage_true >= record.alpha:
@@ -249,10 +284,26 @@ class _TrueCoverage:
         return float(self.seen.mean())
 
 
+def _evidence(planner: Planner, alpha: float) -> dict[str, Any]:
+    """The planner's evidence now, with its calibrated estimate, bound and stop for ``alpha``
+    (the :class:`EpisodeStep` fields; empty where it has none)."""
+    if not isinstance(planner, ReportsEvidence):
+        return {}
+    calibrated = planner.calibrated_coverage(alpha)
+    out: dict[str, Any] = {"evidence": planner.evidence()}
+    if calibrated is not None:
+        out.update(coverage_estimate=calibrated[0], coverage_bound=calibrated[1],
+                   calibrated_stop=calibrated[2])
+    return out
+
+
 def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
                 settings: EpisodeSettings | None = None,
                 ground_truth: GroundTruth | None = None) -> EpisodeRecord:
     """Drive ``planner`` with ``sensor`` from ``views.first`` until a stopping rule fires.
+
+    A planner that ``ReportsEvidence`` has its evidence recorded after each view and, with a
+    calibration, the calibrated estimate and lower bound (what ``stop="calibrated"`` stops on).
 
     Raises UnreachableCoverageError when, with fixed candidates, the true stopping rule and a
     ground truth, not even all candidates together reach alpha; EmptyMaskError when an image
@@ -276,10 +327,10 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
         plan_s = time.perf_counter() - t0 + choose_seconds
         true = truth.add(pose)
         snap = _snapshot(planner, cands) if settings.snapshots else None
+        record.observations.append(obs)
         record.steps.append(EpisodeStep(np.asarray(pose, float), index,
                                         planner.predicted_coverage(), true, plan_s, capture_s,
-                                        views_left, snap))
-        record.observations.append(obs)
+                                        views_left, snap, **_evidence(planner, settings.alpha)))
         bar.update(1)
         return _stop_reason(record, record.steps[-1].coverage_pred is not None)
 

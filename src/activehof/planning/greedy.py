@@ -26,6 +26,7 @@ from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.visibility import PointSet
 from activehof.geometry.voxels import VoxelGrid
+from activehof.model.calibration import Evidence, PlannerCalibration, evidence_after
 from activehof.planning.base import EstimatesViewsLeft, check_candidates, least_crowded
 from activehof.planning.belief import ShapeBelief
 from activehof.planning.coverage import CoverageState
@@ -105,7 +106,9 @@ class CoveragePlanner:
 
     Implements the :class:`~activehof.planning.base.Planner` protocol and the optional
     capabilities ``CoverageGains`` (gains of the last candidates, as counts and fractions of
-    |X|) and ``Snapshots`` (the belief of each step, for the episode viewers).
+    |X|), ``Snapshots`` (the belief of each step, for the episode viewers) and
+    ``ReportsEvidence`` (what it knows after each view, and with a ``calibration`` the
+    calibrated estimate of the true coverage and its lower bound).
     """
 
     def __init__(self, name: str, belief: ShapeBelief, choice: ChoiceRule | None = None,
@@ -124,6 +127,12 @@ class CoveragePlanner:
         """(n,) newly covered voxels of each candidate of the last ``next_view``."""
         self.last_voxels: np.ndarray | None = None
         """(n, M) bool: the voxels X_V each candidate of the last ``next_view`` sees."""
+        self.calibration: PlannerCalibration | None = None
+        """Maps the evidence to a calibrated estimate of the true coverage (set by
+        :func:`activehof.planning.scene.plan` from the model's calibration)."""
+        self._observations: list[Observation] = []
+        self._own: list[float] = []
+        self._targets: list[int] = []
 
     @property
     def points(self) -> np.ndarray:
@@ -149,6 +158,8 @@ class CoveragePlanner:
         self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
         self.last_gains = None
         self._set_points(self.belief.points())
+        self._observations, self._own, self._targets = [], [], []
+        self._log(observation)
 
     def update(self, observation: Observation) -> None:
         require_object_in_view(observation)
@@ -160,6 +171,29 @@ class CoveragePlanner:
             self._set_points(self.belief.points())
         else:
             self.state.add(self.belief.visibility()(self.current_point_set(), pose[None]))
+        self._log(observation)
+
+    def _log(self, observation: Observation) -> None:
+        """Keep what the evidence after this view is made of."""
+        state = self.coverage()
+        self._observations.append(observation)
+        self._own.append(state.fraction)
+        self._targets.append(state.num_target)
+
+    def evidence(self) -> Evidence | None:
+        """What the planner knows after the views so far (the calibration's input)."""
+        if self.state is None:
+            return None
+        return evidence_after(self._own, self._targets, self.points, self._observations)
+
+    def calibrated_coverage(self, alpha: float) -> tuple[float, float, bool] | None:
+        """(estimate, lower bound for target ``alpha``, whether the calibrated stop fires) of
+        the true coverage, from the evidence (None without a calibration or before ``reset``)."""
+        evidence = self.evidence()
+        if self.calibration is None or evidence is None:
+            return None
+        c = self.calibration
+        return c.estimate(evidence), c.bound(evidence, alpha), c.stops(evidence, alpha)
 
     def _set_points(self, points: np.ndarray) -> None:
         """Voxelize a new P and recompute X_V^{1:k} from all past views on it."""

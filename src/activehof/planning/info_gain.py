@@ -23,6 +23,7 @@ Shapes: R rays, S samples per ray, G grid voxels, n candidates.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -35,8 +36,10 @@ from activehof.planning.base import check_candidates, view_space_half_extent
 # Rays marched at once when integrating an image (bounds the (R, S, 3) sample array).
 _RAY_CHUNK = 4096
 
-METRICS = ("occlusion-aware", "unobserved-voxel", "rear-side-voxel", "rear-side-entropy",
-           "average-entropy")
+InfoGainMetric = Literal["occlusion-aware", "unobserved-voxel", "rear-side-voxel",
+                         "rear-side-entropy", "average-entropy"]
+"""The information metrics (docstring above)."""
+METRICS: tuple[str, ...] = get_args(InfoGainMetric)
 
 
 def logit(p: float) -> float:
@@ -225,7 +228,8 @@ class InfoGainPlanner:
         self.viewspace, self.metric, self.resolution = viewspace, metric, int(resolution)
         self.config, self.floor_z = config, floor_z
         self.ray_stride, self.integrate_stride = int(ray_stride), int(integrate_stride)
-        self.name = f"info-gain:{metric}"
+        self.name = "info-gain" if metric == "rear-side-entropy" else f"info-gain:{metric}"
+        """The registry's name with the default metric (records match ``--planner``)."""
         self.map: LogOddsGrid | None = None
         self.last_gains: np.ndarray | None = None
         self._ray_intrinsics: Intrinsics | None = None

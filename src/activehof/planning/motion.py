@@ -14,7 +14,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from activehof.capture.sensor import Observation
-from activehof.planning.base import CoverageGains, Planner
+from activehof.model.calibration import Evidence, PlannerCalibration
+from activehof.planning.base import CoverageGains, Planner, ReportsEvidence, Snapshots
+from activehof.planning.belief import HoldsBelief, ShapeBelief
+from activehof.planning.snapshot import PlannerSnapshot
 
 
 @runtime_checkable
@@ -60,7 +63,11 @@ class CoveragePlannerLike(Planner, CoverageGains, Protocol):
 
 
 class MotionAwarePlanner:
-    """Wrap a coverage planner (one whose candidate scores are :class:`CoverageGains`)."""
+    """Wrap a coverage planner (one whose candidate scores are :class:`CoverageGains`).
+
+    Its belief, snapshots, gains, evidence and calibration are the wrapped planner's, so that
+    the episode records, pages and reconstructions of a wrapped planner are complete.
+    """
 
     def __init__(self, planner: CoveragePlannerLike, sensor: PricesMoves, weight: float):
         if weight < 0:
@@ -92,3 +99,36 @@ class MotionAwarePlanner:
 
     def predicted_coverage(self) -> float | None:
         return self.planner.predicted_coverage()
+
+    @property
+    def belief(self) -> ShapeBelief | None:
+        """The wrapped planner's shape belief (None for a planner without one)."""
+        return self.planner.belief if isinstance(self.planner, HoldsBelief) else None
+
+    @property
+    def last_gains(self) -> np.ndarray | None:
+        return self.planner.last_gains
+
+    def gain_fractions(self) -> np.ndarray:
+        return self.planner.gain_fractions()
+
+    def snapshot(self) -> PlannerSnapshot | None:
+        return self.planner.snapshot() if isinstance(self.planner, Snapshots) else None
+
+    @property
+    def calibration(self) -> PlannerCalibration | None:
+        inner = self.planner
+        return inner.calibration if isinstance(inner, ReportsEvidence) else None
+
+    @calibration.setter
+    def calibration(self, value: PlannerCalibration | None) -> None:
+        if isinstance(self.planner, ReportsEvidence):
+            self.planner.calibration = value
+
+    def evidence(self) -> Evidence | None:
+        inner = self.planner
+        return inner.evidence() if isinstance(inner, ReportsEvidence) else None
+
+    def calibrated_coverage(self, alpha: float) -> tuple[float, float, bool] | None:
+        inner = self.planner
+        return inner.calibrated_coverage(alpha) if isinstance(inner, ReportsEvidence) else None

@@ -16,12 +16,14 @@ from activehof.capture.noise import DepthNoise
 from activehof.capture.sensor import Reseedable, Sensor
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
+from activehof.model.calibration import CoverageCalibration, PlannerCalibration
 from activehof.objects.mesh import bounding_radius, validate_mesh, viewspace_around
 from activehof.planning.base import (
     CandidateSource,
     CoverageGains,
     FixedCandidates,
     Planner,
+    ReportsEvidence,
     ResampledCandidates,
     candidate_count,
     check_object_in_view_space,
@@ -33,7 +35,7 @@ from activehof.planning.episode import EpisodeRecord, EpisodeSettings, EpisodeVi
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.motion import MotionAwarePlanner, PricesMoves, PricesTours
 from activehof.planning.reachable import Reachability, ReachableCandidates, first_reachable_pose
-from activehof.planning.registry import PlannerInputs, PlannerSpec, planner_spec
+from activehof.planning.registry import REGISTRY, PlannerInputs, PlannerSpec, planner_spec
 
 
 @dataclass
@@ -98,16 +100,47 @@ def episode_views(scene: PlanningScene, spec: PlannerSpec, settings: EpisodeSett
     return EpisodeViews(first_view(scene.viewspace, settings.seed), source)
 
 
-def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = None,
-         predictor: PredictorLike | None = None, views: EpisodeViews | None = None
-         ) -> tuple[EpisodeRecord, Planner]:
-    """Run one episode of the registered ``planner`` on the scene; returns the record and the
-    planner (for its reconstruction and belief). views: the episode's views (default
+def find_calibration(spec: PlannerSpec, calibrations: CoverageCalibration | None
+                     ) -> PlannerCalibration | None:
+    """The planner's entry in a model's calibrations (None: none). A cover planner without one
+    of its own uses its greedy counterpart's (the same belief, so the same evidence)."""
+    if calibrations is None:
+        return None
+    greedy = [s.name for s in REGISTRY.values() if s.cover_variant == spec.name]
+    return next((c for name in (spec.name, *greedy)
+                 if (c := calibrations.for_planner(name)) is not None), None)
+
+
+def planner_calibration(spec: PlannerSpec, predictor: PredictorLike | None,
+                        settings: EpisodeSettings) -> PlannerCalibration | None:
+    """The calibration that ships with the predictor's model for the planner (None: none).
+    ``stop="calibrated"`` needs one for every planner that plans on a prediction: a clear
+    error says how to make it."""
+    calibrations = getattr(predictor, "calibration", None)
+    if not isinstance(calibrations, CoverageCalibration):
+        calibrations = None
+    found = find_calibration(spec, calibrations)
+    if found is None and settings.stop == "calibrated" and spec.needs_predictor:
+        model = f" {calibrations.model[:12]}" if calibrations is not None else ""
+        raise ValueError(
+            f"--stop calibrated: the model{model} has no calibration for planner "
+            f"{spec.name!r}; fit one with `activehof calibrate --model MODEL --planners "
+            f"{spec.name}`, or stop with 'own' or 'true'")
+    return found
+
+
+def plan(scene: PlanningScene, planner: str | PlannerSpec,
+         settings: EpisodeSettings | None = None, predictor: PredictorLike | None = None,
+         views: EpisodeViews | None = None) -> tuple[EpisodeRecord, Planner]:
+    """Run one episode of the registered ``planner`` (a name, or a spec that need not be
+    registered: :func:`activehof.planning.checks.check_planner`) on the scene; returns the
+    record and the planner (for its reconstruction and belief). views: the episode's views (default
     :func:`episode_views`; pass its result to keep the candidate source, or to replay a
     capture's poses). With ``settings.motion_weight`` the planner is wrapped to trade its gains
     against the cost of each move, which ``scene.reach`` must price (:class:`PricesMoves`)."""
     settings = settings or EpisodeSettings()
-    spec = planner_spec(planner)
+    spec = planner if isinstance(planner, PlannerSpec) else planner_spec(planner)
+    calibration = planner_calibration(spec, predictor, settings)
     if views is None:
         views = episode_views(scene, spec, settings)
     # The scene (and its camera) may serve many episodes: restart the sensor's noise so this one
@@ -115,15 +148,17 @@ def plan(scene: PlanningScene, planner: str, settings: EpisodeSettings | None = 
     if isinstance(scene.sensor, Reseedable):
         scene.sensor.reseed(settings.seed)
     mover = scene.reach if isinstance(scene.reach, PricesTours) else None
-    built = spec.build(PlannerInputs(planner, scene.viewspace, settings, predictor,
+    built = spec.build(PlannerInputs(spec.name, scene.viewspace, settings, predictor,
                                      scene.ground_truth, mover))
+    if calibration is not None and isinstance(built, ReportsEvidence):
+        built.calibration = calibration
     if settings.motion_weight:
         if not isinstance(scene.reach, PricesMoves):
             raise ValueError("a motion weight needs a scene whose reach prices each move "
                              "(candidate_costs), e.g. a robot cell")
         if not isinstance(built, CoverageGains):
             raise TypeError(f"a motion weight trades newly covered voxels against motion; the "
-                            f"planner {planner!r} does not score candidates by coverage "
+                            f"planner {spec.name!r} does not score candidates by coverage "
                             "(CoverageGains)")
         built = MotionAwarePlanner(built, scene.reach, settings.motion_weight)
     return run_episode(built, scene.sensor, views, settings, scene.ground_truth), built

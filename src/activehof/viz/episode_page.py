@@ -5,8 +5,11 @@ shipped in ``activehof/assets``) is inlined into the page, the episode data is a
 block (coordinates rounded to 0.5 mm, at most ``MAX_POINTS`` points per step, 96 px JPEG
 thumbnails) and the page's own script draws it. Per planner and step it shows the true mesh
 (toggle in the legend), the frustums of the views taken so far (the first one marked; click a
-frustum for its image), the belief points P, the covered and not-yet-covered voxels, the
-candidates of that step coloured by their gain, and the true and own coverage curves.
+frustum for its image), the belief points P coloured by their mask confidence (the share of
+the masks taken that hold each point: green where the silhouettes back the belief, red where
+they contradict it), the covered and not-yet-covered voxels, the candidates of that step
+coloured by their gain, and the true, own and (with a calibration) calibrated coverage curves
+with the lower bound.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import trimesh
 
 from activehof.geometry.camera import Intrinsics, unproject
 from activehof.io import atomic_write_bytes
+from activehof.model.calibration import mask_confidence
 from activehof.planning.episode import EpisodeRecord
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -45,13 +49,25 @@ def _quantised(points: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(points, dtype=np.float64) * 2000) / 2000  # 0.5 mm
 
 
+def _subset(n: int, limit: int | None, seed: int) -> np.ndarray | slice:
+    """The rows of an (n, ...) array the page keeps: at most ``limit``, drawn by ``seed``."""
+    if limit is None or n <= limit:
+        return slice(None)
+    return np.random.default_rng(seed).choice(n, limit, replace=False)
+
+
 def _round(points: np.ndarray | None, limit: int | None = None, seed: int = 0) -> list:
     if points is None or len(points) == 0:
         return []
-    points = np.asarray(points, dtype=np.float64)
-    if limit is not None and len(points) > limit:
-        points = points[np.random.default_rng(seed).choice(len(points), limit, replace=False)]
+    points = np.asarray(points, dtype=np.float64)[_subset(len(points), limit, seed)]
     return _quantised(points).tolist()
+
+
+def _confidence(points: np.ndarray, observations: list, limit: int, seed: int) -> list:
+    """Per point kept on the page, the share of the images taken whose mask holds it
+    (:func:`~activehof.model.calibration.mask_confidence`), two decimals."""
+    kept = np.asarray(points)[_subset(len(points), limit, seed)]
+    return np.round(mask_confidence(kept, observations), 2).tolist()
 
 
 def _thumbnail(rgb: np.ndarray) -> str:
@@ -99,7 +115,10 @@ def episode_data(episodes: list[PageEpisode], mesh: trimesh.Trimesh | None,
                 "frustum": frustum_lines(step.pose, intrinsics, depth),
                 "image": _thumbnail(obs.rgb),
                 "cov_true": step.coverage_true, "cov_pred": step.coverage_pred,
+                "cov_est": step.coverage_estimate, "cov_bound": step.coverage_bound,
                 "points": _round(snap.points, MAX_POINTS, i) if snap else [],
+                "confidence": (_confidence(snap.points, ep.record.observations[:i + 1],
+                                           MAX_POINTS, i) if snap and len(snap.points) else []),
                 "covered": _round(snap.covered_voxels) if snap else [],
                 "uncovered": _round(snap.uncovered_voxels) if snap else [],
                 "candidates": _round(snap.candidates) if snap is not None else [],
@@ -176,7 +195,10 @@ function traces() {
     customdata: t.frustum.map(() => i), hovertemplate: "view " + (i + 1) + "<extra></extra>",
     showlegend: i === 0})));
   if (s.points.length) out.push(xyz(s.points, {type: "scatter3d", mode: "markers",
-    name: "belief P", marker: {size: 2, color: "#9467bd", opacity: 0.6}, hoverinfo: "skip"}));
+    name: "belief P (mask confidence)", marker: {size: 2, opacity: 0.7,
+    color: s.confidence.length ? s.confidence : "#9467bd", colorscale: "RdYlGn", cmin: 0,
+    cmax: 1}, text: s.confidence.map(c => "inside " + Math.round(100 * c) +
+    " % of the masks that see it"), hoverinfo: s.confidence.length ? "text" : "skip"}));
   if (s.covered.length) out.push(xyz(s.covered, {type: "scatter3d", mode: "markers",
     name: "covered voxels", marker: {size: 4, symbol: "square", color: "#2ca02c",
     opacity: 0.5}, hoverinfo: "skip"}));
@@ -195,6 +217,12 @@ function curve() {
   if (steps.some(s => s.cov_pred !== null))
     out.push({x: k, y: steps.map(s => s.cov_pred), name: "own estimate",
               mode: "lines+markers", line: {dash: "dot"}});
+  if (steps.some(s => s.cov_est !== null)) {
+    out.push({x: k, y: steps.map(s => s.cov_est), name: "calibrated estimate",
+              mode: "lines+markers", line: {dash: "dash"}});
+    out.push({x: k, y: steps.map(s => s.cov_bound), name: "lower bound",
+              mode: "lines", line: {dash: "dashdot"}});
+  }
   return out;
 }
 function showImage(i) {
@@ -202,7 +230,9 @@ function showImage(i) {
   document.getElementById("image").src = s.image;
   const f = v => v === null ? "-" : (100 * v).toFixed(1) + " %";
   document.getElementById("caption").textContent =
-    "view " + (i + 1) + ": true coverage " + f(s.cov_true) + ", own " + f(s.cov_pred);
+    "view " + (i + 1) + ": true coverage " + f(s.cov_true) + ", own " + f(s.cov_pred) +
+    (s.cov_bound === null ? "" : ", calibrated " + f(s.cov_est) + " (at least " +
+     f(s.cov_bound) + ")");
 }
 function draw() {
   const steps = D.planners[planner].steps, alpha = D.planners[planner].alpha;

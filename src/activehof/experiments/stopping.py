@@ -1,0 +1,316 @@
+"""Stopping at a coverage target: the calibrated stop against the paper's own-estimate rule.
+
+Two sweeps of planning episodes with the simulated camera:
+
+* **calibration** (:func:`calibrate`, ``activehof calibrate``): each planner on procedural
+  *training* objects (the train split of the evaluation recipe, never its test split, real scans
+  or captures), run until the true coverage reaches 0.97 or the view limit; the evidence and the
+  true coverage after every view fit :mod:`activehof.model.calibration`, which is written beside
+  the model's weights;
+* **evaluation** (``activehof experiment stopping``): each planner on the held-out objects of
+  Table II, once per level α with ``stop="calibrated"`` and once with ``stop="own"``, and the
+  oracle to the highest level. Table IX: per planner, level and rule, the true coverage at stop
+  (mean and 10th percentile), the share of episodes that stopped at true coverage >= α, and the
+  views at stop against the oracle's views to α. Fig. 9: the estimates (own and calibrated)
+  against the true coverage, over every view of the calibrated episodes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from activehof.data.default import RECIPES
+from activehof.data.sources import ObjectSource, procedural_sources, round_robin
+from activehof.experiments.common import (
+    Context,
+    SweepSettings,
+    dataset_sources,
+    failures_of,
+    figure_path,
+    model_identity,
+    pyplot,
+    save_figure,
+    write_outputs,
+)
+from activehof.experiments.episodes import episode_params, episode_unit
+from activehof.experiments.runner import Unit
+from activehof.experiments.tables import Table
+from activehof.model.calibration import (
+    CoverageCalibration,
+    Evidence,
+    Trajectory,
+    calibration_path,
+    fit_planner,
+)
+from activehof.model.predictor import resolve_weights
+from activehof.planning.episode import StopRule, first_reach
+from activehof.planning.registry import planner_spec
+
+NAME = "stopping"
+NEEDS_DATA = False
+"""Without --data the evaluation recipe's procedural objects are made on the fly (no render)."""
+PLANNERS = ("active-hof", "active-hof-hull", "active-hof-depth")
+REFERENCE = "oracle"
+"""The planner whose views to each level the stops are compared with (greedy on the truth)."""
+CALIBRATION_ALPHA = 0.97
+"""Calibration episodes run until this true coverage (or the view limit), past every level."""
+
+
+@dataclass(frozen=True)
+class StoppingConfig(SweepSettings):
+    planners: tuple[str, ...] = PLANNERS
+    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
+    size: int | None = 128
+    """Image size (128 px: the evaluation dataset's)."""
+    delta: float = 0.1
+    """Calibration: the stop may fire below its target in at most this share of episodes."""
+    calibration_seeds: int = 1
+    """First views per training object in the calibration episodes."""
+
+    def __post_init__(self) -> None:
+        for planner in self.planners:
+            if not planner_spec(planner).needs_predictor:
+                raise ValueError(f"planner {planner!r} has no learned belief to calibrate; "
+                                 f"choose among {', '.join(PLANNERS)} and their variants")
+
+
+def default_config(quick: bool) -> StoppingConfig:
+    if quick:
+        return StoppingConfig(planners=("active-hof",), max_views=6, candidates=10, seeds=1,
+                              size=64, gt_points=1024, gt_reference=64, calibration_seeds=2)
+    return StoppingConfig()
+
+
+def objects(ctx: Context, split: str) -> list[ObjectSource]:
+    """The objects of ``split``: the dataset's (``--data``), else the evaluation recipe's
+    procedural objects (docs/results.md), whose meshes are made on the fly; each class in
+    turn, limited by ``--objects`` (--quick: 2, as a calibration needs 2 objects)."""
+    from activehof.data.store import Dataset
+
+    if ctx.data is not None:
+        sources = dataset_sources(Dataset(ctx.data), split)
+    else:
+        counts = RECIPES["quick" if ctx.quick else "full"][0]
+        sources = [s for s in procedural_sources(counts, 0.2, seed=0) if s.split == split]
+    return ctx.limit(round_robin(sources, lambda s: s.class_name), quick_default=2)
+
+
+def _units(ctx: Context, sources: list[ObjectSource], seeds: int, planner: str,
+           alpha: float, stop: StopRule, config: dict, sha: str | None, role: str
+           ) -> list[Unit]:
+    """One unit per object and first view. ``role`` names it in its key and, in the evaluation
+    ("reference": the oracle's views to each level; "<stop><level>"), labels its params; the
+    calibration units, alone in their own cache folder, need no label."""
+    labels = {} if role == "calibration" else {"role": role}
+    return [Unit(f"{s.object_id}__{planner}__s{seed}__{role}",
+                 episode_params(ctx, s, "dataset", planner, seed, alpha, stop, config,
+                                ctx.model, sha, **labels))
+            for s in sources for seed in range(seeds)]
+
+
+def calibrate(ctx: Context, cfg: StoppingConfig | None = None, out: Path | None = None
+              ) -> CoverageCalibration:
+    """Fit the calibration of ``cfg.planners`` on training objects and save it (default:
+    beside the model's weights, where :func:`~activehof.model.load_predictor` reads it)."""
+    cfg = cfg or default_config(ctx.quick)
+    sources = objects(ctx, "train")
+    if len(sources) < 2:
+        raise ValueError("calibration needs at least 2 training objects (--objects)")
+    sha = model_identity(ctx.model)
+    config = cfg.planning()
+    units = [u for planner in cfg.planners
+             for u in _units(ctx, sources, cfg.calibration_seeds, planner, CALIBRATION_ALPHA,
+                             "true", config, sha, "calibration")]
+    results = ctx.sweep(episode_unit, units, "calibration episodes", "calibration-units")
+    calibration = CoverageCalibration(sha, settings={
+        **asdict(cfg), "objects": [s.object_id for s in sources],
+        "alpha": CALIBRATION_ALPHA})
+    for planner in cfg.planners:
+        trajectories = [trajectory(u, r) for u, r in zip(units, results, strict=True)
+                        if u.params["planner"] == planner and r.get("evidence")
+                        and None not in r["evidence"]]
+        calibration.planners[planner] = fit_planner(trajectories, cfg.delta)
+    calibration.save(out or calibration_path(resolve_weights(ctx.model)))
+    return calibration
+
+
+def trajectory(unit: Unit, result: dict) -> Trajectory:
+    """An episode's evidence and true coverage per view, grouped by its object."""
+    return Trajectory([Evidence(**e) for e in result["evidence"]],
+                      list(result["coverage_true"]), unit.params["source"]["object_id"])
+
+
+def calibration_for(ctx: Context, cfg: StoppingConfig) -> Path:
+    """The calibration file the evaluation uses: the model's own (beside its weights) when it
+    calibrates every planner of ``cfg``, else one fitted now into ``OUT/calibration.json``."""
+    own = calibration_path(resolve_weights(ctx.model))
+    if own.is_file() and set(cfg.planners) <= set(CoverageCalibration.load(own).planners):
+        return own
+    fitted = ctx.out / "calibration.json"
+    if not fitted.is_file() or not set(cfg.planners) <= set(
+            CoverageCalibration.load(fitted).planners):
+        calibrate(ctx, cfg, fitted)
+    return fitted
+
+
+def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
+    cfg = cfg or default_config(ctx.quick)
+    sources = objects(ctx, "test")
+    if not sources:
+        raise ValueError("experiment stopping: no test objects")
+    sha = model_identity(ctx.model)
+    calibration = calibration_for(ctx, cfg)
+    # The calibration's digest enters every unit's, so a refit reruns the episodes.
+    config = {**cfg.planning(), "calibration_file": str(calibration.resolve()),
+              "calibration": hashlib.sha256(calibration.read_bytes()).hexdigest()}
+    seeds = ctx.n_seeds(cfg.seeds)
+    units = _units(ctx, sources, seeds, REFERENCE, max(cfg.alphas), "true", cfg.planning(),
+                   None, "reference")
+    for planner in cfg.planners:
+        for alpha in cfg.alphas:
+            for stop in ("calibrated", "own"):
+                units += _units(ctx, sources, seeds, planner, alpha, stop, config, sha,
+                                f"{stop}{round(100 * alpha)}")
+    results = ctx.sweep(episode_unit, units, "stopping")
+    rows = [{"object": u.params["source"]["object_id"], "planner": u.params["planner"],
+             "seed": u.params["seed"], "alpha": u.params["alpha"], "stop": u.params["stop"],
+             "views": r.get("views"), "stopped_by": r.get("stopped_by"),
+             "true_at_stop": (r.get("coverage_true") or [None])[-1], "error": r.get("error")}
+            for u, r in zip(units, results, strict=True)]
+    summary = summarize(units, results, cfg)
+    tables = [stop_table(summary, cfg)]
+    figures = [reliability_figure(ctx, units, results, cfg)]
+    return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
+                                     "objects": [s.object_id for s in sources],
+                                     "calibration": str(calibration)},
+                         rows, summary, tables, findings(summary, cfg), figures,
+                         failures_of(units, results))
+
+
+def summarize(units: list[Unit], results: list[dict], cfg: StoppingConfig) -> dict:
+    """{planner: {alpha: {stop: {n, true_mean, true_p10, reached, views, oracle, ratio}}}}."""
+    oracle: dict[tuple[str, int], dict[float, int]] = {}
+    for u, r in zip(units, results, strict=True):
+        if u.params["role"] == "reference" and "error" not in r and not r.get("unreachable"):
+            key = (u.params["source"]["object_id"], u.params["seed"])
+            oracle[key] = {a: first_reach(r["coverage_true"], a) or cfg.max_views
+                           for a in cfg.alphas}
+    out: dict = {}
+    for planner in cfg.planners:
+        out[planner] = {}
+        for alpha in cfg.alphas:
+            out[planner][str(alpha)] = {}
+            for stop in ("calibrated", "own"):
+                eps = [(u, r) for u, r in zip(units, results, strict=True)
+                       if u.params["planner"] == planner and u.params["stop"] == stop
+                       and abs(u.params["alpha"] - alpha) < 1e-9 and "error" not in r
+                       and not r.get("unreachable")]
+                true = np.array([r["coverage_true"][-1] for _, r in eps])
+                views = np.array([r["views"] for _, r in eps], float)
+                best = np.array([oracle.get((u.params["source"]["object_id"],
+                                             u.params["seed"]), {}).get(alpha, np.nan)
+                                 for u, _ in eps], float)
+                n = len(eps)
+                out[planner][str(alpha)][stop] = {
+                    "n": n,
+                    "true_mean": float(true.mean()) if n else None,
+                    "true_p10": float(np.percentile(true, 10)) if n else None,
+                    "reached": float((true >= alpha - 1e-12).mean()) if n else None,
+                    "views": float(views.mean()) if n else None,
+                    "capped": float(np.mean([r["stopped_by"] == "cap" for _, r in eps]))
+                    if n else None,
+                    "oracle": float(np.nanmean(best)) if n and np.isfinite(best).any() else None,
+                }
+                cell = out[planner][str(alpha)][stop]
+                cell["ratio"] = (cell["views"] / cell["oracle"]
+                                 if cell["oracle"] else None)
+    return out
+
+
+def _f(value: float | None, digits: int = 2) -> str:
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
+    header = ["Planner", "Target", "Stop", "Episodes", "True cov. at stop (mean)",
+              "10th percentile", "Stopped at >= target", "Capped", "Views at stop",
+              "Oracle views", "Ratio"]
+    rows = []
+    for planner, by_alpha in summary.items():
+        for alpha, by_stop in by_alpha.items():
+            for stop, c in by_stop.items():
+                rows.append([planner_spec(planner).label, f"{round(100 * float(alpha))}%", stop,
+                             str(c["n"]), _f(c["true_mean"], 3), _f(c["true_p10"], 3),
+                             "—" if c["reached"] is None else f"{100 * c['reached']:.0f} %",
+                             "—" if c["capped"] is None else f"{100 * c['capped']:.0f} %",
+                             _f(c["views"]), _f(c["oracle"]), _f(c["ratio"])])
+    return Table("IX", "Stopping at a coverage target: the calibrated lower bound against the "
+                 "paper's own estimate", header, rows,
+                 [f"the calibrated stop ends an episode when the lower bound on the true "
+                  "coverage reaches the target (fitted on training objects so that it fires "
+                  f"below the target in at most {cfg.delta:.0%} of such episodes); 'own': "
+                  "when the planner's own estimate does. Capped: the rule never fired within "
+                  f"{cfg.max_views} views. Views at stop over the oracle's views to the target "
+                  "on the same object and first view (mean over mean)."])
+
+
+def reliability_figure(ctx: Context, units: list[Unit], results: list[dict],
+                       cfg: StoppingConfig) -> str:
+    """Mean true coverage per bin of the estimate (own and calibrated), per planner."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(cfg.planners), figsize=(4 * len(cfg.planners), 3.6),
+                             squeeze=False)
+    bins = np.linspace(0, 1, 11)
+    for ax, planner in zip(axes[0], cfg.planners, strict=True):
+        pairs: dict[str, list[tuple[float, float]]] = {"own": [], "calibrated": [],
+                                                       "bound": []}
+        for u, r in zip(units, results, strict=True):
+            if (u.params["planner"] != planner or u.params["stop"] != "calibrated"
+                    or "error" in r or r.get("unreachable")):
+                continue
+            for k, true in enumerate(r["coverage_true"]):
+                for name, key in (("own", "coverage_pred"), ("calibrated", "coverage_estimate"),
+                                  ("bound", "coverage_bound")):
+                    values = r.get(key) or []
+                    if k < len(values) and values[k] is not None:
+                        pairs[name].append((values[k], true))
+        for name, style in (("own", "o-"), ("calibrated", "s-"), ("bound", "^--")):
+            if not pairs[name]:
+                continue
+            est, true = np.array(pairs[name]).T
+            index = np.clip(np.digitize(est, bins) - 1, 0, len(bins) - 2)
+            centres = [(est[index == i].mean(), true[index == i].mean())
+                       for i in range(len(bins) - 1) if np.any(index == i)]
+            x, y = np.array(centres).T
+            ax.plot(x, y, style, label=name, ms=4)
+        ax.plot([0, 1], [0, 1], color="0.6", lw=0.8)
+        ax.set_xlabel("estimated coverage")
+        ax.set_ylabel("true coverage (mean per bin)")
+        ax.set_title(planner)
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    name = "fig9_reliability.png"
+    save_figure(fig, figure_path(ctx, name))
+    return name
+
+
+def findings(summary: dict, cfg: StoppingConfig) -> list[str]:
+    lines = []
+    for planner, by_alpha in summary.items():
+        cal = [by_alpha[str(a)]["calibrated"] for a in cfg.alphas]
+        own = [by_alpha[str(a)]["own"] for a in cfg.alphas]
+        if all(c["reached"] is not None for c in cal + own):
+            lines.append(
+                f"{planner_spec(planner).label}: stopped at true coverage >= the target in "
+                + " / ".join(f"{100 * c['reached']:.0f}" for c in cal) + " % of episodes with "
+                "the calibrated stop (own estimate: "
+                + " / ".join(f"{100 * c['reached']:.0f}" for c in own) + " %), at "
+                + " / ".join(_f(c["ratio"]) for c in cal) + "x the oracle's views "
+                f"(levels {', '.join(f'{round(100 * a)}%' for a in cfg.alphas)}).")
+    return lines
