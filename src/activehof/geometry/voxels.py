@@ -31,6 +31,10 @@ def _as_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return p
 
 
+_OFF_BOUNDARY = 1e-9
+"""Relative growth of a bounding cube that keeps its extreme points off voxel boundaries."""
+
+
 @dataclass(frozen=True)
 class VoxelGrid:
     """An axis-aligned grid of ``dims`` voxels of side ``voxel_size`` from corner ``origin``."""
@@ -73,7 +77,11 @@ class VoxelGrid:
         """The cube around the points' bounding box, its edge grown by ``pad`` on each side.
 
         points: (N, 3). The edge is ``max extent * (1 + 2 * pad)``, centred on the bounding-box
-        centre, so every point lies strictly inside when pad > 0.
+        centre, so every point lies strictly inside when pad > 0. It is grown by a further
+        1e-9 of itself: where ``pad * resolution / (1 + 2 pad)`` is a whole number (pad 0.1 at
+        48 voxels, the depth-fusion grid) the extreme points would lie exactly on a voxel
+        boundary, and the last bit of a coordinate, which differs between CPUs, would choose
+        their voxel and so the carved belief (issue 31).
         """
         p = _as_points(points)
         if len(p) == 0:
@@ -85,7 +93,7 @@ class VoxelGrid:
                              "use VoxelGrid.cube with an explicit side instead")
         if pad < 0:
             raise ValueError(f"pad must be >= 0, got {pad}")
-        return cls.cube((lo + hi) / 2, extent * (1 + 2 * pad), resolution)
+        return cls.cube((lo + hi) / 2, extent * (1 + 2 * pad) * (1 + _OFF_BOUNDARY), resolution)
 
     @property
     def size(self) -> int:
