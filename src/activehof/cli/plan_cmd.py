@@ -126,13 +126,12 @@ def resolve_stop(requested: str | None, planner: str, predictor) -> StopRule:
     """The stopping rule to run: ``requested``, else "calibrated" where the predictor's model
     calibrates the planner (or the planner plans without a model), else "own" with a note."""
     from activehof.planning.registry import planner_spec
-    from activehof.planning.scene import find_calibration
+    from activehof.planning.scene import calibrated_or_own
 
     if requested is not None:
         return cast("StopRule", requested)  # argparse's choices checked it
-    spec = planner_spec(planner)
-    if not spec.needs_predictor or find_calibration(
-            spec, getattr(predictor, "calibration", None)) is not None:
+    if calibrated_or_own(planner_spec(planner),
+                         getattr(predictor, "calibration", None)) == "calibrated":
         return "calibrated"
     print(f"note: the model has no calibration for {planner}: stopping on its own estimate "
           "(fit one with `activehof calibrate`)", file=sys.stderr)

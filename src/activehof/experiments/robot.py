@@ -394,15 +394,14 @@ def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) 
                   "reaches the target or the view cap."])
 
 
-def calibrated_or_own(ctx: Context, cfg: RobotConfig) -> RobotConfig:
+def stop_for_model(ctx: Context, cfg: RobotConfig) -> RobotConfig:
     """The config with the calibrated stop where the model calibrates the planner, else with
     the own-estimate rule (said on stderr): a model of one's own need not be calibrated."""
     from activehof.model.predictor import model_calibration
-    from activehof.planning.scene import find_calibration
+    from activehof.planning.scene import calibrated_or_own
 
-    spec = planner_spec(cfg.planner)
-    if cfg.stop != "calibrated" or not spec.needs_predictor or find_calibration(
-            spec, model_calibration(ctx.model)) is not None:
+    if cfg.stop != "calibrated" or calibrated_or_own(
+            planner_spec(cfg.planner), model_calibration(ctx.model)) == "calibrated":
         return cfg
     print(f"experiment robot: the model has no calibration for {cfg.planner}; stopping on "
           "its own estimate (fit one with `activehof calibrate`)", file=sys.stderr)
@@ -414,7 +413,7 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     dataset = require_data(ctx, "experiment robot")
     cfg = with_dataset_size(cfg, dataset)
     shoes = pick_shoes(dataset)
-    cfg = calibrated_or_own(ctx, cfg)
+    cfg = stop_for_model(ctx, cfg)
     runs = planner_runs(cfg)
     sha = (model_identity(ctx.model)
            if any(planner_spec(r["planner"]).needs_predictor for r in runs.values()) else None)

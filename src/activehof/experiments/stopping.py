@@ -147,12 +147,14 @@ def trajectory(unit: Unit, result: dict) -> Trajectory:
 def calibration_for(ctx: Context, cfg: StoppingConfig) -> Path:
     """The calibration file the evaluation uses: the model's own (beside its weights) when it
     calibrates every planner of ``cfg``, else one fitted now into ``OUT/calibration.json``."""
+    def calibrates_all(path: Path) -> bool:
+        return path.is_file() and set(cfg.planners) <= set(CoverageCalibration.load(path).planners)
+
     own = calibration_path(resolve_weights(ctx.model))
-    if own.is_file() and set(cfg.planners) <= set(CoverageCalibration.load(own).planners):
+    if calibrates_all(own):
         return own
     fitted = ctx.out / "calibration.json"
-    if not fitted.is_file() or not set(cfg.planners) <= set(
-            CoverageCalibration.load(fitted).planners):
+    if not calibrates_all(fitted):
         calibrate(ctx, cfg, fitted)
     return fitted
 

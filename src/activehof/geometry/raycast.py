@@ -64,18 +64,17 @@ class MeshRaycaster:
         # as one at the origin. Hit distances and barycentrics do not depend on the frame.
         self._offset = np.asarray(mesh.bounds, dtype=np.float64).mean(axis=0)
         self._scene = rtcore_scene.EmbreeScene()
-        triangle_mesh(self._scene, np.ascontiguousarray(mesh.vertices[mesh.faces] - self._offset,
-                                                        np.float32))
-        self._face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
         corners = np.asarray(mesh.vertices, np.float64)[mesh.faces] - self._offset
+        triangle_mesh(self._scene, np.ascontiguousarray(corners, np.float32))
+        self._face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
         self._corner0 = corners[:, 0]
         self._edge1, self._edge2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
 
-    def _run(self, origins: np.ndarray, directions: np.ndarray, output: int
+    def _run(self, local: np.ndarray, directions: np.ndarray, output: int
              ) -> dict[str, np.ndarray]:
-        """Embree's raw result: with output=1 float32 "u", "v", "tfar", "Ng" and int32
-        "primID", "geomID" arrays, one entry per ray."""
-        local = np.asarray(origins, np.float64).reshape(-1, 3) - self._offset
+        """Embree's raw result for rays from ``local`` (R, 3) origins in the mesh-centred frame:
+        with output=1 float32 "u", "v", "tfar", "Ng" and int32 "primID", "geomID" arrays, one
+        entry per ray."""
         o = np.ascontiguousarray(local, np.float32)
         d = np.ascontiguousarray(np.asarray(directions, np.float32).reshape(-1, 3))
         result: dict[str, np.ndarray] = self._scene.run(o, d, output=output)
@@ -85,12 +84,12 @@ class MeshRaycaster:
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(triangle (R,) int64, -1 for a miss; t, u, v (R,) float64): Embree's triangles with
         the hit recomputed in float64 on each (see the module docstring)."""
-        out = self._run(origins, directions, output=1)
+        local = np.asarray(origins, np.float64).reshape(-1, 3) - self._offset
+        out = self._run(local, directions, output=1)
         tri = out["primID"].astype(np.int64)
         tri[tri < 0] = -1
         t = np.full(len(tri), np.inf)
         u, v = out["u"].astype(np.float64), out["v"].astype(np.float64)
-        local = np.asarray(origins, np.float64).reshape(-1, 3) - self._offset
         _refine_hits(tri, np.ascontiguousarray(local),
                      np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3)),
                      self._corner0, self._edge1, self._edge2, out["tfar"], t, u, v)
@@ -108,7 +107,6 @@ class MeshRaycaster:
     def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(R,) distance to the first hit (inf for a miss); cheaper than :meth:`cast`."""
         return self._hits(origins, directions)[1]
-
 
 
 # Compiled without fast-math on purpose: every operation is IEEE float64 in a fixed order, so

@@ -118,17 +118,19 @@ def evidence_after(own: list[float], targets: list[int], points: np.ndarray,
                     float(outside_masks(points, observations).mean()) if len(points) else 0.0)
 
 
-def _basis(e: Evidence | dict[str, float]) -> np.ndarray:
+def _basis(e: Evidence) -> np.ndarray:
     """The regression basis of one step's evidence."""
-    d = asdict(e) if isinstance(e, Evidence) else e
-    c, m, k = d["own"], d["outside_masks"], max(int(d["views"]), 1)
-    return np.array([1.0, c, c * c, 1.0 / k, d["own_change"], d["target_change"], m, c * m,
-                     c / k])
+    c, m, k = e.own, e.outside_masks, max(int(e.views), 1)
+    return np.array([1.0, c, c * c, 1.0 / k, e.own_change, e.target_change, m, c * m, c / k])
 
 
-def _sigma_basis(e: Evidence | dict[str, float]) -> np.ndarray:
-    d = asdict(e) if isinstance(e, Evidence) else e
-    return np.array([1.0, d["own"], 1.0 / max(int(d["views"]), 1), d["outside_masks"]])
+def _sigma_basis(e: Evidence) -> np.ndarray:
+    return np.array([1.0, e.own, 1.0 / max(int(e.views), 1), e.outside_masks])
+
+
+def _level_index(alpha: float) -> int:
+    """Index into :data:`LEVELS` of the first level at or above ``alpha`` (len: none)."""
+    return int(np.searchsorted(np.asarray(LEVELS), alpha - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -154,25 +156,34 @@ class PlannerCalibration:
 
     def quantile(self, alpha: float) -> float:
         """q_α: the margin of the first level at or above ``alpha`` (inf above 0.99)."""
-        index = int(np.searchsorted(np.asarray(LEVELS), alpha - 1e-9))
+        index = _level_index(alpha)
         return self.quantiles[index] if index < len(LEVELS) else math.inf
 
     def level(self, alpha: float) -> float:
         """The level whose margin serves ``alpha`` (inf above the last)."""
-        index = int(np.searchsorted(np.asarray(LEVELS), alpha - 1e-9))
+        index = _level_index(alpha)
         return LEVELS[index] if index < len(LEVELS) else math.inf
 
     def bound(self, evidence: Evidence, alpha: float) -> float:
         """L_α: the lower bound on the true coverage for a stop at target ``alpha``: stop when
         it reaches the level that serves alpha (0 where there is no margin)."""
+        return self._bound(self.estimate(evidence), evidence, alpha)
+
+    def _bound(self, estimate: float, evidence: Evidence, alpha: float) -> float:
         q = self.quantile(alpha)
         if not math.isfinite(q):
             return 0.0
-        return float(np.clip(self.estimate(evidence) - q * self.sigma(evidence), 0.0, 1.0))
+        return float(np.clip(estimate - q * self.sigma(evidence), 0.0, 1.0))
 
     def stops(self, evidence: Evidence, alpha: float) -> bool:
         """Whether the calibrated stop for target ``alpha`` ends the episode now."""
-        return self.bound(evidence, alpha) >= self.level(alpha) - 1e-12
+        return self.assess(evidence, alpha)[2]
+
+    def assess(self, evidence: Evidence, alpha: float) -> tuple[float, float, bool]:
+        """(estimate, lower bound for target ``alpha``, whether the calibrated stop fires)."""
+        estimate = self.estimate(evidence)
+        bound = self._bound(estimate, evidence, alpha)
+        return estimate, bound, bound >= self.level(alpha) - 1e-12
 
 
 @dataclass(frozen=True)
@@ -224,14 +235,19 @@ def _scores(calibration: PlannerCalibration, trajectory: Trajectory
     return est, sig
 
 
+def _fires_below(est: np.ndarray, sig: np.ndarray, true: Sequence[float], level: float,
+                 q: float) -> bool:
+    """:func:`stopped_below` on an episode's precomputed (ŷ, σ)."""
+    fired = np.flatnonzero(est - q * sig >= level - 1e-12)
+    return bool(len(fired)) and true[int(fired[0])] < level - 1e-12
+
+
 def stopped_below(calibration: PlannerCalibration, trajectory: Trajectory, level: float,
                   q: float) -> bool:
     """Whether the stop at the first view with ŷ - q σ >= level fires below ``level`` (an
     episode where it never fires runs to the view limit: not a wrong stop, and counted apart,
     as "capped", where the reports show the stops)."""
-    est, sig = _scores(calibration, trajectory)
-    fired = np.flatnonzero(est - q * sig >= level - 1e-12)
-    return bool(len(fired)) and trajectory.true[int(fired[0])] < level - 1e-12
+    return _fires_below(*_scores(calibration, trajectory), trajectory.true, level, q)
 
 
 def margin(calibration: PlannerCalibration, episodes: Sequence[Trajectory], level: float,
@@ -242,11 +258,12 @@ def margin(calibration: PlannerCalibration, episodes: Sequence[Trajectory], leve
     allowed = math.floor(delta * (n + 1) - 1 + 1e-9)
     if allowed < 0:
         return math.inf
+    scores = [(*_scores(calibration, t), t.true) for t in episodes]
     # The stop changes only where some step's (ŷ - level) / σ crosses q: try those values.
-    candidates = sorted({float((e - level) / s) for t in episodes
-                         for e, s in zip(*_scores(calibration, t), strict=True)} | {0.0})
+    candidates = sorted({float(v) for est, sig, _ in scores for v in (est - level) / sig}
+                        | {0.0})
     for q in [c for c in candidates if c >= 0.0]:
-        if sum(stopped_below(calibration, t, level, q) for t in episodes) <= allowed:
+        if sum(_fires_below(est, sig, true, level, q) for est, sig, true in scores) <= allowed:
             return q
     return math.inf
 

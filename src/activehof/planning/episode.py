@@ -184,23 +184,23 @@ class EpisodeRecord:
         """(K, 4, 4) poses of the views, in order."""
         return np.stack([s.pose for s in self.steps])
 
+    def _per_view(self, values: list[float | None]) -> list[float] | None:
+        return None if None in values else [float(v) for v in values if v is not None]
+
     @property
     def coverage_true(self) -> list[float] | None:
         """True coverage after each view (None without a ground truth)."""
-        values = [s.coverage_true for s in self.steps]
-        return None if None in values else [float(v) for v in values if v is not None]
+        return self._per_view([s.coverage_true for s in self.steps])
 
     @property
     def coverage_pred(self) -> list[float] | None:
         """The planner's own estimate after each view (None for planners without one)."""
-        values = [s.coverage_pred for s in self.steps]
-        return None if None in values else [float(v) for v in values if v is not None]
+        return self._per_view([s.coverage_pred for s in self.steps])
 
     @property
     def coverage_bound(self) -> list[float] | None:
         """The calibrated lower bound after each view (None without a calibration)."""
-        values = [s.coverage_bound for s in self.steps]
-        return None if None in values else [float(v) for v in values if v is not None]
+        return self._per_view([s.coverage_bound for s in self.steps])
 
     @property
     def seconds(self) -> float:
@@ -289,11 +289,12 @@ def _evidence(planner: Planner, alpha: float) -> dict[str, Any]:
     (the :class:`EpisodeStep` fields; empty where it has none)."""
     if not isinstance(planner, ReportsEvidence):
         return {}
-    calibrated = planner.calibrated_coverage(alpha)
-    out: dict[str, Any] = {"evidence": planner.evidence()}
-    if calibrated is not None:
-        out.update(coverage_estimate=calibrated[0], coverage_bound=calibrated[1],
-                   calibrated_stop=calibrated[2])
+    # The evidence once (it projects the belief into every image taken), then the calibration.
+    evidence = planner.evidence()
+    out: dict[str, Any] = {"evidence": evidence}
+    if evidence is not None and planner.calibration is not None:
+        estimate, bound, stop = planner.calibration.assess(evidence, alpha)
+        out.update(coverage_estimate=estimate, coverage_bound=bound, calibrated_stop=stop)
     return out
 
 

@@ -192,8 +192,7 @@ class CoveragePlanner:
         evidence = self.evidence()
         if self.calibration is None or evidence is None:
             return None
-        c = self.calibration
-        return c.estimate(evidence), c.bound(evidence, alpha), c.stops(evidence, alpha)
+        return self.calibration.assess(evidence, alpha)
 
     def _set_points(self, points: np.ndarray) -> None:
         """Voxelize a new P and recompute X_V^{1:k} from all past views on it."""

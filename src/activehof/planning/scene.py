@@ -31,7 +31,13 @@ from activehof.planning.base import (
     first_view,
 )
 from activehof.planning.belief import PredictorLike
-from activehof.planning.episode import EpisodeRecord, EpisodeSettings, EpisodeViews, run_episode
+from activehof.planning.episode import (
+    EpisodeRecord,
+    EpisodeSettings,
+    EpisodeViews,
+    StopRule,
+    run_episode,
+)
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.motion import MotionAwarePlanner, PricesMoves, PricesTours
 from activehof.planning.reachable import Reachability, ReachableCandidates, first_reachable_pose
@@ -109,6 +115,14 @@ def find_calibration(spec: PlannerSpec, calibrations: CoverageCalibration | None
     greedy = [s.name for s in REGISTRY.values() if s.cover_variant == spec.name]
     return next((c for name in (spec.name, *greedy)
                  if (c := calibrations.for_planner(name)) is not None), None)
+
+
+def calibrated_or_own(spec: PlannerSpec, calibrations: CoverageCalibration | None) -> StopRule:
+    """The stop a planner can run with a model's calibrations: "calibrated" where they
+    calibrate it (or it plans without a model, so needs none), else "own"."""
+    if not spec.needs_predictor or find_calibration(spec, calibrations) is not None:
+        return "calibrated"
+    return "own"
 
 
 def planner_calibration(spec: PlannerSpec, predictor: PredictorLike | None,
