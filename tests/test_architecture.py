@@ -17,8 +17,8 @@ from activehof.planning.registry import REGISTRY
 PACKAGE = Path(activehof.__file__).parent
 
 LAYERS: list[set[str]] = [
-    {"io", "configs"},
-    {"plotting", "workers", "geometry"},
+    {"io", "configs", "schema", "memory"},
+    {"plotting", "workers", "geometry", "outdir"},
     {"objects"},
     {"capture"},
     {"reconstruction"},
@@ -26,8 +26,8 @@ LAYERS: list[set[str]] = [
     {"model"},
     {"planning"},
     {"robot", "viz"},
-    {"captures"},
-    {"experiments"},
+    {"captures", "serve"},
+    {"experiments", "client"},
     {"cli", "__init__", "__main__"},
 ]
 """Bottom to top: a module may import from its own package and from packages of lower layers

@@ -55,8 +55,32 @@ def files(tmp_path_factory) -> dict[str, Path]:
     broken = root / "broken-ds"
     broken.mkdir()
     (broken / "manifest.json").write_text('{"format": "activehof-dataset", "vers')
+    _issue32_files(root, run, data)
     return {"root": root, "mesh": mesh, "data": data, "run": run, "nan": root / "nan.safetensors",
             "file": root / "a-file", "folder": root / "a-folder", "broken": broken}
+
+
+def _issue32_files(root: Path, run: Path, data: Path) -> None:
+    """Weights whose metadata asks for a giant network, a model's sidecar card, folders of
+    other commands and a second dataset."""
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    tensors = load_file(run / "model.safetensors")
+    config = json.loads((run / "config.json").read_text())["model"]
+    for name, change in (("big-image", {"image_size": 200000}),
+                         ("big-layer", {"g2_hidden": [400000000]})):
+        save_file(tensors, root / f"{name}.safetensors", metadata={
+            "format": "activehof-multihof", "schema_version": "1",
+            "model_config": json.dumps({**config, **change})})
+    shutil.copy(run / "model.safetensors", root / "card.safetensors")
+    (root / "card.json").write_text(json.dumps({"model_config": config}))
+    (root / "exp-coverage").mkdir()
+    (root / "exp-coverage" / "results.json").write_text('{"experiment": "coverage"}')
+    (root / "imported").mkdir()
+    (root / "imported" / ".activehof-out.json").write_text('{"command": "import"}')
+    shutil.copytree(data, root / "ds2")
 
 
 # (argv with {placeholders}, exit code, phrase of the message, path that must not appear)
@@ -104,6 +128,63 @@ CASES = [
      "--columns: must be at least 1", "sh1"),
     ("experiment coverage --quick --max-views 0 --out {root}/e1", 2,
      "--max-views: must be at least 1", "e1"),
+    # issue 32, group 3: Python-internal messages for arguments
+    ("data build --classes box --count abc --out {root}/d4", 2,
+     "--count: expected positive whole numbers separated by commas, got 'abc'", "d4"),
+    ("experiment entropy --quick --elevation-deg nan --out {root}/e2", 2,
+     "--elevation-deg: expected a finite number, got 'nan'", "e2"),
+    ("experiment robot --quick --yaws 0,inf --out {root}/e3", 2,
+     "--yaws: expected finite numbers separated by commas", "e3"),
+    ("import {root} --format transforms --threshold nan --out {root}/i1", 2,
+     "--threshold: expected a finite number", "i1"),
+    ("shapes sample --class mug --count 1 --param height=nan --out {root}/sh2", 2,
+     "--param height=nan: expected a finite number", "sh2"),
+    ("train --data {data} --out {root}/t6 --image-size 200000", 2,
+     "--image-size: must be between 16 and 1024, got 200000", "t6"),
+    # group 4: misleading messages
+    ("eval recon --model {root}/card.json --data {data}", 2,
+     "card.json is a model's JSON sidecar card, not its weights; pass", None),
+    # group 6: sizes whose arrays cannot fit are refused with the figure, before any work
+    ("plan {mesh} --out {root}/p6 --size 100000", 2, "--size 100000 needs about 2.3 TiB", "p6"),
+    ("plan {mesh} --out {root}/p7 --epsilon 1e-9", 2,
+     "--epsilon 1e-09 (2.07e+10 candidates a step) needs about", "p7"),
+    ("plan {mesh} --out {root}/p8 --model {run} --recon-points 2000000000", 2,
+     "--recon-points 2000000000 needs about", "p8"),
+    ("capture {mesh} --out {root}/c2 --size 100000", 2,
+     "--size 100000 with --supersample 2 needs about", "c2"),
+    ("eval recon --model {root}/big-image.safetensors --data {data}", 2,
+     "image_size must be 16 to 1024 pixels, got 200000", None),
+    ("eval recon --model {root}/big-layer.safetensors --data {data}", 2,
+     "g2_hidden must be at most 8 layers of 1 to 16384 units", None),
+    # group 8: a resume refuses every changed option, listing them
+    ("train --data {data} --out {run} --resume --seed 5 --config fast", 2,
+     "--config fast, --seed 5 cannot change a resumed run (it was started with --config "
+     "tiny, --seed 0)", None),
+    ("train --data {root}/ds2 --out {run} --resume", 2,
+     "cannot change a resumed run (it was started with --data", None),
+    # group 9: checked before the work
+    ("train --data {data} --out {root}/t7 --export ../evil", 2,
+     "--export: model name '../evil' must be letters, digits, - and _ only", "t7"),
+    ("train --data {data} --out {root}/t8 --points 100000", 2,
+     "--points 100000 is more than the 300 surface points per object", "t8"),
+    # groups 7 and 12: a folder another command (or experiment) wrote is refused
+    ("plan {mesh} --out {root}/imported --planner random", 2,
+     "imported holds the output of `activehof import`; give `activehof plan` another --out",
+     None),
+    ("experiment entropy --quick --out {root}/exp-coverage", 2,
+     "exp-coverage holds the output of `activehof experiment coverage`", None),
+    # group 13: NaN and negative values
+    ("experiment robot --quick --motion-weight nan --out {root}/e4", 2,
+     "--motion-weight: expected a finite number, got 'nan'", "e4"),
+    ("experiment robot --quick --motion-weight -1 --out {root}/e5", 2,
+     "--motion-weight: must be at least 0, got -1", "e5"),
+    # issue 28: the benchmark
+    ("benchmark --suite folder --meshes {root}/no-such-folder --out {root}/b1", 2,
+     "--meshes", "b1"),
+    ("benchmark --suite folder --out {root}/b2", 2, "pass --meshes DIR", "b2"),
+    ("benchmark --planners nope --out {root}/b3", 2, "unknown planner 'nope'", "b3"),
+    ("benchmark --reference uniform --planners random --out {root}/b4", 2,
+     "must be one of the planners benchmarked", "b4"),
 ]
 
 
@@ -238,3 +319,237 @@ def test_ctrl_c_during_a_parallel_build_stops_it_cleanly_and_a_rerun_resumes(tmp
     assert len(list(out.glob("objects/*/meta.json"))) < 24  # the queue was not worked off
     done = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0 and json.loads(done.stdout)["objects"] == 24
+
+
+# --- issue 32: outputs, arguments and models -------------------------------------------------
+
+def _plan(files, out: Path, *extra: str) -> int:
+    return main(["plan", str(files["mesh"]), "--planner", "random", "--size", "32",
+                 "--stop", "true", "--out", str(out), *extra])
+
+
+def test_a_mesh_name_with_html_is_escaped_in_the_episode_page(files, tmp_path):
+    import shutil
+
+    mesh = tmp_path / "<img src=x onerror=alert(1)>&.obj"  # (no "/" in a file name)
+    shutil.copy(files["mesh"], mesh)
+    assert main(["plan", str(mesh), "--planner", "random", "--size", "32", "--max-views", "1",
+                 "--stop", "true", "--out", str(tmp_path / "out")]) == 0
+    page = (tmp_path / "out" / "episode.html").read_text()
+    assert "<img src=x" not in page
+    assert "<title>&lt;img src=x onerror=alert(1)&gt;&amp;.obj: random</title>" in page
+    data = page.split('<script id="data" type="application/json">')[1].split("</script>")[0]
+    assert json.loads(data)["title"] == "<img src=x onerror=alert(1)>&.obj: random"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.text())
+def test_json_in_a_script_element_cannot_close_it(text):
+    from activehof.viz.episode_page import script_json
+
+    blob = script_json({"title": text})
+    assert not set("<>&\u2028\u2029") & set(blob)
+    assert json.loads(blob)["title"] == text
+
+
+def test_a_plan_rerun_into_its_folder_removes_the_stale_views(files, tmp_path):
+    out = tmp_path / "plan"
+    assert _plan(files, out, "--max-views", "3") == 0
+    assert len(list((out / "images").glob("view_*.png"))) == 3
+    assert _plan(files, out, "--max-views", "2") == 0
+    assert sorted(p.name for p in (out / "images").iterdir()) == ["view_00.png", "view_01.png"]
+    assert len(json.loads((out / "poses.json").read_text())["poses"]) == 2
+
+
+def test_stale_products_go_only_after_success(tmp_path):
+    from activehof.io import atomic_write_bytes
+    from activehof.outdir import claimed_output
+
+    out = tmp_path / "imp"
+    out.mkdir()
+    for i in range(4):
+        (out / f"rgb_{i:03d}.png").write_text("old")
+    (out / "notes.txt").write_text("the user's")
+    with pytest.raises(RuntimeError), claimed_output(out, "import", ("rgb_*.png",)):
+        raise RuntimeError("the import failed")
+    assert len(list(out.glob("rgb_*.png"))) == 4  # a failed rerun removes nothing
+    with claimed_output(out, "import", ("rgb_*.png",)):
+        for i in range(2):
+            atomic_write_bytes(out / f"rgb_{i:03d}.png", b"new")
+    assert sorted(p.name for p in out.glob("rgb_*.png")) == ["rgb_000.png", "rgb_001.png"]
+    assert (out / "notes.txt").exists()
+    with pytest.raises(ValueError, match="holds the output of `activehof import`"), \
+            claimed_output(out, "plan"):
+        pass
+
+
+def test_a_folder_no_command_wrote_is_never_swept(tmp_path):
+    """A user's own folder (no marker) keeps files that merely match a product glob."""
+    from activehof.outdir import claimed_output
+
+    desktop = tmp_path / "Desktop"
+    desktop.mkdir()
+    (desktop / "episode.html").write_text("the user's page")
+    with claimed_output(desktop, "plan", ("episode.html",)):
+        pass
+    assert (desktop / "episode.html").read_text() == "the user's page"
+
+
+def test_a_run_refused_by_the_lock_leaves_the_holders_lock(tmp_path):
+    from activehof.io import LockedError
+    from activehof.outdir import MARKER, claimed_output
+
+    out = tmp_path / "new"
+    with claimed_output(out, "plan"):
+        with pytest.raises(LockedError), claimed_output(out, "plan"):
+            pass
+        assert (out / ".lock").exists() and (out / MARKER).exists()
+
+
+def test_a_failed_first_run_leaves_no_folder(tmp_path):
+    from activehof.outdir import claimed_output
+
+    with pytest.raises(RuntimeError), claimed_output(tmp_path / "new", "plan"):
+        raise RuntimeError
+    assert not (tmp_path / "new").exists()
+
+
+HOLD = ("import sys, time\nfrom activehof.outdir import claimed_output\n"
+        "with claimed_output(sys.argv[1], sys.argv[2]):\n    print('held', flush=True)\n"
+        "    time.sleep(60)\n")
+
+
+def test_a_second_command_into_a_held_folder_is_refused_naming_the_holder(files, tmp_path,
+                                                                          capsys):
+    """A real second process holds the folder (as a running `train` or `plan` would)."""
+    out = tmp_path / "run"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out), "train"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        rc = main(["train", "--data", str(files["data"]), "--out", str(out), "--config", "tiny",
+                   "--steps", "1", "--no-progress"])
+        err = capsys.readouterr().err
+        assert rc == 2 and f"is being written by process {holder.pid} (activehof train)" in err
+        assert not (out / "config.json").exists()
+        assert _plan(files, out) == 2  # a plan too, while the train holds it
+    finally:
+        holder.kill()
+        holder.wait()
+    # The kernel dropped the dead holder's lock: the folder is taken over, not stuck.
+    from activehof.outdir import claimed_output
+
+    with claimed_output(out, "train"):
+        pass
+
+
+def test_an_experiment_folder_of_another_experiment_keeps_its_results(files):
+    before = (files["root"] / "exp-coverage" / "results.json").read_bytes()
+    assert main(["experiment", "stopping", "--quick", "--out",
+                 str(files["root"] / "exp-coverage")]) == 2
+    assert (files["root"] / "exp-coverage" / "results.json").read_bytes() == before
+
+
+def test_rerun_without_its_sdk_is_refused_before_the_episode(files, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "rerun", None)  # import rerun raises ImportError
+    out = files["root"] / "p9"
+    assert _plan(files, out, "--rerun", str(files["root"] / "x.rrd")) == 2
+    assert "--rerun needs the Rerun SDK" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_resumed_run_keeps_its_files_when_refused(files, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(files["run"], run)
+    config_before = (run / "config.json").read_bytes()
+    for kwargs in ({"seed": 5}, {"preset": "fast"}, {"data": files["root"] / "ds2"}):
+        data = kwargs.pop("data", files["data"])
+        with pytest.raises(ValueError, match="cannot change a resumed run"):
+            train(data, run, resume=True, progress=False, **kwargs)
+    assert (run / "config.json").read_bytes() == config_before
+
+
+def test_shipped_model_names_win_over_a_folder_of_that_name(files, tmp_path, monkeypatch):
+    import shutil
+
+    from activehof.model.predictor import WEIGHTS_DIR, resolve_weights, shipped_models
+
+    name = shipped_models()[0]
+    shutil.copytree(files["run"], tmp_path / name)
+    monkeypatch.chdir(tmp_path)
+    assert resolve_weights(name) == WEIGHTS_DIR / f"{name}.safetensors"
+    assert resolve_weights(f"./{name}") == Path(name) / "model.safetensors"
+    assert resolve_weights(Path(name)) == Path(name) / "model.safetensors"
+
+
+def test_weights_too_large_for_memory_are_refused_before_the_network_is_built(files,
+                                                                              monkeypatch):
+    import activehof.memory as memory
+    from activehof.model.checkpoint import load_weights
+
+    monkeypatch.setattr(memory, "available_bytes", lambda: 10_000)
+    with pytest.raises(memory.InsufficientMemoryError, match=r"model.safetensors \(its model "
+                       r"config\) needs about .* of memory, but 9.8 KiB is available"):
+        load_weights(files["run"] / "model.safetensors")
+
+
+def test_a_data_build_rerun_with_another_count_names_the_count(tmp_path, capsys):
+    from activehof.data.sources import split_indices
+
+    assert list(split_indices(10, 0.2, 0)[:5]) != list(split_indices(5, 0.2, 0))  # splits move
+    out = tmp_path / "ds"
+    argv = ["data", "build", "--classes", "box", "--views", "4", "--size", "16",
+            "--supersample", "1", "--points", "50", "--workers", "1", "--out", str(out)]
+    assert main([*argv, "--count", "5"]) == 0
+    capsys.readouterr()
+    manifest = (out / "manifest.json").read_bytes()
+    assert main([*argv, "--count", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "holds 5 'box' objects but this build asks for 10" in err
+    assert "Repeat the original --count (5)" in err
+    assert (out / "manifest.json").read_bytes() == manifest
+    assert len(list((out / "objects").iterdir())) == 5  # nothing built before the check
+
+
+def test_nan_and_negative_geometry_is_refused():
+    from activehof.geometry.camera import Intrinsics as K
+    from activehof.geometry.viewspace import ViewSpace, fit_radius
+
+    with pytest.raises(ValueError, match="fx must be a finite positive focal length"):
+        K(32, 32, float("nan"), 30.0, 16.0, 16.0)
+    with pytest.raises(ValueError, match="fy must be a finite positive"):
+        K(32, 32, 30.0, 0.0, 16.0, 16.0)
+    with pytest.raises(ValueError, match="cx must be a finite principal point"):
+        K(32, 32, 30.0, 30.0, float("inf"), 16.0)
+    with pytest.raises(ValueError, match="ViewSpace center must be 3 finite coordinates"):
+        ViewSpace((0.0, float("nan"), 0.0))
+    with pytest.raises(ValueError, match="fit_radius needs a finite positive bounding radius"):
+        fit_radius(-0.1, K.square(32))
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_fit_radius_is_positive_and_linear_or_refused(r):
+    from activehof.geometry.viewspace import fit_radius
+
+    k = Intrinsics.square(64)
+    try:
+        d = fit_radius(r, k)
+    except ValueError:
+        assert not (np.isfinite(r) and r > 0)
+        return
+    assert d > r > 0 and d == pytest.approx(r * fit_radius(1.0, k), rel=1e-12)
+
+
+def test_a_nan_captured_pose_is_named_not_reported_as_a_radius():
+    from activehof.captures.replay import CapturedViews, replay_scene
+
+    poses = np.repeat(np.eye(4)[None], 3, axis=0)
+    poses[:, 2, 3] = 0.5
+    poses[1, 0, 3] = np.nan
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.02, 0.02, 5)] * 3), -1).reshape(-1, 3)
+    views = CapturedViews(np.zeros((3, 16, 16, 3), np.uint8), np.zeros((3, 16, 16), bool),
+                          poses, Intrinsics.square(16), grid + [0, 0, 0.02], 0.01)
+    with pytest.raises(ValueError, match=r"camera_to_world of view\(s\) \[1\] is not finite"):
+        replay_scene(views, rendered_depth=False)

@@ -54,6 +54,8 @@ def scenes() -> dict[str, PlanningScene]:
 @pytest.fixture(scope="module")
 def golden() -> dict:
     if WRITE:
+        if os.environ.get("PYTEST_XDIST_WORKER"):  # each worker would write its share only
+            pytest.exit("record the golden episodes in one process: add -p no:xdist", 2)
         return json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
     if not GOLDEN.exists():
         pytest.fail(f"{GOLDEN} is missing; record it with ACTIVEHOF_WRITE_GOLDEN=1")

@@ -6,5 +6,7 @@
 
 from activehof.captures.formats import FORMATS, CaptureError, RawCapture, read_capture
 from activehof.captures.importer import import_capture
+from activehof.captures.plausibility import ImplausibleCaptureError
 
-__all__ = ["FORMATS", "CaptureError", "RawCapture", "import_capture", "read_capture"]
+__all__ = ["FORMATS", "CaptureError", "ImplausibleCaptureError", "RawCapture", "import_capture",
+           "read_capture"]

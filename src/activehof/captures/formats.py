@@ -11,7 +11,6 @@ moves them into the project's conventions.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,8 +21,10 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from activehof.geometry.camera import Intrinsics
+from activehof.schema import Node, text_rows, tokens
 
-FORMATS = ("transforms", "colmap", "bop", "middlebury")
+FORMATS = ("transforms", "colmap", "bop", "middlebury", "rosbag")
+"""``rosbag`` (ROS 1/2 bags) is read by :mod:`activehof.captures.rosbag`, which needs topics."""
 
 
 class CaptureError(ValueError):
@@ -87,70 +88,55 @@ OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
 """Right-multiplying a camera_to_world flips the camera's y and z axes (OpenGL <-> OpenCV)."""
 
 
-def _load_json(path: Path) -> dict:
-    if not path.is_file():
-        raise CaptureError(f"{path} not found")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CaptureError(f"{path} is not valid JSON ({exc})") from None
-
-
 def read_transforms(path: str | Path) -> RawCapture:
     """nerfstudio / instant-ngp ``transforms.json`` (a file, or the folder holding it).
 
     Intrinsics from ``fl_x``/``fl_y``/``cx``/``cy``/``w``/``h`` (per frame or global), or from
-    ``camera_angle_x`` (instant-ngp) and the image size.
+    ``camera_angle_x`` (instant-ngp) and the image size. Image names must stay inside the
+    file's folder.
     """
     path = Path(path)
     if path.is_dir():
         path = path / "transforms.json"
-    data = _load_json(path)
-    frames = data.get("frames")
-    if not frames:
-        raise CaptureError(f"{path} has no frames")
+    doc = Node.load_json(path, CaptureError)
+    doc.mapping()
     images, intr, poses = [], [], []
-    for i, frame in enumerate(frames):
-        merged = {**data, **frame}
-        try:
-            file = path.parent / frame["file_path"]
-            matrix = np.asarray(frame["transform_matrix"], dtype=np.float64)
-        except (KeyError, TypeError) as exc:
-            raise CaptureError(f"{path} frame {i} lacks {exc}") from None
+    for frame in doc.field("frames").items():
+        frame.mapping()
+        file = frame.field("file_path").relative_path(path.parent)
         if not file.suffix and not file.exists():
             file = next(iter(file.parent.glob(file.name + ".*")), file)
-        if matrix.shape != (4, 4):
-            raise CaptureError(f"{path} frame {i}: transform_matrix is not 4x4")
+        matrix = frame.field("transform_matrix").matrix((4, 4))
         images.append(file)
-        intr.append(_transforms_intrinsics(merged, file, path))
+        intr.append(_transforms_intrinsics(doc, frame, file))
         poses.append(matrix @ OPENGL_TO_OPENCV)
     return RawCapture(images, intr, np.stack(poses))
 
 
-def _transforms_intrinsics(d: dict, image: Path, path: Path) -> Intrinsics:
-    w, h = d.get("w"), d.get("h")
+def _transforms_intrinsics(doc: Node, frame: Node, image: Path) -> Intrinsics:
+    def get(name: str) -> Node | None:  # a frame's own value first, then the file's
+        return frame.field(name) if frame.has(name) else doc.field(name) if doc.has(name) \
+            else None
+
+    w, h = get("w"), get("h")
     if w is None or h is None:
-        if not image.is_file():
-            raise CaptureError(f"{image} (named in {path}) is missing")
-        from PIL import Image
-
-        with Image.open(image) as im:
-            w, h = im.size
-    if "fl_x" in d:
-        fx = float(d["fl_x"])
-        fy = float(d.get("fl_y", fx))
-    elif "camera_angle_x" in d:
-        fx = fy = 0.5 * w / math.tan(0.5 * float(d["camera_angle_x"]))
+        width, height = _image_size(image)
     else:
-        raise CaptureError(f"{path} gives no focal length (fl_x or camera_angle_x)")
-    return Intrinsics(int(w), int(h), fx, fy, float(d.get("cx", w / 2)), float(d.get("cy", h / 2)))
-
-
-def _data_lines(path: Path) -> list[list[str]]:
-    if not path.is_file():
-        raise CaptureError(f"{path} not found")
-    return [line.split() for line in path.read_text().splitlines()
-            if line.strip() and not line.lstrip().startswith("#")]
+        width, height = w.integer(minimum=1), h.integer(minimum=1)
+    fl_x, fl_y, angle = get("fl_x"), get("fl_y"), get("camera_angle_x")
+    if fl_x is not None:
+        fx = fl_x.number(positive=True)
+        fy = fx if fl_y is None else fl_y.number(positive=True)
+    elif angle is not None:
+        radians = angle.number(positive=True)
+        if radians >= math.pi:
+            angle.fail(f"is {radians:g}, not a field of view in radians (0 < angle < pi)")
+        fx = fy = 0.5 * width / math.tan(0.5 * radians)
+    else:
+        raise CaptureError(f"{doc.file} gives no focal length (fl_x or camera_angle_x)")
+    cx, cy = get("cx"), get("cy")
+    return Intrinsics(width, height, fx, fy, width / 2 if cx is None else cx.number(),
+                      height / 2 if cy is None else cy.number())
 
 
 def quaternion_to_rotation(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
@@ -161,45 +147,66 @@ def quaternion_to_rotation(qw: float, qx: float, qy: float, qz: float) -> np.nda
     return Rotation.from_quat(q).as_matrix()
 
 
+COLMAP_PARAMS = {"SIMPLE_PINHOLE": ("f", "cx", "cy"), "SIMPLE_RADIAL": ("f", "cx", "cy"),
+                 "RADIAL": ("f", "cx", "cy"), "PINHOLE": ("fx", "fy", "cx", "cy"),
+                 "OPENCV": ("fx", "fy", "cx", "cy"), "FULL_OPENCV": ("fx", "fy", "cx", "cy")}
+"""The leading parameters of each supported COLMAP camera model (distortion is ignored)."""
+
+
 def read_colmap(folder: str | Path, images_dir: str | Path | None = None) -> RawCapture:
     """COLMAP's text model: ``cameras.txt`` (PINHOLE, SIMPLE_PINHOLE, or the radial models,
     whose distortion is ignored) and ``images.txt`` (every other line: the 2D points).
 
-    Images are looked up in ``images_dir`` (default: ``images/`` beside or above the model).
+    Images are looked up in ``images_dir`` (default: ``images/`` beside or above the model);
+    their names must stay inside it.
     """
     folder = Path(folder)
     cameras = {}
-    for row in _data_lines(folder / "cameras.txt"):
-        cam_id, model, w, h, *params = row
-        p = [float(v) for v in params]
-        if model in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL"):
-            fx = fy = p[0]
-            cx, cy = p[1], p[2]
-        elif model in ("PINHOLE", "OPENCV", "FULL_OPENCV"):
-            fx, fy, cx, cy = p[:4]
-        else:
+    for row in text_rows(folder / "cameras.txt", CaptureError):
+        cam_id, model, w, h = (n.value for n in tokens(row, 0, ("CAMERA_ID", "MODEL", "WIDTH",
+                                                                "HEIGHT")))
+        if model not in COLMAP_PARAMS:
             raise CaptureError(f"{folder / 'cameras.txt'}: camera model {model} is not supported "
                                "(use PINHOLE, SIMPLE_PINHOLE, SIMPLE_RADIAL, RADIAL or OPENCV)")
-        cameras[cam_id] = Intrinsics(int(w), int(h), fx, fy, cx, cy)
-    rows = _data_lines(folder / "images.txt")
+        params = {name: node.number() for name, node in
+                  zip(COLMAP_PARAMS[model], tokens(row, 4, COLMAP_PARAMS[model]), strict=True)}
+        width, height = (n.integer(minimum=1) for n in tokens(row, 2, ("WIDTH", "HEIGHT")))
+        fx, fy = params.get("fx", params.get("f", 0.0)), params.get("fy", params.get("f", 0.0))
+        if fx <= 0 or fy <= 0:
+            row.fail(f"has the focal length {fx:g}, {fy:g}; it must be positive")
+        cameras[cam_id] = Intrinsics(width, height, fx, fy, params["cx"], params["cy"])
     if images_dir is None:
         candidates = [folder / "images", folder.parent / "images", folder.parent.parent / "images"]
         images_dir = next((c for c in candidates if c.is_dir()), folder / "images")
     images, intr, poses = [], [], []
-    for row in rows:
-        if len(row) < 10 or not _is_number(row[1]):
-            continue  # the 2D-point lines
-        qw, qx, qy, qz, tx, ty, tz = (float(v) for v in row[1:8])
-        if row[8] not in cameras:
-            raise CaptureError(f"{folder / 'images.txt'}: image {row[9]} names camera {row[8]}, "
-                               "which cameras.txt does not define")
+    for row in _colmap_image_rows(folder / "images.txt"):
+        qw, qx, qy, qz, tx, ty, tz = (n.number() for n in tokens(
+            row, 1, ("QW", "QX", "QY", "QZ", "TX", "TY", "TZ")))
+        cam_id = tokens(row, 8, ("CAMERA_ID", "NAME"))[0].value
+        name = Node(" ".join(row.value[9:]), row.file, f"{row.where} (NAME)", CaptureError)
+        if cam_id not in cameras:
+            raise CaptureError(f"{folder / 'images.txt'}: image {name.value} names camera "
+                               f"{cam_id}, which cameras.txt does not define")
         w2c = rigid(quaternion_to_rotation(qw, qx, qy, qz), [tx, ty, tz])
-        images.append(Path(images_dir) / " ".join(row[9:]))
-        intr.append(cameras[row[8]])
+        images.append(name.relative_path(images_dir))
+        intr.append(cameras[cam_id])
         poses.append(invert(w2c))
     if not images:
         raise CaptureError(f"{folder / 'images.txt'} lists no images")
     return RawCapture(images, intr, np.stack(poses))
+
+
+def _colmap_image_rows(path: Path) -> list[Node]:
+    """The image lines of COLMAP's ``images.txt``: each image has two lines, its pose and its
+    2D points (X Y POINT3D_ID triples, possibly none); a file whose every second line is not
+    such a points line is read as image lines only (hand-written files without points)."""
+    rows = text_rows(path, CaptureError, keep_blank=True)
+    while rows and not rows[-1].value:
+        rows.pop()
+    points = rows[1::2]
+    if all(len(r.value) % 3 == 0 and all(_is_number(t) for t in r.value) for r in points):
+        return [r for r in rows[0::2] if r.value]
+    return [r for r in rows if r.value]
 
 
 def _is_number(text: str) -> bool:
@@ -214,20 +221,25 @@ def read_bop(scene: str | Path) -> RawCapture:
     """A BOP scene folder: ``scene_camera.json`` (``cam_K``, ``cam_R_w2c``, ``cam_t_w2c`` in
     mm) and ``rgb/NNNNNN.png`` (or ``.jpg``). Units: millimetres (``unit_m`` = 0.001)."""
     scene = Path(scene)
-    data = _load_json(scene / "scene_camera.json")
+    doc = Node.load_json(scene / "scene_camera.json", CaptureError)
+    entries = [(Node(key, doc.file, f"image id {key!r}", CaptureError).integer(minimum=0), entry)
+               for key, entry in doc.entries("image {}")]
+    if not entries:
+        doc.fail("lists no images")
     images, intr, poses = [], [], []
-    for key in sorted(data, key=int):
-        entry = data[key]
-        try:
-            k = np.asarray(entry["cam_K"], dtype=np.float64).reshape(3, 3)
-            r = np.asarray(entry["cam_R_w2c"], dtype=np.float64).reshape(3, 3)
-            t = np.asarray(entry["cam_t_w2c"], dtype=np.float64).reshape(3)
-        except KeyError as exc:
-            raise CaptureError(f"{scene / 'scene_camera.json'} image {key} lacks {exc} (a BOP "
-                               "scene for replay needs the world-to-camera poses)") from None
-        file = next((scene / "rgb" / f"{int(key):06d}{ext}" for ext in (".png", ".jpg")
-                     if (scene / "rgb" / f"{int(key):06d}{ext}").exists()),
-                    scene / "rgb" / f"{int(key):06d}.png")
+    for key, entry in sorted(entries, key=lambda e: e[0]):
+        if not (entry.has("cam_R_w2c") and entry.has("cam_t_w2c")):
+            entry.fail("lacks cam_R_w2c or cam_t_w2c (a BOP scene for import and replay needs "
+                       "the world-to-camera poses)")
+        cam_k = entry.field("cam_K")
+        k = cam_k.matrix((3, 3))
+        r = entry.field("cam_R_w2c").matrix((3, 3))
+        t = entry.field("cam_t_w2c").matrix((3,))
+        if k[0, 0] <= 0 or k[1, 1] <= 0:
+            cam_k.fail(f"has the focal length {k[0, 0]:g}, {k[1, 1]:g}; it must be positive")
+        file = next((scene / "rgb" / f"{key:06d}{ext}" for ext in (".png", ".jpg")
+                     if (scene / "rgb" / f"{key:06d}{ext}").exists()),
+                    scene / "rgb" / f"{key:06d}.png")
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
@@ -240,30 +252,41 @@ def _image_size(file: Path) -> tuple[int, int]:
         raise CaptureError(f"{file} is missing; the poses name images that are not there")
     from PIL import Image
 
-    with Image.open(file) as im:
-        return im.size
+    try:
+        with Image.open(file) as im:
+            return im.size
+    except OSError as exc:  # PIL's UnidentifiedImageError too: not an I/O failure to the user
+        raise CaptureError(f"{file} is not a readable image ({exc})") from None
+
+
+MIDDLEBURY_FIELDS = tuple(f"k{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + tuple(
+    f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + ("t1", "t2", "t3")
 
 
 def read_middlebury(path: str | Path) -> RawCapture:
     """Middlebury multi-view ``*_par.txt`` (a file, or the folder holding one): a count line,
-    then ``name k11..k33 r11..r33 t1 t2 t3`` per image; projection ``K [R | t]``."""
+    then ``name k11..k33 r11..r33 t1 t2 t3`` per image; projection ``K [R | t]``. Image names
+    must stay inside the file's folder."""
     path = Path(path)
     if path.is_dir():
         found = sorted(path.glob("*_par.txt"))
         if not found:
             raise CaptureError(f"no *_par.txt in {path}")
         path = found[0]
-    rows = _data_lines(path)
-    if rows and len(rows[0]) == 1:
+    rows = text_rows(path, CaptureError)
+    if rows and len(rows[0].value) == 1:
         rows = rows[1:]
     images, intr, poses = [], [], []
     for row in rows:
-        if len(row) != 22:
-            raise CaptureError(f"{path}: a line has {len(row)} fields, expected 22 (name, K, R, "
-                               "t)")
-        values = np.array([float(v) for v in row[1:]])
+        if len(row.value) != 22:
+            row.fail(f"has {len(row.value)} fields, expected 22 (name, K, R, t)")
+        values = np.array([n.number() for n in tokens(row, 1, MIDDLEBURY_FIELDS)])
         k, r, t = values[:9].reshape(3, 3), values[9:18].reshape(3, 3), values[18:]
-        file = path.parent / row[0]
+        if k[0, 0] <= 0 or k[1, 1] <= 0:
+            row.fail(f"has the focal length k11 = {k[0, 0]:g}, k22 = {k[1, 1]:g}; it must be "
+                     "positive")
+        file = Node(row.value[0], row.file, f"{row.where} (name)", CaptureError).relative_path(
+            path.parent)
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
@@ -280,6 +303,9 @@ READERS: dict[str, Callable[[str | Path], RawCapture]] = {
 
 def read_capture(source: str | Path, fmt: str) -> RawCapture:
     """Read a capture of format ``fmt`` (one of :data:`FORMATS`)."""
+    if fmt == "rosbag":
+        raise CaptureError("a ROS bag needs its topics: import it with activehof.captures.rosbag."
+                           "import_rosbag (activehof import BAG --format rosbag)")
     if fmt not in READERS:
         raise CaptureError(f"unknown capture format {fmt!r}; choose one of {', '.join(FORMATS)}")
     if not Path(source).exists():

@@ -104,30 +104,42 @@ def roll_to_upright(pose: np.ndarray) -> float:
     return float(np.arctan2(x_new @ y_c, x_new @ x_c))
 
 
+def _roll_about_axis(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def roll_resample(image: np.ndarray, intrinsics: Intrinsics, angle: float,
+                  resampling: int) -> np.ndarray:
+    """``image`` (any PIL-readable array: uint8 RGB, mask, float32 depth) as a camera rolled
+    by ``angle`` about its optical axis sees it, through the homography K Rz(angle) K^-1;
+    corners that come from outside the old image are 0."""
+    from PIL import Image
+
+    k = intrinsics.matrix
+    # PIL samples the input at A @ (x + 0.5, y + 0.5) - 0.5 of each output pixel (x, y):
+    # pixel centres lie at +0.5 in this project's pixel coordinates.
+    a = k @ _roll_about_axis(angle) @ np.linalg.inv(k)
+    shift = np.array([[1, 0, 0.5], [0, 1, 0.5], [0, 0, 1]])
+    a = np.linalg.inv(shift) @ a @ shift
+    size = (intrinsics.width, intrinsics.height)
+    return np.asarray(Image.fromarray(image).transform(size, Image.Transform.AFFINE,
+                                                       tuple(a[:2].ravel()), resampling))
+
+
 def roll_view(image: np.ndarray, mask: np.ndarray, pose: np.ndarray, intrinsics: Intrinsics,
               angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Roll a view by ``angle`` about its optical axis: (image, mask, pose).
 
     The camera turns about its optical centre, so the intrinsics stay and the image is
-    resampled through the homography K Rz(angle) K^-1 (bilinear for the image, nearest for
-    the mask); corners that come from outside the old image are black (background).
+    resampled (:func:`roll_resample`: bilinear for the image, nearest for the mask); corners
+    that come from outside the old image are black (background).
     """
     from PIL import Image
 
-    c, s = np.cos(angle), np.sin(angle)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    k = intrinsics.matrix
-    # PIL samples the input at A @ (x + 0.5, y + 0.5) - 0.5 of each output pixel (x, y):
-    # pixel centres lie at +0.5 in this project's pixel coordinates.
-    a = k @ rz @ np.linalg.inv(k)
-    shift = np.array([[1, 0, 0.5], [0, 1, 0.5], [0, 0, 1]])
-    a = np.linalg.inv(shift) @ a @ shift
-    data = tuple(a[:2].ravel())
-    size = (intrinsics.width, intrinsics.height)
-    rolled = np.asarray(Image.fromarray(image).transform(size, Image.Transform.AFFINE, data,
-                                                         Image.Resampling.BILINEAR))
-    rolled_mask = np.asarray(Image.fromarray(mask.astype(np.uint8) * 255).transform(
-        size, Image.Transform.AFFINE, data, Image.Resampling.NEAREST)) > 127
+    rolled = roll_resample(image, intrinsics, angle, Image.Resampling.BILINEAR)
+    rolled_mask = roll_resample(mask.astype(np.uint8) * 255, intrinsics, angle,
+                                Image.Resampling.NEAREST) > 127
     new_pose = pose.copy()
-    new_pose[:3, :3] = pose[:3, :3] @ rz
+    new_pose[:3, :3] = pose[:3, :3] @ _roll_about_axis(angle)
     return rolled, rolled_mask, new_pose

@@ -15,10 +15,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from activehof.captures.formats import CaptureError, read_capture, rigid
+from activehof.captures.formats import CaptureError, RawCapture, read_capture, rigid
 from activehof.captures.frame import align, roll_to_upright, roll_view
 from activehof.captures.hull import CARVE_FRACTION, carve_hull
 from activehof.captures.masks import BackgroundMaskConfig, dark_background_mask
+from activehof.captures.plausibility import (
+    camera_problems,
+    hull_problems,
+    mask_problems,
+    refuse_or_warn,
+)
 from activehof.geometry.camera import Intrinsics, in_image, project
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_bytes, atomic_write_json
 
@@ -64,40 +70,31 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
                    masks: str | Path | None = None,
                    mask_config: BackgroundMaskConfig | None = None,
                    hull_resolution: int = 64, progress: bool = True,
-                   carve_fraction: float = CARVE_FRACTION) -> dict:
+                   carve_fraction: float = CARVE_FRACTION,
+                   accept_implausible: bool = False) -> dict:
     """Import a capture (see the module docstring); returns the summary written as capture.json.
 
     masks: a folder of mask images named like the images, or None to segment a dark background.
+    A capture whose figures are implausible (:mod:`activehof.captures.plausibility`: too few
+    views, masks of the whole image, a poor mask/hull match, an object of absurd size) raises
+    :class:`~activehof.captures.plausibility.ImplausibleCaptureError` before anything is
+    written, unless ``accept_implausible``: then the problems are the summary's ``warnings``.
     """
     raw = read_capture(source, fmt)
+    warnings = refuse_or_warn(camera_problems(raw.intrinsics), str(source), accept_implausible)
     poses = raw.camera_to_world.copy()
     poses[:, :3, 3] *= raw.unit_m
     alignment = align(poses, up)
     poses = alignment.transform @ poses
-    images, mask_list, intr, rolls = [], [], [], []
     # The hull is carved from the views as captured: a rolled image's corners come from outside
     # the original frame, and its mask there (background) would carve away whatever of the
     # object projects into them (the temple's roof lost 3 cm that way).
-    captured_masks, captured_poses = [], poses.copy()
+    captured_poses, intr = poses.copy(), list(raw.intrinsics)
     cfg = mask_config or BackgroundMaskConfig()
-    for i, path in enumerate(tqdm(raw.images, desc="images", disable=not progress, leave=False)):
-        rgb = _load_rgb(path)
-        if rgb.shape[:2] != (raw.intrinsics[i].height, raw.intrinsics[i].width):
-            raise CaptureError(f"{path} is {rgb.shape[1]}x{rgb.shape[0]} but its camera is "
-                               f"{raw.intrinsics[i].width}x{raw.intrinsics[i].height}")
-        mask = (_load_mask(Path(masks), path, rgb.shape[:2]) if masks is not None
-                else dark_background_mask(rgb, cfg))
-        k = raw.intrinsics[i]
-        captured_masks.append(np.ascontiguousarray(mask))
-        angle = roll_to_upright(poses[i])
-        if abs(angle) > np.radians(0.5):
-            rgb, mask, poses[i] = roll_view(rgb, mask, poses[i], k, angle)
-        rolls.append(float(np.degrees(angle)))
-        images.append(rgb)
-        mask_list.append(np.ascontiguousarray(mask))
-        intr.append(k)
+    images, mask_list, rolls, captured_masks = _upright_views(raw, poses, masks, cfg, progress)
     if len({im.shape for im in images}) != 1:
         raise CaptureError("the capture's images differ in size; resize them to one size first")
+    warnings += refuse_or_warn(mask_problems(captured_masks), str(source), accept_implausible)
     hull, grid = carve_hull(captured_masks, intr, captured_poses, np.zeros(3), hull_resolution,
                             carve_fraction)
     if len(hull) == 0:
@@ -110,6 +107,8 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
     hull = hull + shift[:3, 3]
     ious = [hull_iou(hull, grid.voxel_size, m, k, p)
             for m, k, p in zip(captured_masks, intr, shift @ captured_poses, strict=True)]
+    warnings += refuse_or_warn(hull_problems(ious, hi - lo, raw.unit_m, len(hull)), str(source),
+                               accept_implausible)
     out = Path(out)
     for i, (rgb, mask) in enumerate(zip(images, mask_list, strict=True)):
         atomic_save_png(out / f"rgb_{i:03d}.png", rgb)
@@ -132,11 +131,35 @@ def import_capture(source: str | Path, fmt: str, out: str | Path, up: str | None
                  "voxels": len(hull), "extent_m": (hi - lo).tolist()},
         "mask_hull_iou": {"mean": float(np.mean(ious)), "min": float(np.min(ious)),
                           "per_view": ious},
-        "camera_to_world": poses.tolist(), "out": str(out),
+        "camera_to_world": poses.tolist(), "out": str(out), "warnings": warnings,
     }
     atomic_write_json(out / "capture.json", summary)
     _figures(out, images, mask_list, poses, hull)
     return summary
+
+
+def _upright_views(raw: RawCapture, poses: np.ndarray, masks: str | Path | None,
+                   cfg: BackgroundMaskConfig, progress: bool
+                   ) -> tuple[list[np.ndarray], list[np.ndarray], list[float], list[np.ndarray]]:
+    """Every view's image and mask rolled upright (``poses`` rolled in place to match): the
+    images, the masks, the rolls in degrees, and the masks as captured."""
+    images, mask_list, rolls, captured_masks = [], [], [], []
+    for i, path in enumerate(tqdm(raw.images, desc="images", disable=not progress, leave=False)):
+        rgb = _load_rgb(path)
+        k = raw.intrinsics[i]
+        if rgb.shape[:2] != (k.height, k.width):
+            raise CaptureError(f"{path} is {rgb.shape[1]}x{rgb.shape[0]} but its camera is "
+                               f"{k.width}x{k.height}")
+        mask = (_load_mask(Path(masks), path, rgb.shape[:2]) if masks is not None
+                else dark_background_mask(rgb, cfg))
+        captured_masks.append(np.ascontiguousarray(mask))
+        angle = roll_to_upright(poses[i])
+        if abs(angle) > np.radians(0.5):
+            rgb, mask, poses[i] = roll_view(rgb, mask, poses[i], k, angle)
+        rolls.append(float(np.degrees(angle)))
+        images.append(rgb)
+        mask_list.append(np.ascontiguousarray(mask))
+    return images, mask_list, rolls, captured_masks
 
 
 def _figures(out: Path, images: list, masks: list, poses: np.ndarray, hull: np.ndarray) -> None:

@@ -25,6 +25,16 @@ class BackgroundMaskConfig:
     opening: int = 1
     """Iterations of binary opening before the components are found (removes specks)."""
 
+    def __post_init__(self) -> None:
+        # A threshold outside the brightness range keeps (or drops) every pixel: a mask of the
+        # whole image carves a hull that fills the carving cube.
+        if self.threshold is not None and not 0 <= self.threshold < 255:
+            raise ValueError(f"the mask threshold (--threshold) must be a brightness in [0, 255), "
+                             f"got {self.threshold:g}")
+        if not 0 <= self.min_threshold < 255 or self.opening < 0:
+            raise ValueError(f"BackgroundMaskConfig: min_threshold must be in [0, 255) and "
+                             f"opening at least 0, got {self.min_threshold:g}, {self.opening}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 

@@ -18,14 +18,16 @@ import trimesh
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.capture.sensor import Observation
-from activehof.captures.formats import CaptureError
+from activehof.captures.formats import CaptureError, check_pose
+from activehof.captures.plausibility import THRESHOLDS
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
-from activehof.io import atomic_write_json, read_json
-from activehof.objects.mesh import sample_surface
+from activehof.io import atomic_write_json
+from activehof.objects.mesh import MIN_EXTENT_M, sample_surface
 from activehof.planning.episode import EpisodeRecord
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.scene import PlanningScene
+from activehof.schema import Node, load_npz
 
 
 @dataclass
@@ -47,22 +49,45 @@ class CapturedViews:
 
     @classmethod
     def load(cls, folder: str | Path) -> CapturedViews:
+        """Read ``activehof import``'s folder, checking every array against the others and
+        ``hull.ply`` against ``capture.json``; anything missing, damaged or inconsistent
+        raises :class:`CaptureError` naming the file and the field."""
         folder = Path(folder)
         if not (folder / "views.npz").is_file() or not (folder / "capture.json").is_file():
             raise CaptureError(f"{folder} is not an imported capture (no views.npz and "
                                "capture.json); make one with `activehof import`")
-        info = read_json(folder / "capture.json", "capture summary")
-        with np.load(folder / "views.npz") as z:
-            rgb, mask, poses, intr = (z["rgb"], z["mask"], z["camera_to_world"],
-                                      z["intrinsics"])
-        if not np.allclose(intr, intr[0]):
+        fix = "rerun the `activehof import` that made the capture"
+        hull_info = Node.load_json(folder / "capture.json", CaptureError, fix).field("hull")
+        voxel_m = hull_info.field("voxel_m").number(positive=True)
+        voxels = hull_info.field("voxels").integer(minimum=1)
+        npz = folder / "views.npz"
+        z = load_npz(npz, ("rgb", "mask", "camera_to_world", "intrinsics"), CaptureError, fix)
+        rgb, mask, poses, intr = z["rgb"], z["mask"], z["camera_to_world"], z["intrinsics"]
+        n = len(rgb) if rgb.ndim else 0
+        for name, array, shape in (("rgb", rgb, (n, *rgb.shape[1:3], 3)),
+                                   ("mask", mask, rgb.shape[:3]),
+                                   ("camera_to_world", poses, (n, 4, 4)),
+                                   ("intrinsics", intr, (n, 6))):
+            if rgb.ndim != 4 or array.shape != shape:
+                raise CaptureError(f"{npz}: {name} has the shape {array.shape}; the {n} views "
+                                   f"of rgb {rgb.shape} need {shape}; {fix}")
+        if n == 0:
+            raise CaptureError(f"{npz} holds no views; {fix}")
+        if rgb.dtype != np.uint8 or not np.issubdtype(intr.dtype, np.number):
+            raise CaptureError(f"{npz}: rgb must be uint8 and intrinsics numbers, got "
+                               f"{rgb.dtype} and {intr.dtype}; {fix}")
+        for i, pose in enumerate(poses):
+            check_pose(pose.astype(np.float64), f"camera_to_world of view {i} in {npz}")
+        if not np.all(np.isfinite(intr)) or not np.allclose(intr, intr[0]):
             raise CaptureError(f"{folder}: replay needs one camera for every view, but the "
-                               "intrinsics differ between views")
-        w, h, fx, fy, cx, cy = intr[0]
-        # hull.ply is the point cloud `activehof import` writes (trimesh.load says Geometry)
-        hull = np.asarray(cast(trimesh.PointCloud, trimesh.load(folder / "hull.ply")).vertices)
-        return cls(rgb, mask.astype(bool), poses, Intrinsics(int(w), int(h), fx, fy, cx, cy),
-                   hull, float(info["hull"]["voxel_m"]))
+                               "intrinsics differ between views (or are not finite)")
+        w, h, fx, fy, cx, cy = (float(v) for v in intr[0])
+        if (w, h) != (rgb.shape[2], rgb.shape[1]) or fx <= 0 or fy <= 0:
+            raise CaptureError(f"{npz}: the intrinsics {intr[0].tolist()} do not fit the "
+                               f"{rgb.shape[2]}x{rgb.shape[1]} images; {fix}")
+        hull = _load_hull(folder / "hull.ply", voxels, voxel_m, fix)
+        return cls(rgb, mask.astype(bool), poses.astype(np.float64),
+                   Intrinsics(int(w), int(h), fx, fy, cx, cy), hull, voxel_m)
 
     def hull_mesh(self) -> trimesh.Trimesh:
         """The hull's surface: marching cubes on its voxels (a voxel of padding around)."""
@@ -76,6 +101,33 @@ class CapturedViews:
         mesh = trimesh.Trimesh(lo + (verts + 0.5) * self.voxel_m, faces[:, ::-1], process=True)
         mesh.fix_normals()
         return mesh
+
+
+def _load_hull(path: Path, voxels: int, voxel_m: float, fix: str) -> np.ndarray:
+    """The (M, 3) voxel centres of ``hull.ply``, which must hold the ``voxels`` points that
+    capture.json records and be large enough to be a ground truth (at least
+    ``min_hull_voxels`` voxels, a tabletop object's size)."""
+    if not path.is_file():
+        raise CaptureError(f"{path} is missing; {fix}")
+    try:
+        # hull.ply is the point cloud `activehof import` writes (trimesh.load says Geometry)
+        points = np.asarray(cast(trimesh.PointCloud, trimesh.load(path, file_type="ply")
+                                 ).vertices, dtype=np.float64)
+    except Exception as exc:  # trimesh raises many kinds for a damaged file
+        raise CaptureError(f"{path} is not a readable point cloud ({type(exc).__name__}: "
+                           f"{exc}); {fix}") from None
+    if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
+        raise CaptureError(f"{path} does not hold finite 3D points; {fix}")
+    if len(points) != voxels:
+        raise CaptureError(f"{path} holds {len(points)} point(s) but capture.json records a "
+                           f"hull of {voxels} voxels: one of them was replaced or damaged; {fix}")
+    size = float(np.ptp(points, axis=0).max()) + voxel_m
+    if len(points) < THRESHOLDS.min_hull_voxels or size < MIN_EXTENT_M:
+        raise CaptureError(f"{path} is a hull of {len(points)} voxel(s), {size * 1e3:.3g} mm "
+                           f"across: too small to be a ground truth (at least "
+                           f"{THRESHOLDS.min_hull_voxels} voxels and {MIN_EXTENT_M * 1e3:g} mm); "
+                           f"{fix}")
+    return points
 
 
 class CapturedViewsSensor:
@@ -113,6 +165,11 @@ def replay_scene(views: CapturedViews, rendered_depth: bool, gt_points: int = 81
     """A planning scene of the capture: its hull as the mesh, a view space through the
     captured cameras (for the ground truth's reference views), the replay sensor."""
     mesh = views.hull_mesh()
+    bad = np.flatnonzero(~np.isfinite(views.camera_to_world).reshape(len(views.camera_to_world),
+                                                                      -1).all(1))
+    if len(bad):  # else reported, misleadingly, as the view space's radius
+        raise ValueError(f"the capture's camera_to_world of view(s) {bad[:5].tolist()} is not "
+                         "finite (NaN or inf); re-import the capture with activehof import")
     centres = views.camera_to_world[:, :3, 3]
     centre = mesh.bounds.mean(0)
     radius = float(np.median(np.linalg.norm(centres - centre, axis=1)))

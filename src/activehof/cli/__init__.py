@@ -29,6 +29,8 @@ COMMAND_MODULES = (
     "activehof.cli.calibrate_cmd",
     "activehof.cli.import_cmd",
     "activehof.cli.replay_cmd",
+    "activehof.cli.benchmark_cmd",
+    "activehof.cli.serve_cmd",
 )
 
 

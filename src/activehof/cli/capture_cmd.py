@@ -45,6 +45,11 @@ def add_render_options(parser: argparse.ArgumentParser, views: int = 48) -> None
 def render_config(args: argparse.Namespace) -> RenderConfig:
     if args.views < 1 or args.size < 8:
         raise ValueError("--views must be >= 1 and --size >= 8")
+    from activehof.memory import BYTES_PER_RAY, require_memory
+
+    rays = (args.size * args.supersample) ** 2
+    require_memory(rays * BYTES_PER_RAY, f"--size {args.size} with --supersample "
+                   f"{args.supersample}", "use a smaller --size or --supersample")
     return RenderConfig(views=args.views, size=args.size, sampler=args.sampler,
                         radius=args.radius, supersample=args.supersample, table=args.table,
                         depth_noise=args.noise, random_lighting=not args.fixed_light,

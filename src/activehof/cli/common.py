@@ -58,6 +58,50 @@ positive_int = at_least(1)
 non_negative_int = at_least(0)
 
 
+def int_between(minimum: int, maximum: int) -> Callable[[str], int]:
+    """argparse type: an integer in [minimum, maximum] (a size whose arrays must fit)."""
+    def parse(text: str) -> int:
+        value = _number(int, text)
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(
+                f"must be between {minimum} and {maximum}, got {value}")
+        return value
+    parse.__name__ = f"integer in [{minimum}, {maximum}]"
+    return parse
+
+
+def finite_float(text: str) -> float:
+    """argparse type: any finite number (an angle, a threshold); NaN and inf are refused."""
+    return _number(float, text)
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (a weight, a margin)."""
+    value = _number(float, text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value:g}")
+    return value
+
+
+def comma_list(parse: Callable[[str], _Number], what: str) -> Callable[[str], tuple[_Number, ...]]:
+    """argparse type: ``what`` (e.g. "positive whole numbers") separated by commas, each read
+    by the argparse type ``parse``."""
+    def parse_list(text: str) -> tuple[_Number, ...]:
+        try:
+            return tuple(parse(part) for part in text.split(","))
+        except argparse.ArgumentTypeError as exc:
+            raise argparse.ArgumentTypeError(f"expected {what} separated by commas, got "
+                                             f"{text!r} ({exc})") from None
+    parse_list.__name__ = f"list of {what}"
+    return parse_list
+
+
+positive_ints = comma_list(positive_int, "positive whole numbers")
+"""argparse type: ``20`` or ``200,100``."""
+finite_floats = comma_list(finite_float, "finite numbers")
+"""argparse type: ``0,90,180``."""
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     value = _number(float, text)

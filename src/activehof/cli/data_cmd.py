@@ -13,6 +13,7 @@ from activehof.cli.common import (
     output_file,
     output_folder,
     positive_int,
+    positive_ints,
     print_json,
 )
 from activehof.objects.mesh import UNIT_SCALE
@@ -33,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="procedural classes, e.g. shoe,mug (see `activehof shapes list`); "
                         "CLASS:wide draws from the wide variety (open shoes, lids, shallow and "
                         "deep vessels), e.g. shoe,shoe:wide")
-    b.add_argument("--count", default="20",
+    b.add_argument("--count", type=positive_ints, default=(20,),
                    help="objects per class: one number, or one per class (200,100)")
     b.add_argument("--meshes", type=Path, default=None,
                    help="folder of meshes: one object per sub-folder or per file")
@@ -62,11 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(func=run_show)
 
 
-def _counts(classes: list[str], count: str) -> dict[str, int]:
-    numbers = [int(c) for c in count.split(",")]
+def _counts(classes: list[str], count: tuple[int, ...]) -> dict[str, int]:
+    numbers = list(count)
     if len(numbers) == 1:
         numbers = numbers * len(classes)
-    if len(numbers) != len(classes) or min(numbers) < 1:
+    if len(numbers) != len(classes):
         raise ValueError(f"--count needs one positive number or one per class ({len(classes)})")
     return dict(zip(classes, numbers, strict=True))
 

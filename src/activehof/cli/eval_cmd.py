@@ -80,8 +80,9 @@ def run_recon(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    dataset = Dataset(args.data)  # a damaged manifest is refused before the model is loaded
     model, _ = load_model(args.model, device=args.device)
-    result = evaluate_recon(model, Dataset(args.data), list(args.views), split=args.split,
+    result = evaluate_recon(model, dataset, list(args.views), split=args.split,
                             n_points=args.points, seed=args.seed, progress=not args.json,
                             correction=args.correction)
     if args.out is not None:

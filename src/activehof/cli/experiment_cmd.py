@@ -21,6 +21,9 @@ from activehof.cli.common import (
     at_least,
     coverage_fraction,
     device_name,
+    finite_float,
+    finite_floats,
+    non_negative_float,
     non_negative_int,
     output_folder,
     positive_float,
@@ -30,17 +33,8 @@ from activehof.cli.common import (
 )
 
 
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(x) for x in text.split(","))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}"
-                                         ) from exc
-    return values
-
-
 def _fractions(text: str) -> tuple[float, ...]:
-    values = _floats(text)
+    values = finite_floats(text)
     if not all(0 < v <= 1 for v in values):
         raise argparse.ArgumentTypeError(f"coverage levels are fractions in (0, 1] (for 90% "
                                          f"pass 0.9), got {text!r}")
@@ -78,7 +72,7 @@ OPTIONS: dict[str, list[Option]] = {
     "entropy": [("--views", "views", view_counts,
                  "numbers of consecutive views k, e.g. 5,8,11"),
                 ("--step-deg", "step_deg", positive_float, "azimuth between consecutive views (5)"),
-                ("--elevation-deg", "elevation_deg", float, "elevation of the views (30)"),
+                ("--elevation-deg", "elevation_deg", finite_float, "elevation of the views (30)"),
                 ("--points", "points", positive_int, "points per single-view reconstruction"),
                 ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")],
     "coverage": [("--planners", "planners", _names, "planners, comma-separated"),
@@ -110,8 +104,8 @@ OPTIONS: dict[str, list[Option]] = {
     "robot": [("--alpha", "alpha", coverage_fraction, "predicted coverage to reach (0.8)"),
               ("--stop", "stop", _stop_rule, "calibrated (default: the model's calibrated "
                "bound on the true coverage) or own (the paper's rule: the own estimate)"),
-              ("--yaws", "yaws_deg", _floats, "object yaws in degrees, e.g. 0,90,180,270"),
-              ("--motion-weight", "motion_weight", float,
+              ("--yaws", "yaws_deg", finite_floats, "object yaws in degrees, e.g. 0,90,180,270"),
+              ("--motion-weight", "motion_weight", non_negative_float,
                "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
               ("--planner", "planner", str, "a planner that sees only the images: active-hof "
                                              "(default), active-hof-depth, info-gain, ..."),
@@ -226,6 +220,15 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from activehof.outdir import claimed_output
+
+    # Locked, and refused where another experiment (or command) wrote the folder, before any
+    # work; the units cache is kept (resume), figures of an earlier run not remade are removed.
+    with claimed_output(args.out, f"experiment {args.experiment}", ("figures/*.png",)):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from activehof.experiments import EXPERIMENTS
     from activehof.experiments.common import Context
 

@@ -30,6 +30,8 @@ from activehof.cli.common import (
     positive_int,
 )
 from activehof.io import atomic_save_png, atomic_write_bytes, atomic_write_json
+from activehof.memory import BYTES_PER_RAY, require_memory
+from activehof.outdir import claimed_output
 from activehof.plotting import pyplot, save_figure
 
 DEFAULT_RECON_POINTS = 20000
@@ -138,13 +140,33 @@ def resolve_stop(requested: str | None, planner: str, predictor) -> StopRule:
     return "own"
 
 
+# What `plan` writes into --out; a rerun deletes those of an earlier run it did not rewrite.
+PLAN_PRODUCTS = ("poses.json", "coverage.csv", "coverage.png", "episode.html",
+                 "reconstruction.ply", "belief.ply", "images/view_*.png")
+def check_reconstruction_memory(points: int, predictor) -> None:
+    """Refuse a reconstruction of more points than f_theta's activations can hold in memory."""
+    if predictor is None:  # planners without a predictor write no reconstruction
+        return
+    width = max(predictor.model.config.f_hidden)
+    require_memory(points * (8 * width + 64), f"--recon-points {points}",
+                   f"use fewer points (the default is {DEFAULT_RECON_POINTS})")
+
+
 def run(args: argparse.Namespace) -> int:
     from activehof.objects.mesh import load_mesh
     from activehof.planning.episode import EpisodeSettings
-    from activehof.planning.scene import PlanningScene, plan
+    from activehof.planning.scene import PlanningScene, check_candidate_memory, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
+    if args.rerun:  # before the episode: a missing SDK must not cost a whole run
+        from activehof.viz.rerun_log import require_rerun_sdk
+
+        require_rerun_sdk()
+    require_memory(args.size * args.size * BYTES_PER_RAY, f"--size {args.size}",
+                   "use a smaller --size (the default is 128 pixels)")
+    check_candidate_memory(args.candidates, args.epsilon)
     predictor = load_planner_predictor(args.planner, args.model)
+    check_reconstruction_memory(args.recon_points, predictor)
     settings = EpisodeSettings(
         alpha=args.coverage, max_views=args.max_views,
         stop=resolve_stop(args.stop, args.planner, predictor), seed=args.seed,
@@ -154,19 +176,20 @@ def run(args: argparse.Namespace) -> int:
         carve_fraction=args.carve_fraction, progress=True, snapshots=True)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)
-    t0 = time.perf_counter()
-    record, planner = plan(scene, args.planner, settings, predictor)
-    wall = time.perf_counter() - t0
-    recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
-    plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
-    html = args.html or args.out / "episode.html"
-    episodes = [PageEpisode(record.planner, record)]
-    write_episode_page(html, episodes, scene.mesh, scene.intrinsics,
-                       f"{Path(args.mesh).name}: {record.planner}")
-    if args.rerun:
-        from activehof.viz.rerun_log import write_rerun
+    with claimed_output(args.out, "plan", PLAN_PRODUCTS):
+        t0 = time.perf_counter()
+        record, planner = plan(scene, args.planner, settings, predictor)
+        wall = time.perf_counter() - t0
+        recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
+        plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
+        html = args.html or args.out / "episode.html"
+        episodes = [PageEpisode(record.planner, record)]
+        write_episode_page(html, episodes, scene.mesh, scene.intrinsics,
+                           f"{Path(args.mesh).name}: {record.planner}")
+        if args.rerun:
+            from activehof.viz.rerun_log import write_rerun
 
-        write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
+            write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
     summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
                "carve_fraction": args.carve_fraction,
                "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),

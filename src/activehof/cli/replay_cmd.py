@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -42,11 +43,15 @@ def run(args: argparse.Namespace) -> int:
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
     views = CapturedViews.load(args.capture)
+    max_views = min(args.max_views, len(views.camera_to_world))
+    if max_views < args.max_views:  # more would only take captured views again
+        print(f"activehof replay: note: --max-views {args.max_views} is more than the "
+              f"{max_views} captured views; capped at {max_views}", file=sys.stderr)
     rendered_depth = planner_spec(args.planner).reads_depth
     scene = replay_scene(views, rendered_depth, seed=args.seed)
     predictor = load_planner_predictor(args.planner, args.model)
     t0 = time.perf_counter()
-    settings = EpisodeSettings(alpha=args.coverage, max_views=args.max_views,
+    settings = EpisodeSettings(alpha=args.coverage, max_views=max_views,
                                stop=resolve_stop(args.stop, args.planner, predictor),
                                seed=args.seed, cover_order=args.cover_order,
                                cover_alternatives=args.cover_alternatives,

@@ -78,6 +78,9 @@ def _parse_params(items: list[str]) -> dict[str, str | float]:
             params[name] = float(value)
         except ValueError:
             params[name] = value
+            continue
+        if not np.isfinite(params[name]):
+            raise ValueError(f"--param {item}: expected a finite number")
     return params
 
 

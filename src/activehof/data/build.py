@@ -71,7 +71,8 @@ def build_object(source: ObjectSource, out: Path, config: BuildConfig) -> dict:
         if meta["split"] != source.split:
             raise ValueError(
                 f"{source.object_id} was built into split {meta['split']!r} but this build puts "
-                f"it in {source.split!r}: --test-fraction, --seed or --meshes-split changed. "
+                f"it in {source.split!r}: --count, --test-fraction, --seed or --meshes-split "
+                "changed. "
                 "Repeat the original options, or build into another --out")
         return _entry(meta)
     if problem:
@@ -171,6 +172,31 @@ def write_manifest(out: Path, config: BuildConfig, entries: list[dict]) -> None:
     })
 
 
+def _check_splits_kept(out: Path, manifest: dict, sources: list[ObjectSource]) -> None:
+    """Refuse, before any work, a rerun that would move built objects between the splits,
+    naming the likely cause: a procedural object's split depends on its class's --count."""
+    entries = manifest.get("objects")
+    built = {e["id"]: e for e in entries if isinstance(e, dict) and "id" in e and "split" in e
+             } if isinstance(entries, list) else {}
+    moved = [s for s in sources if s.object_id in built and built[s.object_id]["split"] != s.split]
+    if not moved:
+        return
+    prefixes = {s.object_id.rsplit("-", 1)[0] for s in moved if s.seed is not None}
+    for prefix in sorted(prefixes):
+        before = sum(i.rsplit("-", 1)[0] == prefix for i in built)
+        now = sum(s.object_id.rsplit("-", 1)[0] == prefix for s in sources)
+        if before != now:
+            raise ValueError(
+                f"{out} holds {before} {prefix!r} objects but this build asks for {now}: the "
+                "train/test split is drawn from the count, so it would move objects between "
+                f"the splits. Repeat the original --count ({before}), or build into another "
+                "--out")
+    raise ValueError(f"{moved[0].object_id} was built into split "
+                     f"{built[moved[0].object_id]['split']!r} but this build puts it in "
+                     f"{moved[0].split!r}: --test-fraction, --seed or --meshes-split changed. "
+                     "Repeat the original options, or build into another --out")
+
+
 def build_dataset(out: str | Path, sources: list[ObjectSource], config: BuildConfig,
                   workers: int = 1, progress: bool = True) -> dict:
     """Build (or resume) a dataset in ``out``; returns a summary with counts and seconds."""
@@ -189,6 +215,7 @@ def _build_locked(out: Path, sources: list[ObjectSource], config: BuildConfig, w
         if old.get("config_digest") not in (None, config.digest()):
             raise ValueError(f"{out} holds a dataset built with another configuration; choose "
                              "another --out folder or delete it to rebuild")
+        _check_splits_kept(out, old, sources)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     entries: list[dict] = []

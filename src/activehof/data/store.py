@@ -17,7 +17,6 @@ finished objects behind and resumes where it stopped.
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from activehof.geometry.camera import Intrinsics
 from activehof.io import read_json
+from activehof.schema import Node, load_npz, plain_name
 
 FORMAT_NAME = "activehof-dataset"
 FORMAT_VERSION = 1
@@ -38,18 +38,14 @@ class DatasetError(ValueError):
     """A dataset folder that is missing, incomplete or of another format."""
 
 
+REBUILD = ("rerun the `activehof data build` command that made the dataset: it checks every "
+           "object and rebuilds the damaged ones")
+
+
 def load_arrays(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Every named array of an .npz file, read in full; a missing, truncated or damaged file
     raises :class:`DatasetError` naming it and how to repair it."""
-    try:
-        with np.load(path) as z:
-            return {name: z[name] for name in names}
-    except FileNotFoundError:
-        problem = "is missing"
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        problem = f"is damaged ({type(exc).__name__}: {exc})"
-    raise DatasetError(f"{path} {problem}; rerun the `activehof data build` command that made "
-                       "the dataset: it checks every object and rebuilds the damaged ones")
+    return load_npz(path, names, DatasetError, REBUILD)
 
 
 @dataclass
@@ -69,6 +65,16 @@ class ObjectViews:
         return len(self.rgb)
 
 
+def _entry(node: Node) -> dict:
+    """A manifest entry, checked: an id that names one folder under objects/ (never a path
+    out of the dataset), a class and a split."""
+    node.mapping()
+    plain_name(node.field("id"))
+    node.field("class").text()
+    node.field("split").text()
+    return node.value
+
+
 class Dataset:
     """Read access to a dataset built by ``activehof data build``."""
 
@@ -78,19 +84,26 @@ class Dataset:
         if not manifest_path.exists():
             raise DatasetError(f"{self.root} is not an activehof dataset (no manifest.json); "
                                "build one with `activehof data build`")
-        manifest = read_json(manifest_path, "dataset manifest")
+        doc = Node(read_json(manifest_path, "dataset manifest"), manifest_path, "",
+                   DatasetError, "the manifest is damaged: restore it, or " + REBUILD)
+        manifest = doc.mapping()
         if manifest.get("format") != FORMAT_NAME or manifest.get("version") != FORMAT_VERSION:
             raise DatasetError(f"{manifest_path} is format {manifest.get('format')!r} version "
                                f"{manifest.get('version')!r}; expected {FORMAT_NAME!r} "
                                f"version {FORMAT_VERSION}")
         self.manifest = manifest
-        self.config: dict = manifest.get("config", {})
-        self.entries: list[dict] = manifest["objects"]
+        self.config: dict = doc.field("config", {}).mapping()
+        self.entries: list[dict] = [_entry(e) for e in doc.field("objects").items(min_len=0)]
         self._by_id = {e["id"]: e for e in self.entries}
 
     @property
     def intrinsics(self) -> Intrinsics:
-        return Intrinsics.from_dict(self.config["intrinsics"])
+        try:
+            return Intrinsics.from_dict(self.config["intrinsics"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DatasetError(f"{self.root / 'manifest.json'}: config.intrinsics is missing or "
+                               f"damaged ({type(exc).__name__}: {exc}); restore it, or "
+                               f"{REBUILD}") from None
 
     def object_ids(self, split: str | None = None,
                    classes: list[str] | tuple[str, ...] | None = None) -> list[str]:

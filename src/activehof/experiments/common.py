@@ -106,13 +106,15 @@ def with_dataset_size(cfg, dataset):
 def source_dict(source: ObjectSource) -> dict:
     """An object source as plain data (unit params).
 
-    The variety is named only when it is not the standard one, so that the cached units of
-    earlier sweeps keep their digests."""
-    data = {"object_id": source.object_id, "class_name": source.class_name,
-            "split": source.split, "seed": source.seed, "path": source.path,
-            "units": source.units}
+    The variety (and a mesh file's scale) is named only when it is not the standard one (1),
+    so that the cached units of earlier sweeps keep their digests."""
+    data: dict[str, str | int | float | None] = {
+        "object_id": source.object_id, "class_name": source.class_name, "split": source.split,
+        "seed": source.seed, "path": source.path, "units": source.units}
     if source.variety != "standard":
         data["variety"] = source.variety
+    if source.scale != 1.0:  # a scaled mesh file (a package mesh); absent = 1, as before
+        data["scale"] = source.scale
     return data
 
 

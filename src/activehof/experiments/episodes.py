@@ -108,7 +108,12 @@ def episode_unit(params: dict) -> dict:
             "coverage_estimate": [step.coverage_estimate for step in record.steps],
             "coverage_bound": record.coverage_bound,
             "evidence": [None if step.evidence is None else asdict(step.evidence)
-                         for step in record.steps]}
+                         for step in record.steps],
+            # The field's measures (issue 28; absent from units cached before it).
+            "point_coverage": record.point_coverage,
+            "point_coverage_seen": record.point_coverage_seen,
+            "reconstruction": record.reconstruction,
+            "seconds_per_view": record.seconds_per_view, "path_length": record.path_length}
 
 
 def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,

@@ -41,6 +41,21 @@ class Intrinsics:
     cy: float
     """Principal point y, in pixels."""
 
+    def __post_init__(self) -> None:
+        # A NaN or zero focal length would give NaN rays (an empty mask) or a singular K later.
+        if not (self.width >= 1 and self.height >= 1):
+            raise ValueError(f"Intrinsics: the image must be at least 1x1 pixels, got "
+                             f"{self.width}x{self.height}")
+        for name in ("fx", "fy"):
+            value = float(getattr(self, name))
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"Intrinsics: {name} must be a finite positive focal length in "
+                                 f"pixels, got {value}")
+        for name in ("cx", "cy"):
+            if not np.isfinite(float(getattr(self, name))):
+                raise ValueError(f"Intrinsics: {name} must be a finite principal point in "
+                                 f"pixels, got {getattr(self, name)}")
+
     @classmethod
     def realsense_d435(cls) -> Intrinsics:
         """The D435 colour camera at 640x480 (fx = fy = 615, centred principal point)."""

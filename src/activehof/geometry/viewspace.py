@@ -49,6 +49,12 @@ class ViewSpace:
     """Height of the plane the object rests on (the table), world frame (metres)."""
 
     def __post_init__(self) -> None:
+        if len(self.center) != 3 or not np.all(np.isfinite(np.asarray(self.center, float))):
+            raise ValueError(f"ViewSpace center must be 3 finite coordinates in metres, got "
+                             f"{self.center}")
+        if not np.isfinite(self.ground_z):
+            raise ValueError(f"ViewSpace ground_z must be a finite height in metres, got "
+                             f"{self.ground_z}")
         if self.radius <= 0 or not np.isfinite(self.radius):
             raise ValueError(
                 f"ViewSpace radius must be a positive number of metres, got {self.radius}")
@@ -152,5 +158,10 @@ def fit_radius(bounds_radius: float, intrinsics: Intrinsics,
     The rule behind every default radius in activehof: the object's bounding sphere, grown by
     ``margin``, just fits the narrower half field of view: d = margin * r / sin(half_fov).
     """
+    if not (np.isfinite(bounds_radius) and bounds_radius > 0):
+        raise ValueError(f"fit_radius needs a finite positive bounding radius in metres, got "
+                         f"{bounds_radius}")
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"fit_radius needs a finite positive margin, got {margin}")
     half = min(intrinsics.half_fov)
     return float(margin * bounds_radius / np.sin(half))

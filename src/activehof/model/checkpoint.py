@@ -22,6 +22,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from activehof.io import atomic_write_bytes, atomic_write_json, read_json
+from activehof.memory import require_memory
 from activehof.model.config import SCHEMA_VERSION, ModelConfig, model_config_from_dict
 from activehof.model.network import MultiHOF
 
@@ -85,9 +86,25 @@ def read_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelConfig
     return tensors, config
 
 
-def fill_model(model: MultiHOF, tensors: dict[str, torch.Tensor], source: str = "weights"
-               ) -> MultiHOF:
-    """Load ``tensors`` into ``model`` in place after checking every name and shape."""
+def build_checked(config: ModelConfig, tensors: dict[str, torch.Tensor],
+                  source: str = "weights") -> MultiHOF:
+    """A network of ``config`` filled with ``tensors``, built only after the tensors' names and
+    shapes match the config's and its parameters fit in the available memory.
+
+    The shapes come from a skeleton on torch's ``meta`` device (no memory), so a file whose
+    metadata asks for a giant network is refused with the figure before any allocation.
+    """
+    with torch.device("meta"):
+        skeleton = MultiHOF(config)
+    _check_tensors(skeleton, tensors, source)
+    need = sum(t.numel() * t.element_size() for t in skeleton.state_dict().values())
+    require_memory(2 * need, f"{source} (its model config)",  # the network + the file's tensors
+                   "the weights file's metadata asks for a network this machine cannot hold")
+    return fill_model(MultiHOF(config), tensors, source)
+
+
+def _check_tensors(model: MultiHOF, tensors: dict[str, torch.Tensor], source: str) -> None:
+    """ModelLoadError unless ``tensors`` are finite and have ``model``'s names and shapes."""
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
@@ -105,6 +122,13 @@ def fill_model(model: MultiHOF, tensors: dict[str, torch.Tensor], source: str = 
             f"{source} do not fit their model config ({cfg.encoder}, {cfg.mode}): "
             f"{len(missing)} missing (e.g. {missing[:3]}), {len(unexpected)} unexpected "
             f"(e.g. {unexpected[:3]}), {len(wrong)} of another shape (e.g. {wrong[:3]})")
+
+
+def fill_model(model: MultiHOF, tensors: dict[str, torch.Tensor], source: str = "weights"
+               ) -> MultiHOF:
+    """Load ``tensors`` into ``model`` in place after checking every name and shape."""
+    _check_tensors(model, tensors, source)
+    expected = model.state_dict()
     model.load_state_dict({n: t.to(expected[n].dtype) for n, t in tensors.items()})
     return model
 
@@ -115,7 +139,7 @@ def load_weights(path: str | Path, expected: ModelConfig | None = None) -> Multi
     if expected is not None and config != expected:
         raise ModelLoadError(f"{path} was saved with model config {config_json(config)}, "
                              f"which differs from the expected {config_json(expected)}")
-    return fill_model(MultiHOF(config), tensors, source=str(path))
+    return build_checked(config, tensors, source=str(path))
 
 
 def save_training_state(run: str | Path, model: MultiHOF, optimizer: torch.optim.Optimizer,

@@ -8,12 +8,19 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 SCHEMA_VERSION = 1
 
 ENCODERS = ("resnet18", "resnet34")
 MODES = ("canonical", "pose-aware")
 PRECISIONS = ("auto", "fp32", "bf16")
+# Sane bounds, checked before a network is built: a weights file whose metadata asked for a
+# 200000-pixel input or a 4e8-unit layer would otherwise make any loader try a giant allocation.
+MAX_IMAGE_SIZE = 1024
+"""Largest network input side in pixels (the paper's is 128)."""
+MAX_LAYER_WIDTH = 16384
+"""Widest hidden layer of g2, f_theta and the pose MLP (the shipped ones are 512-1024)."""
 
 
 @dataclass
@@ -58,12 +65,23 @@ class ModelConfig:
             raise ValueError(f"unknown encoder {self.encoder!r}; choose one of {ENCODERS}")
         if self.mode not in MODES:
             raise ValueError(f"unknown mode {self.mode!r}; choose one of {MODES}")
-        if self.image_size < 16:
-            raise ValueError(f"image_size must be at least 16 pixels, got {self.image_size}")
+        if not 16 <= self.image_size <= MAX_IMAGE_SIZE:
+            raise ValueError(f"image_size must be 16 to {MAX_IMAGE_SIZE} pixels, got "
+                             f"{self.image_size}")
         if not self.f_hidden or min(self.f_hidden) < 1:
             raise ValueError("f_hidden needs at least one positive layer width")
-        if self.output_scale_m <= 0:
+        for name in ("g2_hidden", "f_hidden"):
+            widths = getattr(self, name)
+            if len(widths) > 8 or any(not 1 <= w <= MAX_LAYER_WIDTH for w in widths):
+                raise ValueError(f"{name} must be at most 8 layers of 1 to {MAX_LAYER_WIDTH} "
+                                 f"units, got {widths}")
+        if not 1 <= self.pose_hidden <= MAX_LAYER_WIDTH:
+            raise ValueError(f"pose_hidden must be 1 to {MAX_LAYER_WIDTH} units, got "
+                             f"{self.pose_hidden}")
+        if not 0 < self.output_scale_m < float("inf"):
             raise ValueError(f"output_scale_m must be positive, got {self.output_scale_m}")
+        if not all(abs(v) < float("inf") for v in self.output_offset_m):
+            raise ValueError(f"output_offset_m must be finite, got {self.output_offset_m}")
 
     @property
     def code_dim(self) -> int:
@@ -104,6 +122,9 @@ class TrainConfig:
     """Random zoom of each image by a factor in [1 - s, 1 + s] (0 = off)."""
     shift_jitter: float = 0.03
     """Random image shift by up to this fraction of the image size (0 = off)."""
+    real_augment: float = 0.0
+    """Strength in [0, 1] of the augmentation toward real photographs: exposure, white balance,
+    shading, blur, noise and mask errors (:mod:`activehof.model.photo_augment`); 0 = off."""
     yaw_augment: bool | None = None
     """Rotate whole scenes (points and poses) about world z by a random angle. None = on in
     pose-aware mode, off in canonical mode (where it would destroy the canonical frame)."""
@@ -122,6 +143,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.precision not in PRECISIONS:
             raise ValueError(f"unknown precision {self.precision!r}; choose one of {PRECISIONS}")
+        if not 0.0 <= self.real_augment <= 1.0:
+            raise ValueError(f"real_augment must be a strength in [0, 1], got "
+                             f"{self.real_augment}")
 
 
 @dataclass
@@ -192,3 +216,27 @@ def train_config_from_dict(data: dict) -> TrainConfig:
     if unknown:
         raise ValueError(f"train config has unknown fields {sorted(unknown)}")
     return TrainConfig(**data)
+
+
+def read_run_config(run: str | Path) -> dict:
+    """A training run's ``config.json`` with its structure checked — ``model`` and ``train``
+    objects, and ``init``, ``preset``, ``data``, ``train_ids``, ``val_ids`` of the right kinds
+    where present — so that a damaged file raises ``CorruptFileError`` naming the file and the
+    field, not a KeyError."""
+    from activehof.io import CorruptFileError, read_json
+    from activehof.schema import Node
+
+    path = Path(run) / "config.json"
+    doc = Node(read_json(path, "training run config"), path, "", CorruptFileError,
+               "the training run config is damaged: restore it, or train into a new --out")
+    doc.field("model").mapping()
+    doc.field("train").mapping()
+    if doc.has("init"):
+        doc.field("init").mapping()
+    for name in ("preset", "data"):
+        if doc.has(name):
+            doc.field(name).text()
+    for name in ("train_ids", "val_ids"):
+        if doc.has(name):
+            doc.field(name).items(min_len=0)
+    return doc.mapping()

@@ -15,7 +15,7 @@ import torch
 
 from activehof.io import atomic_write_bytes, atomic_write_json, read_json
 from activehof.model.checkpoint import load_weights, save_weights, sha256_file
-from activehof.model.config import SCHEMA_VERSION
+from activehof.model.config import SCHEMA_VERSION, read_run_config
 
 MAX_SHIPPED_MB = 60.0
 
@@ -26,13 +26,20 @@ def default_card_dir() -> Path:
     return docs if docs.is_dir() else Path.cwd()
 
 
+def check_model_name(name: str) -> str:
+    """``name`` if it can name a shipped model (letters, digits, - and _: no path), else
+    ValueError; ``train --export`` checks it before training."""
+    if not name.replace("-", "").replace("_", "").isalnum():
+        raise ValueError(f"model name {name!r} must be letters, digits, - and _ only")
+    return name
+
+
 def export_model(run: str | Path, name: str, weights_dir: str | Path | None = None,
                  card_dir: str | Path | None = None) -> dict:
     """Export RUN/model.safetensors as model ``name``; returns the sidecar's content."""
     from activehof.model.predictor import WEIGHTS_DIR
 
-    if not name.replace("-", "").replace("_", "").isalnum():
-        raise ValueError(f"model name {name!r} must be letters, digits, - and _ only")
+    check_model_name(name)
     run = Path(run)
     model = load_weights(run / "model.safetensors")
     weights_dir = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
@@ -43,7 +50,7 @@ def export_model(run: str | Path, name: str, weights_dir: str | Path | None = No
         target.unlink()
         raise ValueError(f"{name} would be {size_mb:.1f} MB in fp16, over the {MAX_SHIPPED_MB} MB "
                          "budget for shipped weights; use a smaller encoder or g2")
-    config = read_json(run / "config.json", "training run config")
+    config = read_run_config(run)
     state = read_json(run / "state.json", "training state")
     log = [json.loads(r) for r in (run / "log.jsonl").read_text().splitlines() if r]
     rates = sorted(r["samples_per_s"] for r in log if "samples_per_s" in r)

@@ -153,17 +153,22 @@ class MultiHOF(nn.Module):
         """g2: (B, C) -> (B, |theta|)."""
         return self.theta0 + self.g2(pooled)
 
-    def apply_f(self, theta: torch.Tensor, x: torch.Tensor, chunk: int = 2048) -> torch.Tensor:
+    def apply_f(self, theta: torch.Tensor, x: torch.Tensor, chunk: int = 2048,
+                hidden: bool = False) -> torch.Tensor:
         """f_theta batched with bmm: theta (B, |theta|), x (B, N, 3) -> (B, N, 3) output units.
 
         Points go through in chunks of ``chunk``: the (B, chunk, hidden) activations stay in
-        cache (8192 points: 17-30 ms instead of 31-43 ms on 2 CPU cores).
+        cache (8192 points: 17-30 ms instead of 31-43 ms on 2 CPU cores). hidden: return the
+        features (B, N, f_hidden[-1]) that enter the output layer instead (a fit that moves
+        only that layer computes them once, planning/fitted_belief.py).
         """
         if x.shape[1] > chunk:
-            return torch.cat([self.apply_f(theta, x[:, i:i + chunk], chunk)
+            return torch.cat([self.apply_f(theta, x[:, i:i + chunk], chunk, hidden)
                               for i in range(0, x.shape[1], chunk)], dim=1)
         h, offset = x, 0
         for li, (fan_in, fan_out) in enumerate(self.f_shapes):
+            if hidden and li == len(self.f_shapes) - 1:
+                return h
             w = theta[:, offset:offset + fan_in * fan_out].view(-1, fan_in, fan_out)
             offset += fan_in * fan_out
             b = theta[:, offset:offset + fan_out].unsqueeze(1)

@@ -7,6 +7,7 @@ pools the cached codes (max-pooling is cheap) and maps unit-ball points through 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -28,17 +29,34 @@ def shipped_models() -> list[str]:
     return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
 
 
+def _is_shipped_name(name_or_path: str | Path) -> bool:
+    """A bare name (a str without a path separator or a leading dot) of a shipped model.
+
+    Shipped names win over a same-named file or folder in the working directory, so that
+    ``--model default`` means the same everywhere; ``./default`` (or a Path) is a path."""
+    if not isinstance(name_or_path, str) or not name_or_path or name_or_path.startswith("."):
+        return False
+    if any(sep in name_or_path for sep in ("/", os.sep, os.altsep) if sep):
+        return False
+    return (WEIGHTS_DIR / f"{name_or_path}.safetensors").exists()
+
+
 def _resolve(name_or_path: str | Path) -> tuple[Path, Path | None]:
     """(weights file, sidecar json or None) for a shipped name, a run folder or a file."""
+    if _is_shipped_name(name_or_path):
+        return (WEIGHTS_DIR / f"{name_or_path}.safetensors",
+                WEIGHTS_DIR / f"{name_or_path}.json")
     path = Path(name_or_path)
     if path.is_dir():
         return path / "model.safetensors", None
+    if path.suffix == ".json" and path.is_file():
+        weights = path.with_suffix(".safetensors")
+        hint = (f"pass {weights} (or the model's name)" if weights.exists()
+                else "pass its .safetensors weights file or a run folder")
+        raise ModelLoadError(f"{path} is a model's JSON sidecar card, not its weights; {hint}")
     if path.suffix == ".safetensors" or path.exists():
         card = path.with_suffix(".json")
         return path, card if card.exists() else None
-    if "/" not in str(name_or_path) and (WEIGHTS_DIR / f"{name_or_path}.safetensors").exists():
-        return (WEIGHTS_DIR / f"{name_or_path}.safetensors",
-                WEIGHTS_DIR / f"{name_or_path}.json")
     names = shipped_models()
     raise ModelLoadError(
         f"no model {str(name_or_path)!r}: not a file or run folder, and not a shipped model "
@@ -158,17 +176,53 @@ class Predictor:
         self._poses.append(torch.as_tensor(pose, dtype=self.dtype, device=self.device))
         self._theta = None
 
-    def _pooled_theta(self) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def origin(self) -> np.ndarray:
+        """(3,) where in the world the object frame's origin lies (set by :meth:`reset`)."""
+        return self._origin.copy()
+
+    @property
+    def poses(self) -> list[torch.Tensor]:
+        """The (4, 4) camera_to_world pose of every view added, object frame (origin removed)."""
+        return list(self._poses)
+
+    def pooled(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(z_* (1, C), yaw (1,)): the pooled code of the views so far and the yaw of the
+        frame f_theta predicts in (what a test-time fit starts from, planning/fitted_belief)."""
         if not self._codes:
             raise ValueError("Predictor.sample needs at least one observation; call add() first")
+        codes = torch.stack(self._codes)[None]
+        poses = torch.stack(self._poses)[None]
+        valid = torch.ones(1, len(self._codes), dtype=torch.bool, device=self.device)
+        with torch.no_grad():
+            return self.model.pooled_code(codes, poses, valid)
+
+    def _pooled_theta(self) -> tuple[torch.Tensor, torch.Tensor]:
         if self._theta is None:
-            codes = torch.stack(self._codes)[None]
-            poses = torch.stack(self._poses)[None]
-            valid = torch.ones(1, len(self._codes), dtype=torch.bool, device=self.device)
+            pooled, yaw = self.pooled()
             with torch.no_grad():
-                pooled, yaw = self.model.pooled_code(codes, poses, valid)
                 self._theta = (self.model.theta(pooled), yaw)
         return self._theta
+
+    def unit_ball(self, n: int, seed: int | None = 0) -> torch.Tensor:
+        """(1, n, 3) the unit-ball points :meth:`sample` maps (same seed = same points)."""
+        if n < 1:
+            raise ValueError(f"n must be a positive number of points, got {n}")
+        gen = torch.Generator()
+        if seed is None:
+            gen.seed()
+        else:
+            gen.manual_seed(int(seed))
+        return sample_unit_ball(1, n, gen, self.device, self.dtype)
+
+    def sample_theta(self, theta: torch.Tensor, yaw: torch.Tensor, n: int,
+                     seed: int | None = 0) -> np.ndarray:
+        """(n, 3) float64 world points of f_theta for a given theta (1, |theta|) and yaw (1,):
+        :meth:`sample` with the network's theta, or a fitted one."""
+        x = self.unit_ball(n, seed)
+        with torch.no_grad():
+            pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
+        return pts.double().cpu().numpy() + self._origin
 
     def sample(self, n: int, seed: int | None = 0) -> np.ndarray:
         """(n, 3) float64 points on the predicted surface, world frame, metres.
@@ -178,13 +232,5 @@ class Predictor:
         if n < 1:
             raise ValueError(f"n must be a positive number of points, got {n}")
         theta, yaw = self._pooled_theta()
-        gen = torch.Generator()
-        if seed is None:
-            gen.seed()
-        else:
-            gen.manual_seed(int(seed))
-        x = sample_unit_ball(1, n, gen, self.device, self.dtype)
-        with torch.no_grad():
-            pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
-        return pts.double().cpu().numpy() + self._origin
+        return self.sample_theta(theta, yaw, n, seed)
 

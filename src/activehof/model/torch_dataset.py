@@ -24,6 +24,7 @@ from activehof.data.store import Dataset
 from activehof.geometry.camera import Intrinsics
 from activehof.model.config import ModelConfig, TrainConfig
 from activehof.model.network import sample_unit_ball
+from activehof.model.photo_augment import real_photo_augment
 
 MAX_POINTS_KEPT = 8192  # ground-truth points kept per object in memory
 TRIM_EVERY = 64  # objects loaded between returns of freed heap memory to the system
@@ -230,4 +231,6 @@ class KViewSampler:
             grid = F.affine_grid(theta, list(imgs.shape), align_corners=False)
             imgs = F.grid_sample(imgs, grid, mode="bilinear", padding_mode="zeros",
                                  align_corners=False)
+        if t.real_augment > 0:  # toward real photographs (model/photo_augment.py)
+            imgs = real_photo_augment(imgs, rng, t.real_augment)
         return imgs

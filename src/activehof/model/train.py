@@ -30,7 +30,7 @@ import torch
 from tqdm import tqdm
 
 from activehof.data.store import Dataset
-from activehof.io import CorruptFileError, atomic_write_bytes, atomic_write_json, read_json
+from activehof.io import CorruptFileError, atomic_write_bytes, atomic_write_json
 from activehof.model.checkpoint import (
     load_training_state,
     save_training_state,
@@ -42,6 +42,7 @@ from activehof.model.config import (
     TrainConfig,
     get_preset,
     model_config_from_dict,
+    read_run_config,
     train_config_from_dict,
 )
 from activehof.model.device import autocast, resolve_device, resolve_precision
@@ -232,17 +233,29 @@ def _kept_log(path: Path, start: int) -> str:
 
 
 def _check_resume_overrides(saved: ModelConfig, tsaved: TrainConfig,
-                            overrides: dict | None) -> None:
+                            overrides: dict | None, started: dict | None = None) -> None:
     """A resumed run continues with its own configuration: refuse options that would change it
-    silently."""
+    silently, listing every one of them.
+
+    overrides: config fields given for the resume (None values: not given); started: other
+    options given for the resume -> (the value given, the value the run was started with),
+    e.g. ``{"config": ("fast", "default"), "data": ("ds2", "ds1")}``.
+    """
+    changed = []
     for key, value in (overrides or {}).items():
         if value is None:
             continue
         current = getattr(saved, key) if hasattr(saved, key) else getattr(tsaved, key)
         if value != current:
-            raise ValueError(f"--{key.replace('_', '-')} {value} cannot change a resumed run "
-                             f"(it was started with {current}); resume without it, or start a "
-                             "new run with another --out")
+            changed.append((key, value, current))
+    changed += [(key, given, was) for key, (given, was) in (started or {}).items()
+                if given is not None and was is not None and given != was]
+    if changed:
+        given = ", ".join(f"--{k.replace('_', '-')} {v}" for k, v, _ in changed)
+        was = ", ".join(f"--{k.replace('_', '-')} {c}" for k, _, c in changed)
+        them = "it" if len(changed) == 1 else "them"
+        raise ValueError(f"{given} cannot change a resumed run (it was started with {was}); "
+                         f"resume without {them}, or start a new run with another --out")
 
 
 # Fields a warm start may change: the convolutional encoder and the pooling read any image
@@ -278,31 +291,55 @@ def _init_record(run: Path, init: str | Path | None, resume: bool) -> dict:
     """``{"init": {"model", "sha256"}}`` for config.json: the warm start this run began from
     (kept from the saved config on resume), or {} for a run trained from scratch."""
     if resume:
-        saved = read_json(run / "config.json", "training run config")
+        saved = read_run_config(run)
         return {"init": saved["init"]} if "init" in saved else {}
     if init is None:
         return {}
     return {"init": {"model": str(init), "sha256": sha256_file(resolve_weights(init))}}
 
 
-def _run_configs(run: Path, ds: Dataset, preset: str, seed: int | None, resume: bool,
+def _preset_record(run: Path, preset: str | None, resume: bool) -> dict:
+    """``{"preset": NAME}`` for config.json (kept from the saved config on resume; runs started
+    before it was recorded have none)."""
+    if resume:
+        saved = read_run_config(run)
+        return {"preset": saved["preset"]} if "preset" in saved else {}
+    return {"preset": preset or "default"}
+
+
+def _check_points(ds: Dataset, overrides: dict | None) -> None:
+    """A given ``--points`` (``n_target``) must be at most the dataset's surface points per
+    object; refused before any work. (A preset's own count above a small dataset's is drawn
+    with replacement, as the tests' tiny datasets need.)"""
+    wanted = (overrides or {}).get("n_target")
+    config = ds.manifest.get("config")
+    points = config.get("points") if isinstance(config, dict) else None
+    if isinstance(points, int) and wanted is not None and wanted > points:
+        raise ValueError(f"--points {wanted} is more than the {points} surface points per "
+                         f"object of {ds.root}; use --points {points} or fewer, or rebuild the "
+                         "dataset with a larger data build --points")
+
+
+def _run_configs(run: Path, ds: Dataset, preset: str | None, seed: int | None, resume: bool,
                  overrides: dict | None, init: ModelConfig | None = None
                  ) -> tuple[ModelConfig, TrainConfig]:
-    """The run's configuration: the saved one on resume (refusing overrides that would change
-    it), else the preset's with the overrides and the dataset's field of view (the model part
-    taken from ``init``, the warm start's model, when given)."""
+    """The run's configuration: the saved one on resume (refusing overrides, a preset, a seed
+    or a dataset that would change it), else the preset's with the overrides and the dataset's
+    field of view (the model part taken from ``init``, the warm start's model, when given)."""
     if resume:
         if not (run / "state.json").exists():
             raise ValueError(f"{run} has no state.json to resume from; start without --resume")
-        saved = read_json(run / "config.json", "training run config")
+        saved = read_run_config(run)
         mcfg = model_config_from_dict(saved["model"])
         tcfg = train_config_from_dict(saved["train"])
-        _check_resume_overrides(mcfg, tcfg, overrides)
+        _check_resume_overrides(mcfg, tcfg, overrides, {
+            "config": (preset, saved.get("preset")), "seed": (seed, tcfg.seed),
+            "data": (str(ds.root.resolve()), saved.get("data"))})
         return mcfg, tcfg
     if (run / "state.json").exists():
         raise ValueError(f"{run} already holds a training run; pass --resume to continue it "
                          "or choose another --out")
-    mcfg, tcfg = _configs(preset, {**(overrides or {}), "seed": seed})
+    mcfg, tcfg = _configs(preset or "default", {**(overrides or {}), "seed": seed})
     if init is not None:
         mcfg = warm_start_config(init, overrides, ds)
     if mcfg.fov_x_deg <= 0:
@@ -327,12 +364,14 @@ class _Loop:
     per_epoch: int
 
 
-def train(data: str | Path, out: str | Path, preset: str = "default", steps: int | None = None,
+def train(data: str | Path, out: str | Path, preset: str | None = None, steps: int | None = None,
           epochs: float | None = None, seed: int | None = None, device: str = "auto",
           resume: bool = False, overrides: dict | None = None,
           progress: bool = True, init: str | Path | None = None) -> TrainResult:
     """Train (or resume) a Multi-HOF run on a dataset; see the module docstring for RUN's files.
 
+    preset: the :data:`~activehof.model.config.PRESETS` name (None: ``default``; on resume,
+    None or the run's own: a resume keeps its preset, seed, dataset and config).
     overrides: ModelConfig/TrainConfig fields replacing the preset's (None values ignored).
     steps/epochs: total length of the run (steps win); on resume they may extend it.
     init: warm start (fine-tuning): a shipped model name, run folder or weights file whose
@@ -349,6 +388,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
     train_ids, val_ids = split_train_val(ds.object_ids("train"), tcfg.val_fraction, tcfg.seed)
     if not train_ids:
         raise ValueError(f"{ds.root} has no objects in split 'train'")
+    _check_points(ds, overrides)
     per_epoch = math.ceil(len(train_ids) / tcfg.batch_size)
     if steps is not None:
         tcfg.steps = int(steps)
@@ -376,7 +416,7 @@ def train(data: str | Path, out: str | Path, preset: str = "default", steps: int
         atomic_write_json(run / "config.json", {
             "model": dataclasses.asdict(mcfg), "train": dataclasses.asdict(tcfg),
             "data": str(ds.root.resolve()), "train_ids": train_ids, "val_ids": val_ids,
-            **_init_record(run, init, resume)})
+            **_preset_record(run, preset, resume), **_init_record(run, init, resume)})
         atomic_write_bytes(run / "log.jsonl", kept_log.encode())
     objects = load_objects(ds, train_ids, mcfg, progress and rank == 0)
     val_sampler = (KViewSampler(load_objects(ds, val_ids, mcfg, False), tcfg, mcfg, False)

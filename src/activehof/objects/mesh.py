@@ -44,8 +44,13 @@ def load_mesh(path: str | Path, units: str = "m", scale: float = 1.0) -> trimesh
         raise MeshError(f"unknown unit {units!r}; use one of {sorted(UNIT_SCALE)}")
     try:
         loaded = trimesh.load(path, process=False)
+    except ModuleNotFoundError as exc:  # a reader's optional dependency, not a bad file
+        raise MeshError(f"reading {path} needs the Python package {exc.name!r}, which is not "
+                        f"installed: pip install {exc.name}") from exc
     except Exception as exc:  # trimesh raises many kinds; report them as one
-        raise MeshError(f"could not read mesh {path}: {exc}") from exc
+        raise MeshError(f"{path} is not a valid {path.suffix.lower()[1:].upper()} mesh (the "
+                        f"reader says: {type(exc).__name__}: {' '.join(str(exc).split())}); "
+                        "check that it is a complete mesh file of that format") from exc
     if isinstance(loaded, trimesh.Scene):
         geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
         if not geoms:

@@ -37,6 +37,14 @@ from activehof.planning.base import (
 )
 from activehof.planning.belief import PointVisibility
 from activehof.planning.cover import CoverOrder, check_cover_alternatives
+from activehof.planning.field_metrics import (
+    POINT_COVERAGE_POINTS,
+    POINT_COVERAGE_TAU,
+    PointCoverage,
+    final_reconstruction,
+    path_length,
+    reconstruction_scores,
+)
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainMetric
 from activehof.planning.snapshot import PlannerSnapshot
@@ -97,10 +105,19 @@ class EpisodeSettings:
     """A progress bar per episode."""
     snapshots: bool = False
     """Keep each step's belief (``EpisodeStep.snapshot``) for the episode viewers."""
+    point_coverage_points: int = POINT_COVERAGE_POINTS
+    """True-mesh samples of the field's point coverage and reconstruction scores
+    (:mod:`activehof.planning.field_metrics`; needs a ground truth); 0 = not measured."""
+    point_coverage_tau: float = POINT_COVERAGE_TAU
+    """Distance within which a sample counts as observed (PB-NBV's 5 mm), metres."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", check_alpha(self.alpha))
         check_choices(self)
+        if self.point_coverage_points < 0 or not self.point_coverage_tau > 0:
+            raise ValueError(f"point coverage needs point_coverage_points >= 0 and "
+                             f"point_coverage_tau > 0 metres, got {self.point_coverage_points}, "
+                             f"{self.point_coverage_tau}")
         if self.max_views < 1:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
         if self.motion_weight < 0:
@@ -160,6 +177,12 @@ class EpisodeStep:
     a calibration)."""
     calibrated_stop: bool = False
     """Whether the calibrated stop for the episode's target fired after this view."""
+    point_coverage: float | None = None
+    """PB-NBV's point coverage after this view: share of the true-mesh samples with a
+    back-projected depth point within tau (None without a ground truth or any depth)."""
+    point_coverage_seen: float | None = None
+    """The same with the true samples the views see as the observed points (what a planner
+    that reads only RGB observes; None without a ground truth)."""
 
 
 @dataclass
@@ -174,6 +197,10 @@ class EpisodeRecord:
     """Which rule ended the episode: "own", "true", "calibrated" or "cap"."""
     steps: list[EpisodeStep] = field(default_factory=list)
     observations: list[Observation] = field(default_factory=list, repr=False)
+    reconstruction: dict[str, float] | None = None
+    """Chamfer-L1 (m) and F-score (with precision, recall, tau) of the planner's final
+    reconstruction against the true-mesh samples (None: no ground truth, or the planner makes
+    no reconstruction)."""
 
     @property
     def views(self) -> int:
@@ -203,9 +230,29 @@ class EpisodeRecord:
         return self._per_view([s.coverage_bound for s in self.steps])
 
     @property
+    def point_coverage(self) -> list[float] | None:
+        """PB-NBV's point coverage (depth) after each view (None where not measured)."""
+        return self._per_view([s.point_coverage for s in self.steps])
+
+    @property
+    def point_coverage_seen(self) -> list[float] | None:
+        """Point coverage with the seen true samples as observed points, after each view."""
+        return self._per_view([s.point_coverage_seen for s in self.steps])
+
+    @property
     def seconds(self) -> float:
         """Total planner time (sensor time excluded)."""
         return float(sum(s.seconds for s in self.steps))
+
+    @property
+    def seconds_per_view(self) -> float:
+        """Mean planner time per view (the first view's taking-in included)."""
+        return self.seconds / max(self.views, 1)
+
+    @property
+    def path_length(self) -> float:
+        """Metres the camera travelled between consecutive views (straight lines)."""
+        return path_length(self.poses) if self.steps else 0.0
 
     def views_to(self, alpha: float) -> int | None:
         """Views needed until the true coverage first reached alpha, or None if it never did."""
@@ -219,18 +266,26 @@ class EpisodeRecord:
             "coverage_true": self.coverage_true, "coverage_pred": self.coverage_pred,
             "coverage_estimate": [s.coverage_estimate for s in self.steps],
             "coverage_bound": self.coverage_bound, "seconds": self.seconds,
+            "point_coverage": self.point_coverage,
+            "point_coverage_seen": self.point_coverage_seen,
+            "reconstruction": self.reconstruction, "seconds_per_view": self.seconds_per_view,
+            "path_length": self.path_length,
             "steps": [{"index": s.index, "pose": s.pose.tolist(),
                        "coverage_pred": s.coverage_pred, "coverage_true": s.coverage_true,
                        "seconds": s.seconds, "capture_seconds": s.capture_seconds,
                        "views_left": s.views_left,
                        "evidence": None if s.evidence is None else asdict(s.evidence),
                        "coverage_estimate": s.coverage_estimate,
-                       "coverage_bound": s.coverage_bound}
+                       "coverage_bound": s.coverage_bound,
+                       "point_coverage": s.point_coverage,
+                       "point_coverage_seen": s.point_coverage_seen}
                       for s in self.steps],
         }
 
 
-def _stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | None:
+def stop_reason(record: EpisodeRecord, planner_has_estimate: bool) -> str | None:
+    """Why the episode stops after its last step under its stop rule ("calibrated", "own",
+    "true", or "cap" at the view budget), or None to go on."""
     step = record.steps[-1]
     if record.stop == "calibrated" and step.coverage_bound is not None:
         if step.calibrated_stop:
@@ -284,7 +339,7 @@ class _TrueCoverage:
         return float(self.seen.mean())
 
 
-def _evidence(planner: Planner, alpha: float) -> dict[str, Any]:
+def step_evidence(planner: Planner, alpha: float) -> dict[str, Any]:
     """The planner's evidence now, with its calibrated estimate, bound and stop for ``alpha``
     (the :class:`EpisodeStep` fields; empty where it has none)."""
     if not isinstance(planner, ReportsEvidence):
@@ -314,6 +369,9 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
     _check_reachable(views, settings, ground_truth)
     record = EpisodeRecord(planner.name, settings.alpha, int(settings.max_views), settings.stop)
     truth = _TrueCoverage(ground_truth)
+    points = (PointCoverage(ground_truth, settings.point_coverage_points,
+                            settings.point_coverage_tau)
+              if ground_truth is not None and settings.point_coverage_points else None)
     bar = tqdm(total=settings.max_views, desc=planner.name, unit="view",
                disable=not settings.progress, leave=False)
 
@@ -329,11 +387,14 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
         true = truth.add(pose)
         snap = _snapshot(planner, cands) if settings.snapshots else None
         record.observations.append(obs)
+        field_cov: dict[str, Any] = {} if points is None else dict(
+            zip(("point_coverage", "point_coverage_seen"), points.add(obs), strict=True))
         record.steps.append(EpisodeStep(np.asarray(pose, float), index,
                                         planner.predicted_coverage(), true, plan_s, capture_s,
-                                        views_left, snap, **_evidence(planner, settings.alpha)))
+                                        views_left, snap, **step_evidence(planner, settings.alpha),
+                                        **field_cov))
         bar.update(1)
-        return _stop_reason(record, record.steps[-1].coverage_pred is not None)
+        return stop_reason(record, record.steps[-1].coverage_pred is not None)
 
     try:
         reason = take(np.asarray(views.first, float), -1, 0.0)
@@ -346,4 +407,8 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
     finally:
         bar.close()
     record.stopped_by = reason
+    if points is not None:
+        recon = final_reconstruction(planner)
+        record.reconstruction = None if recon is None else reconstruction_scores(recon,
+                                                                                 points.points)
     return record

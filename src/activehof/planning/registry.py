@@ -18,12 +18,15 @@ from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
 from activehof.planning.cover import ReplannedCoverChoice, TourCosts
 from activehof.planning.episode import EpisodeSettings
+from activehof.planning.fitted_belief import FittedPredictor
 from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.motion import PricesTours
+from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
 from activehof.planning.set_cover import SetCoverChoice
 from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
+from activehof.reconstruction.fitting import FitConfig
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,8 @@ def make_planner(name: str, viewspace: ViewSpace, settings: EpisodeSettings | No
 
 
 def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: float,
-                cover: bool = False) -> Callable[[PlannerInputs], Planner]:
+                cover: bool = False, fit: FitConfig | None = None
+                ) -> Callable[[PlannerInputs], Planner]:
     def build(inputs: PlannerInputs) -> Planner:
         s = inputs.settings
         carved = None if fusion is None else replace(fusion, carve_fraction=s.carve_fraction)
@@ -121,8 +125,10 @@ def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: 
                                        GreedyChoice(tie_tolerance, s.alpha),
                                        _arm_tour_costs(inputs), s.cover_alternatives)
                   if cover else None)
-        return active_hof_planner(inputs.require_predictor(), inputs.viewspace, config,
-                                  inputs.name, choice)
+        predictor = inputs.require_predictor()
+        if fit is not None:  # the prediction refined to the images (planning/fitted_belief)
+            predictor = FittedPredictor(predictor, fit)
+        return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
     return build
 
 
@@ -174,6 +180,16 @@ register_planner(PlannerSpec(
     _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
     cover_variant="active-hof-hull-cover"))
 register_planner(PlannerSpec(
+    "active-hof-fit", "Active-HOF fitted",
+    "Algorithm 1 on the prediction fitted to the masks of every image so far",
+    _active_hof(True, None, ActiveHOFConfig.tie_tolerance, fit=FitConfig()),
+    needs_predictor=True))
+register_planner(PlannerSpec(
+    "active-hof-hull-fit", "Active-HOF hull fitted",
+    "Algorithm 1 on the fitted prediction, carved by the silhouettes of the masked RGB images",
+    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance, fit=FitConfig()),
+    needs_predictor=True))
+register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
     _active_hof(True, None, ActiveHOFConfig.tie_tolerance, cover=True), needs_predictor=True,
@@ -203,6 +219,11 @@ register_planner(PlannerSpec(
     "info-gain", "Info. max. (depth)",
     "information gain on a log-odds voxel grid fed with the depth images",
     lambda inputs: InfoGainPlanner(inputs.viewspace, metric=inputs.settings.ig_metric),
+    reads_depth=True))
+register_planner(PlannerSpec(
+    "pb-nbv", "PB-NBV (depth)",
+    "PB-NBV (RA-L 2025): voxel states, GMM ellipsoids projected into each view, beta sectors",
+    lambda inputs: PBNBVPlanner(inputs.viewspace, PBNBVConfig(seed=inputs.settings.seed)),
     reads_depth=True))
 register_planner(PlannerSpec(
     "random", "Random", "a uniformly random candidate each step",

@@ -15,7 +15,8 @@ from activehof.capture.camera_sim import SimulatedCamera
 from activehof.capture.noise import DepthNoise
 from activehof.capture.sensor import Reseedable, Sensor
 from activehof.geometry.camera import Intrinsics
-from activehof.geometry.viewspace import ViewSpace
+from activehof.geometry.viewspace import ViewSpace, epsilon_net_count
+from activehof.memory import require_memory
 from activehof.model.calibration import CoverageCalibration, PlannerCalibration
 from activehof.objects.mesh import bounding_radius, validate_mesh, viewspace_around
 from activehof.planning.base import (
@@ -176,3 +177,26 @@ def plan(scene: PlanningScene, planner: str | PlannerSpec,
                             "(CoverageGains)")
         built = MotionAwarePlanner(built, scene.reach, settings.motion_weight)
     return run_episode(built, scene.sensor, views, settings, scene.ground_truth), built
+
+
+CANDIDATE_BYTES = 16384
+"""Bytes per candidate view of a step: its pose and its visibility rows over the belief's and
+the ground truth's points (8192)."""
+
+
+def check_candidate_memory(candidates: int | None, epsilon: float | None,
+                           flag: str = "--") -> None:
+    """Refuse a candidate count (or an ε whose ε-net) cannot fit in memory, before any work.
+
+    flag: how the caller names the settings in its message (``--`` for the CLI's
+    ``--candidates``, ``options.`` for the planning service's).
+    """
+    if candidates is not None:
+        require_memory(candidates * CANDIDATE_BYTES, f"{flag}candidates {candidates}",
+                       "use fewer candidates (the default ε-net has 60)")
+    elif epsilon is not None:
+        # The ε-net count depends only on the ratio of the areas (epsilon is a fraction of W).
+        n = epsilon_net_count(1.0, epsilon)
+        require_memory(n * CANDIDATE_BYTES,
+                       f"{flag}epsilon {epsilon:g} ({n:.3g} candidates a step)",
+                       "use a larger epsilon (0.05 gives 60 candidates)")

@@ -15,6 +15,7 @@ with the lower bound.
 from __future__ import annotations
 
 import base64
+import html
 import io
 import json
 from dataclasses import dataclass
@@ -130,16 +131,30 @@ def episode_data(episodes: list[PageEpisode], mesh: trimesh.Trimesh | None,
             "planners": planners}
 
 
+# (json.dumps escapes U+2028/2029 itself, as it does every non-ASCII character.)
+_SCRIPT_ESCAPES = str.maketrans({"<": "\\u003c", ">": "\\u003e", "&": "\\u0026",
+                                 "\u2028": "\\u2028", "\u2029": "\\u2029"})
+
+
+def script_json(obj: object) -> str:
+    """JSON to embed in a ``<script>`` element: ``<``, ``>``, ``&`` and the JavaScript line
+    separators U+2028/2029 as ``\\uXXXX`` escapes (the same string to JSON.parse), so that no
+    user string (a file named ``</script><img onerror=...>``) can close the element."""
+    text = json.dumps(obj, separators=(",", ":"))
+    return text.translate(_SCRIPT_ESCAPES)
+
+
 def write_episode_page(path: str | Path, episodes: list[PageEpisode],
                        mesh: trimesh.Trimesh | None, intrinsics: Intrinsics,
                        title: str = "activehof episode") -> int:
     """Write the page (atomically); returns its size in bytes."""
     if not episodes:
         raise ValueError("an episode page needs at least one episode")
-    data = json.dumps(episode_data(episodes, mesh, intrinsics, title), separators=(",", ":"))
-    page = (_TEMPLATE.replace("__TITLE__", title)
+    data = script_json(episode_data(episodes, mesh, intrinsics, title))
+    # The title (a mesh's file name, a planner's name) is user text: escaped, as in the data.
+    page = (_TEMPLATE.replace("__TITLE__", html.escape(title))
             .replace("__PLOTLY__", PLOTLY_JS.read_text())
-            .replace("__DATA__", data.replace("</", "<\\/")))
+            .replace("__DATA__", data))
     blob = page.encode()
     atomic_write_bytes(path, blob)
     return len(blob)

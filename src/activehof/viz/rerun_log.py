@@ -25,7 +25,8 @@ from activehof.viz.episode_page import PageEpisode
 TIMELINE = "view"
 
 
-def _rerun():
+def require_rerun_sdk():
+    """The ``rerun`` module, or ValueError saying how to install it (checked before any work)."""
     try:
         import rerun as rr
     except ImportError:
@@ -37,7 +38,7 @@ def _rerun():
 def write_rerun(path: str | Path, episodes: list[PageEpisode], mesh: trimesh.Trimesh | None,
                 intrinsics: Intrinsics, application_id: str = "activehof") -> Path:
     """Write the episodes to ``path`` (a temporary file renamed into place)."""
-    rr = _rerun()
+    rr = require_rerun_sdk()
     path = Path(path)
     if not episodes:
         raise ValueError("a Rerun recording needs at least one episode")

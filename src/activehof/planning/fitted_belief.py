@@ -1,0 +1,172 @@
+"""The fitted belief: the Multi-HOF prediction refined to the images after every view.
+
+:class:`FittedPredictor` wraps a :class:`~activehof.model.Predictor` and, when the predictor is
+asked for points after a new image, fits the prediction to every image so far for a few dozen
+gradient steps (:mod:`activehof.reconstruction.fitting`: projected points inside every mask and
+covering it, through the measured depth when read). It keeps the predictor's interface
+(:class:`~activehof.planning.belief.PredictorLike`), so every belief built on a predictor
+(the prediction of Algorithm 1, the hull and the depth-corrected shape) and so every planner
+can plan on the fitted prediction; :class:`FittedBelief` is Algorithm 1's belief on it.
+
+What is moved (``FitConfig.target``):
+
+* ``"code"``: the pooled code z_*, mapped through g2 to theta (the fit stays on the shapes the
+  hypernetwork can express);
+* ``"theta"``: all of f_theta's parameters;
+* ``"output"``: only f_theta's output layer (a linear map of its hidden features).
+
+A predictor that is not a Multi-HOF network (the planner checks' stand-ins) has nothing to fit;
+its points pass through unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from activehof.capture.sensor import Observation
+from activehof.model.network import MultiHOF
+from activehof.model.predictor import Predictor
+from activehof.planning.belief import PointVisibility, PredictionBelief, PredictorLike
+from activehof.reconstruction.fitting import FitConfig, FitResult, ViewTargets, fit, view_targets
+
+
+@dataclass
+class FitRecord:
+    """One fit: after how many views, its loss before and after, and its cost."""
+
+    views: int
+    loss_before: float
+    loss_after: float
+    seconds: float
+
+
+class FittedPredictor:
+    """A predictor whose samples come from the prediction fitted to every image so far.
+
+    The fit runs once per new image (on the first :meth:`sample` after :meth:`add`) and always
+    starts from the network's output for all the images, so it does not depend on the order of
+    earlier fits. ``records`` lists every fit made since :meth:`reset` (the benchmark reads it).
+    """
+
+    def __init__(self, predictor: PredictorLike, config: FitConfig | None = None):
+        self.predictor, self.config = predictor, config or FitConfig()
+        self.records: list[FitRecord] = []
+        self._views: list[ViewTargets] = []
+        self._observations: list[Observation] = []
+        self._fitted: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    @property
+    def num_views(self) -> int:
+        return self.predictor.num_views
+
+    @property
+    def fits(self) -> bool:
+        """Whether there is a network to fit (else :meth:`sample` passes points through)."""
+        return isinstance(self.predictor, Predictor) and self.config.steps > 0
+
+    def reset(self, origin: np.ndarray | None = None) -> None:
+        self.predictor.reset(origin=origin)
+        self.records, self._views, self._observations, self._fitted = [], [], [], None
+
+    def add(self, observation: Observation) -> None:
+        self.predictor.add(observation)
+        self._observations.append(observation)
+        self._fitted = None
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        """(n, 3) world points of the fitted prediction (seeded like the predictor's)."""
+        if not self.fits or not isinstance(self.predictor, Predictor):
+            return self.predictor.sample(n, seed=seed)
+        if n < 1:
+            raise ValueError(f"n must be a positive number of points, got {n}")
+        if self._fitted is None:
+            self._fitted = self._fit(self.predictor)
+        return self.predictor.sample_theta(*self._fitted, n, seed)
+
+    def _targets(self, predictor: Predictor) -> list[ViewTargets]:
+        """The targets of every observation, computed once each (the distance transforms)."""
+        origin = predictor.origin
+        for observation in self._observations[len(self._views):]:
+            self._views.append(view_targets(observation, origin, self.config,
+                                            self.config.points, predictor.dtype,
+                                            predictor.device))
+        return self._views
+
+    def _fit(self, predictor: Predictor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(theta (1, |theta|), yaw (1,)) of the prediction fitted to every image."""
+        t0 = time.perf_counter()
+        pooled, yaw = predictor.pooled()
+        views = self._targets(predictor)
+        model = predictor.model
+        x = predictor.unit_ball(self.config.points * self.config.resample, self.config.seed)
+        with torch.no_grad():
+            theta = model.theta(pooled)
+        start, to_theta, decode = _parametrisation(self.config.target, pooled, theta, model,
+                                                   x, yaw, self.config.points)
+        result: FitResult = fit(decode, start, views, self.config)
+        with torch.no_grad():
+            fitted = to_theta(start + result.delta)
+        self.records.append(FitRecord(len(views), result.loss_before, result.loss_after,
+                                      time.perf_counter() - t0))
+        return fitted.detach(), yaw
+
+
+def _parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, model: MultiHOF,
+                     x: torch.Tensor, yaw: torch.Tensor, chunk: int
+                     ) -> tuple[torch.Tensor, Callable[[torch.Tensor], torch.Tensor],
+                                Callable[[torch.Tensor], torch.Tensor]]:
+    """(start parameters, their map to theta (1, |theta|), their map to the object-frame
+    points (chunk, 3)) for a fit target. x (1, R * chunk, 3): the unit-ball points; each call
+    of the map takes the next of their R sets of ``chunk`` in turn."""
+    calls = [0]
+
+    def part() -> slice:
+        sets = x.shape[1] // chunk
+        i = calls[0] % sets
+        calls[0] += 1
+        return slice(i * chunk, (i + 1) * chunk)
+
+    if target in ("code", "theta"):
+        to_theta = model.theta if target == "code" else _same
+
+        def decode(params: torch.Tensor) -> torch.Tensor:
+            return model.to_world(model.apply_f(to_theta(params), x[:, part()]), yaw)[0]
+
+        return (pooled if target == "code" else theta), to_theta, decode
+    # Only the output layer moves: the features entering it are fixed, computed once, so a
+    # step costs one (N, hidden) x (hidden, 3) product instead of f_theta's whole pass.
+    fan_in, fan_out = model.f_shapes[-1]
+    head = fan_in * fan_out + fan_out  # the output layer's weights and bias close theta
+    body = theta[:, :-head]
+    # Stored (hidden, N): (3, hidden) x (hidden, N) and its gradient (3, N) x (N, hidden) were
+    # 4-8x faster than (N, hidden) x (hidden, 3), whose inner or outer size of 3 BLAS handles
+    # badly (2.1 + 4.7 ms against 0.6 + 0.5 ms at N = 512, one core).
+    with torch.no_grad():
+        features = model.apply_f(theta, x, hidden=True)[0].T.contiguous()
+
+    def output(params: torch.Tensor) -> torch.Tensor:
+        w = params[0, :fan_in * fan_out].view(fan_in, fan_out)
+        out = (w.T @ features[:, part()]).T + params[0, fan_in * fan_out:]
+        return model.to_world(out[None], yaw)[0]
+
+    return theta[:, -head:], lambda params: torch.cat([body, params], 1), output
+
+
+def _same(params: torch.Tensor) -> torch.Tensor:
+    return params
+
+
+class FittedBelief(PredictionBelief):
+    """Algorithm 1's belief on the fitted prediction (``active-hof-fit``): P = ``n_points``
+    points of the prediction fitted to every image so far, point-set visibility."""
+
+    def __init__(self, predictor: PredictorLike, origin: np.ndarray,
+                 fit_config: FitConfig | None = None, dynamic: bool = True,
+                 n_points: int = 4096, seed: int = 0, visibility: PointVisibility = "fast"):
+        super().__init__(FittedPredictor(predictor, fit_config), origin, dynamic, n_points,
+                         seed, visibility)

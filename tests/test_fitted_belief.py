@@ -1,0 +1,220 @@
+"""The fitted belief: a prediction refined to the masks regains a part they show and the
+prediction lacks, and a prediction that already matches them is left as it is."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from scipy.spatial import cKDTree
+
+from activehof.capture.camera_sim import SimulatedCamera
+from activehof.capture.sensor import Observation
+from activehof.geometry.camera import Intrinsics, look_at, project
+from activehof.model.config import ModelConfig
+from activehof.model.network import MultiHOF
+from activehof.model.predictor import Predictor
+from activehof.objects.mesh import sample_surface
+from activehof.planning.checks import ShrunkSurface
+from activehof.planning.fitted_belief import FittedBelief, FittedPredictor
+from activehof.planning.registry import REGISTRY
+from activehof.reconstruction.fitting import FitConfig, fit_loss, view_targets
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny tensors: one thread (two threads on a loaded 2-core machine were 15x slower)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+HANDLE = ((0.034, 0.062), (-0.007, 0.007), (0.02, 0.06))
+"""The handle's box (x, y, z ranges, metres): beside the cup's body, on the +x side."""
+
+
+def cup(handle: bool) -> trimesh.Trimesh:
+    """A 7 cm wide, 8 cm tall solid cup standing on z = 0, with or without a box handle."""
+    body = trimesh.creation.cylinder(radius=0.035, height=0.08, sections=32)
+    body.apply_translation([0, 0, 0.04])
+    if not handle:
+        return body
+    (x0, x1), (y0, y1), (z0, z1) = HANDLE
+    lug = trimesh.creation.box(extents=(x1 - x0, y1 - y0, z1 - z0))
+    lug.apply_translation([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
+    merged: trimesh.Trimesh = trimesh.util.concatenate([body, lug])
+    return merged
+
+
+def views(mesh: trimesh.Trimesh, n: int = 6):
+    """n observations on a ring 30 degrees up, 48 px."""
+    camera = SimulatedCamera(mesh, Intrinsics.square(48))
+    azimuth = np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.3
+    eyes = 0.32 * np.stack([np.cos(azimuth) * np.cos(0.5), np.sin(azimuth) * np.cos(0.5),
+                            np.full(n, np.sin(0.5))], 1) + [0, 0, 0.04]
+    return [camera.capture(pose) for pose in look_at(eyes, np.array([0, 0, 0.04]))]
+
+
+def predictor_of(mesh: trimesh.Trimesh) -> Predictor:
+    """A tiny Multi-HOF that predicts ``mesh`` whatever it sees: g2's output is zeroed and the
+    base theta regressed (3D Chamfer) onto the mesh's surface points."""
+    torch.manual_seed(0)
+    config = ModelConfig(image_size=32, fov_x_deg=42.6, fov_y_deg=42.6, f_hidden=(64,),
+                         g2_hidden=(8,), mode="canonical")
+    model = MultiHOF(config)
+    head = model.g2[-1]
+    assert isinstance(head, torch.nn.Linear)
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.zero_()
+    target = torch.as_tensor(sample_surface(mesh, 256, seed=1)[0], dtype=torch.float32)
+    x = torch.randn(1, 256, 3)
+    x = x / x.norm(dim=-1, keepdim=True) * torch.rand(1, 256, 1) ** (1 / 3)
+    optimiser = torch.optim.Adam([model.theta0], lr=1e-2)
+    yaw = torch.zeros(1)
+    for _ in range(400):
+        optimiser.zero_grad()
+        pts = model.to_world(model.apply_f(model.theta0[None], x), yaw)[0]
+        d = torch.cdist(pts, target)
+        (d.amin(0).mean() + d.amin(1).mean()).backward()
+        optimiser.step()
+    return Predictor(model.eval(), device="cpu")
+
+
+def in_handle(points: np.ndarray) -> np.ndarray:
+    (x0, x1), (y0, y1), (z0, z1) = HANDLE
+    return ((points[:, 0] > x0 + 0.005) & (points[:, 0] < x1 + 0.003)
+            & (np.abs(points[:, 1]) < 0.012) & (points[:, 2] > z0 - 0.003)
+            & (points[:, 2] < z1 + 0.003))
+
+
+def fitted_points(predictor: Predictor, observations, config: FitConfig
+                  ) -> tuple[np.ndarray, np.ndarray, FittedPredictor]:
+    fitted = FittedPredictor(predictor, config)
+    fitted.reset()
+    for observation in observations:
+        fitted.add(observation)
+    return predictor.sample(2048, seed=3), fitted.sample(2048, seed=3), fitted
+
+
+@pytest.fixture(scope="module")
+def with_handle():
+    return views(cup(True))
+
+
+@pytest.fixture(scope="module")
+def no_handle_prediction():
+    return predictor_of(cup(False))
+
+
+FAST = dict(points=384, mask_pixels=96)
+"""Test sizes: fewer points and mask pixels than the defaults."""
+
+
+@pytest.mark.parametrize("target", ["theta", "output"])
+def test_a_missing_handle_that_the_masks_show_is_regained(with_handle, no_handle_prediction,
+                                                          target):
+    config = FitConfig(target=target, steps=30, lr=5e-3 if target == "theta" else 1e-2, **FAST)
+    params = list(no_handle_prediction.model.parameters())
+    grads = [None if p.grad is None else p.grad.clone() for p in params]
+    before, after, fitted = fitted_points(no_handle_prediction, with_handle, config)
+    handle = sample_surface(cup(True), 4000, seed=2)[0]
+    handle = handle[in_handle(handle)]
+    gap_before = cKDTree(before).query(handle)[0].mean()
+    gap_after = cKDTree(after).query(handle)[0].mean()
+    # the prediction has no handle (< 1 % of its points stray there, the regression's fuzz);
+    # the fit grows one where the masks show it, and the handle's surface is near the points
+    assert in_handle(before).mean() < 0.01
+    assert in_handle(after).mean() > max(0.04, 4 * in_handle(before).mean())
+    assert gap_after < 0.7 * gap_before
+    record = fitted.records[-1]
+    assert record.views == len(with_handle) and record.loss_after < 0.7 * record.loss_before
+    # the shared network (one for every session of `activehof serve`) is left untouched
+    assert all(p.requires_grad for p in params)
+    assert all((g is None and p.grad is None) or torch.equal(g, p.grad)
+               for g, p in zip(grads, params, strict=True))
+
+
+def silhouettes_of(points: np.ndarray, like) -> list[Observation]:
+    """Observations whose masks are exactly the pixels the points project to (the poses and
+    cameras of ``like``): masks that the prediction of these points already matches."""
+    out = []
+    for o in like:
+        uv, z = project(points, o.camera_to_world, o.intrinsics)
+        mask = np.zeros_like(o.mask)
+        mask[uv[:, 1].astype(int), uv[:, 0].astype(int)] = True
+        out.append(replace(o, mask=mask))
+    return out
+
+
+def test_a_prediction_that_matches_the_masks_is_left_as_it_is(with_handle,
+                                                              no_handle_prediction):
+    config = FitConfig(resample=1, **FAST)  # one point set, the one the masks are made of
+    predictor = no_handle_prediction
+    predictor.reset()
+    predictor.add(with_handle[0])  # its g2 is zeroed: any image gives the same theta
+    pool = predictor.sample(config.points * config.resample, seed=config.seed)
+    matching = silhouettes_of(pool, with_handle)
+    before, after, fitted = fitted_points(predictor, matching, config)
+    np.testing.assert_array_equal(after, before)
+    assert fitted.records[-1].loss_before == 0.0
+
+
+def test_the_loss_is_zero_only_for_points_inside_and_covering_the_masks(with_handle):
+    mesh = cup(True)
+    config = FitConfig()
+    targets = [view_targets(o, np.zeros(3), config, 2048) for o in with_handle]
+    surface = torch.as_tensor(sample_surface(mesh, 2048, seed=0)[0], dtype=torch.float32)
+    on = fit_loss(surface, targets)
+    assert float(on.inside) < 1e-4 and float(on.cover) < 1e-4
+    shrunk = fit_loss(0.5 * (surface - torch.tensor([0, 0, 0.04])) + torch.tensor([0, 0, 0.04]),
+                      targets)
+    grown = fit_loss(1.5 * (surface - torch.tensor([0, 0, 0.04])) + torch.tensor([0, 0, 0.04]),
+                     targets)
+    assert float(shrunk.cover) > 1e-3 and float(shrunk.inside) < 1e-4
+    assert float(grown.inside) > 1e-3
+
+
+def test_depth_pulls_towards_the_measured_surface(with_handle):
+    config = FitConfig(use_depth=True)
+    targets = [view_targets(o, np.zeros(3), config, 2048) for o in with_handle]
+    assert all(t.measured is not None and len(t.measured) > 0 for t in targets)
+    surface = torch.as_tensor(sample_surface(cup(True), 2048, seed=0)[0], dtype=torch.float32)
+    shifted = surface + torch.tensor([0.0, 0.0, 0.01])
+    assert float(fit_loss(surface, targets).depth) < float(fit_loss(shifted, targets).depth)
+
+
+def test_a_predictor_without_a_network_passes_through(with_handle):
+    stand_in = ShrunkSurface(cup(True))
+    fitted = FittedPredictor(stand_in)
+    fitted.reset()
+    fitted.add(with_handle[0])
+    assert not fitted.fits
+    np.testing.assert_array_equal(fitted.sample(64, seed=1), stand_in.sample(64, seed=1))
+
+
+def test_fitted_belief_plans_on_the_fitted_prediction(with_handle, no_handle_prediction):
+    belief = FittedBelief(no_handle_prediction, np.zeros(3), FitConfig(steps=5), n_points=256)
+    belief.reset(with_handle[0])
+    assert belief.update(with_handle[1]) and belief.points().shape == (256, 3)
+    assert isinstance(belief.predictor, FittedPredictor)
+    assert len(belief.predictor.records) == 2
+    assert "active-hof-fit" in REGISTRY and REGISTRY["active-hof-fit"].needs_predictor
+
+
+def test_resampled_point_sets_also_regain_the_handle(with_handle, no_handle_prediction):
+    config = FitConfig(steps=30, lr=1e-2, resample=3, **FAST)
+    before, after, _ = fitted_points(no_handle_prediction, with_handle, config)
+    assert in_handle(after).mean() > max(0.04, 4 * in_handle(before).mean())
+
+
+@pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4), dict(target="z"),
+                                 dict(resample=0),
+                                 dict(lr=-1.0), dict(mask_margin=-1)])
+def test_bad_fit_settings_are_refused(bad):
+    with pytest.raises(ValueError, match="fit"):
+        FitConfig(**bad)
