@@ -12,6 +12,19 @@ from activehof.planning.checks import ShrunkSurface  # noqa: F401 (the tests' st
 REAL_DEV = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-dev"
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch thread for a module of tiny tensors: on a loaded 2-core machine OpenMP's
+    spinning made two threads 7-15x slower. Use it with
+    ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def real_dev() -> Path:
     if not REAL_DEV.exists():

@@ -23,14 +23,7 @@ from activehof.planning.fitted_belief import FittedBelief, FittedPredictor
 from activehof.planning.registry import REGISTRY
 from activehof.reconstruction.fitting import FitConfig, fit_loss, view_targets
 
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny tensors: one thread (two threads on a loaded 2-core machine were 15x slower)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 HANDLE = ((0.034, 0.062), (-0.007, 0.007), (0.02, 0.06))

@@ -40,13 +40,7 @@ from activehof.model.train import prefetched, train
 FOV = math.degrees(2 * math.atan(0.5 * 480 / 615.0))  # Intrinsics.square(S): the D435's 480 rows
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """One torch thread: on a loaded 2-core machine OpenMP spinning makes 2 threads slower."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_config(mode: str = "pose-aware"):

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from activehof.captures.formats import OPENGL_TO_OPENCV, CaptureError, invert, rigid
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, depth_in_metres
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_json, read_json
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -153,9 +153,7 @@ def _decode(msg: Any, msgtype: str, topic: str, kind: str) -> np.ndarray:
                                                                       np.uint8 else 0)
     if pixels.ndim != 2:
         raise CaptureError(f"{topic}: depth must be one channel (16UC1 mm or 32FC1 m)")
-    depth = (pixels.astype(np.float32) / 1000.0 if np.issubdtype(pixels.dtype, np.integer)
-             else pixels.astype(np.float32))
-    return np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
+    return depth_in_metres(pixels)
 
 
 def camera_intrinsics(info: Any, topic: str) -> tuple[Intrinsics, str, np.ndarray]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shlex
-import sys
 from pathlib import Path
 
 from activehof.cli.common import (
@@ -20,6 +19,7 @@ from activehof.cli.common import (
     positive_int,
     positive_ints,
     print_json,
+    report_failures,
 )
 
 
@@ -129,6 +129,4 @@ def _run(args: argparse.Namespace) -> int:
     else:
         print((args.out / "leaderboard.md").read_text(), end="")
         print(f"leaderboard in {args.out} (leaderboard.md/.html/.csv/.json, figures/)")
-    for failure in data["failures"]:
-        print(f"failed unit {failure['key']}: {failure['error']}", file=sys.stderr)
-    return 1 if data["failures"] else 0
+    return report_failures(data["failures"])

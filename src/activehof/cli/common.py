@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -18,6 +19,13 @@ _Number = TypeVar("_Number", int, float)
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout (the ``--json`` contract of every command)."""
     print(json.dumps(to_jsonable(obj)))
+
+
+def report_failures(failures: list[dict]) -> int:
+    """Name each failed unit of a sweep on stderr; the exit code: 1 if any failed, else 0."""
+    for failure in failures:
+        print(f"failed unit {failure['key']}: {failure['error']}", file=sys.stderr)
+    return 1 if failures else 0
 
 
 def last_coverage(values: list[float] | None) -> float | None:

@@ -12,7 +12,6 @@ import dataclasses
 import importlib
 import os
 import shlex
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from activehof.cli.common import (
     positive_float,
     positive_int,
     print_json,
+    report_failures,
     view_counts,
 )
 
@@ -255,9 +255,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         print((args.out / "tables.md").read_text(), end="")
         print(f"results in {args.out} (results.csv, results.json, tables.md, figures/)")
-    for failure in data["failures"]:
-        print(f"failed unit {failure['key']}: {failure['error']}", file=sys.stderr)
-    return 1 if data["failures"] else 0
+    return report_failures(data["failures"])
 
 
 def run_report(args: argparse.Namespace) -> int:

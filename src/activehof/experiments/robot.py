@@ -37,6 +37,7 @@ from activehof.experiments.common import (
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import PAPER, Table, fmt
 from activehof.planning.episode import StopRule
+from activehof.planning.field_metrics import path_length
 from activehof.planning.reachable import ReachableCandidates
 from activehof.planning.registry import REGISTRY, planner_spec
 
@@ -361,12 +362,6 @@ def _run_tag(run: dict) -> str:
     return tag + (f"x{alternatives}" if alternatives > 1 else "")
 
 
-def camera_travel(result: dict) -> float:
-    """Metres the camera centre moved between consecutive views of an episode."""
-    centres = np.asarray(result["poses"])[:, :3, 3]
-    return float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum())
-
-
 def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) -> Table:
     """Table VIII-b: views and arm path of each variant over the same episodes."""
     rows = []
@@ -380,7 +375,7 @@ def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) 
         rows.append([label, _run_tag(run), str(len(rs)),
                      fmt(mean_std(r["views"] for r in rs)[0], 2),
                      fmt(mean_std(r["motion_cost"] for r in rs)[0], 2),
-                     fmt(mean_std(camera_travel(r) for r in rs)[0], 2),
+                     fmt(mean_std(path_length(r["poses"]) for r in rs)[0], 2),
                      f"{sum(r['reached'] for r in rs)}/{len(rs)}",
                      fmt(mean_std(r["coverage_true"][-1] for r in rs
                                   if r.get("coverage_true"))[0])])

@@ -261,3 +261,11 @@ def backproject_depth(depth: np.ndarray, camera_to_world: np.ndarray, intrinsics
     v, u = np.nonzero(valid)
     uv = np.stack([u + 0.5, v + 0.5], axis=1).astype(float)
     return unproject(uv, depth[v, u].astype(float), camera_to_world, intrinsics)
+
+
+def depth_in_metres(pixels: np.ndarray) -> NDArray[np.float32]:
+    """A one-channel depth image as float32 metres: integers are millimetres (16UC1), floats
+    metres (32FC1); NaN, inf and values <= 0 (no reading) become 0, the project's "no depth"."""
+    depth = (pixels.astype(np.float32) / 1000.0 if np.issubdtype(pixels.dtype, np.integer)
+             else pixels.astype(np.float32))
+    return np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, depth_in_metres
 
 PROTOCOL_VERSION = "1"
 PACKAGE = "activehof.planner.v1"
@@ -211,9 +211,7 @@ def _as_kind(pixels: np.ndarray, field: str, kind: str) -> np.ndarray:
         return np.asarray(pixels > 0)
     if pixels.ndim != 2:
         raise ProtocolError(f"{field}: depth is one channel (32FC1 metres, 16UC1 millimetres)")
-    depth = (pixels.astype(np.float32) / 1000.0 if np.issubdtype(pixels.dtype, np.integer)
-             else pixels.astype(np.float32))
-    return np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
+    return depth_in_metres(pixels)
 
 
 def compile_descriptor() -> None:
