@@ -44,8 +44,13 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from activehof.geometry.visibility import hpr_visibility, point_visibility  # noqa: E402
-from activehof.geometry.voxels import VoxelGrid  # noqa: E402
+from activehof.geometry.visibility import (  # noqa: E402
+    Visibility,
+    hpr_visibility,
+    make_visibility,
+    point_visibility,
+)
+from activehof.geometry.voxels import VoxelGrid, majority_visible  # noqa: E402
 from activehof.model import MultiHOF, Predictor, get_preset, load_predictor  # noqa: E402
 from activehof.model.predictor import WEIGHTS_DIR  # noqa: E402
 from activehof.objects.mesh import load_mesh, sample_surface  # noqa: E402
@@ -53,11 +58,6 @@ from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner  #
 from activehof.planning.base import ResampledCandidates, first_view  # noqa: E402
 from activehof.planning.belief import ShapeBelief, TrueSurfaceBelief  # noqa: E402
 from activehof.planning.cover import ReplannedCoverChoice  # noqa: E402
-from activehof.planning.coverage import (  # noqa: E402
-    Visibility,
-    majority_visible,
-    make_visibility,
-)
 from activehof.planning.episode import EpisodeSettings, EpisodeViews, run_episode  # noqa: E402
 from activehof.planning.greedy import CoveragePlanner  # noqa: E402
 from activehof.planning.scene import PlanningScene  # noqa: E402

@@ -29,6 +29,7 @@ from activehof.robot import (
     CellConfig,
     ReachableCandidates,
     RobotCell,
+    RobotEpisodeLog,
     RobotSensor,
     Workspace,
     first_reachable_pose,
@@ -98,15 +99,15 @@ def main(argv: list[str] | None = None) -> None:
     planner = UniformSpreadPlanner(center)
     truth = GroundTruth(mesh, viewspace, sensor.intrinsics, n_points=2048, n_reference=128)
 
-    sensor.reset_motion()
+    log = RobotEpisodeLog(sensor, candidates)  # what the robot did, view by view
     settings = EpisodeSettings(alpha=0.99, max_views=args.views, stop="true")
-    record = run_episode(planner, sensor, EpisodeViews(first, candidates), settings, truth)
+    record = run_episode(planner, sensor, EpisodeViews(first, candidates, observers=(log,)),
+                         settings, truth)
     iou = mask_iou(record.observations[-1].mask, simulated.last_true_mask)
     print(f"views: {record.views}, true coverage: {record.coverage_true[-1]:.3f}")
-    print(f"candidates dropped as unreachable: {candidates.unreachable} of "
-          f"{sum(e.candidates for e in candidates.log)}")
-    print(f"motion cost (sum |dq|, rad): {sensor.motion_cost():.2f}, per move: "
-          f"{np.round(sensor.step_costs(), 2).tolist()}")
+    print(f"candidates dropped as unreachable: {log.unreachable} of {log.offered}")
+    print(f"motion cost (sum |dq|, rad): {log.motion_cost():.2f}, per move: "
+          f"{np.round(log.step_costs(), 2).tolist()}")
     print(f"segmentation IoU of the last view: {iou:.3f}")
 
 

@@ -18,7 +18,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 from test_captures import (
-    invert,
     render_y_up_scene,
     scene_poses,
     write_bop,
@@ -30,6 +29,7 @@ from test_captures import (
 from activehof.captures import CaptureError, import_capture, read_capture
 from activehof.captures.replay import CapturedViews
 from activehof.cli import main
+from activehof.geometry.camera import invert_rigid
 from activehof.io import atomic_savez
 from activehof.schema import Node
 
@@ -122,7 +122,7 @@ def _as_bop_in_metres(folder: Path) -> None:
     for i, (image, k, pose) in enumerate(zip(raw.images, raw.intrinsics, raw.camera_to_world,
                                              strict=True)):
         shutil.copy(image, folder / "rgb" / f"{i:06d}.png")
-        w2c = invert(pose)
+        w2c = invert_rigid(pose)
         cams[str(i)] = {"cam_K": k.matrix.ravel().tolist(),
                         "cam_R_w2c": w2c[:3, :3].ravel().tolist(),
                         "cam_t_w2c": w2c[:3, 3].tolist()}  # metres, where BOP has mm

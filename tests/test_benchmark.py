@@ -103,12 +103,16 @@ def test_stats_and_paired_differences():
 
 def test_episode_rows_read_the_curves():
     cfg = BenchmarkConfig(planners=("random", "pb-nbv"), max_views=4, budgets=(2, 4))
-    unit = type("U", (), {"params": {"source": {"object_id": "x"}, "group": "g",
-                                     "planner": "pb-nbv", "seed": 0}})()
-    result = {"views": 3, "coverage_true": [0.5, 0.95, 1.0], "point_coverage": [0.1, 0.2, 0.3],
-              "point_coverage_seen": [0.4, 0.6, 0.9], "reconstruction": {"chamfer_l1": 0.002,
-                                                                        "fscore": 0.8},
-              "seconds_per_view": 1.5, "path_length": 0.7}
+    from types import SimpleNamespace
+
+    from activehof.experiments.episodes import EpisodeResult
+
+    unit = SimpleNamespace(params=SimpleNamespace(source=SimpleNamespace(object_id="x"),
+                                                  group="g", planner="pb-nbv", seed=0))
+    result = EpisodeResult(views=3, coverage_true=(0.5, 0.95, 1.0),
+                           point_coverage=(0.1, 0.2, 0.3), point_coverage_seen=(0.4, 0.6, 0.9),
+                           reconstruction={"chamfer_l1": 0.002, "fscore": 0.8},
+                           seconds_per_view=1.5, path_length=0.7)
     row = episode_row(unit, result, cfg)
     assert (row["cov@2"], row["cov@4"], row["dcov@4"]) == (0.6, 0.9, 0.3)
     assert row["auc"] == pytest.approx((0.4 + 0.6 + 0.9 + 0.9) / 4)
@@ -152,9 +156,27 @@ def test_benchmark_cli_names_a_bad_argument(tmp_path, capsys):
 
 def test_a_scaled_mesh_source_keeps_its_scale_in_unit_params():
     from activehof.data.sources import ObjectSource
-    from activehof.experiments.common import source_dict, source_from_dict
+    from activehof.experiments.records import from_plain, to_plain
 
     scaled = ObjectSource("bunny", "bunny", "test", path="bunny.obj", scale=0.1)
-    plain = ObjectSource("box", "box", "test", path="box.obj")
-    assert source_from_dict(source_dict(scaled)) == scaled
-    assert "scale" not in source_dict(plain)  # earlier sweeps keep their unit digests
+    assert to_plain(scaled)["scale"] == 0.1
+    assert from_plain(ObjectSource, to_plain(scaled)) == scaled
+
+
+def test_a_planner_s_revision_enters_only_its_own_unit_digests(tmp_path, monkeypatch):
+    from activehof.experiments import benchmark
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=(0.08, 0.06, 0.05)).export(meshes / "box-a.obj")
+    cfg = BenchmarkConfig(suite="folder", planners=("pb-nbv", "random"), max_views=3,
+                          budgets=(1,))
+    ctx = Context(out=tmp_path / "out", meshes=meshes, progress=False)
+    objects = suite_objects(get_suite("folder"), meshes)
+    before = {u.params.planner: u for u in benchmark.make_units(ctx, cfg, objects, None)}
+    assert before["pb-nbv"].params.label == f"revision {benchmark.REVISIONS['pb-nbv']}"
+    assert before["random"].params.label == ""
+    monkeypatch.setitem(benchmark.REVISIONS, "pb-nbv", benchmark.REVISIONS["pb-nbv"] + 1)
+    after = {u.params.planner: u for u in benchmark.make_units(ctx, cfg, objects, None)}
+    assert after["pb-nbv"].digest != before["pb-nbv"].digest  # its cached units are stale
+    assert after["random"].digest == before["random"].digest

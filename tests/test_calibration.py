@@ -18,14 +18,28 @@ from activehof.model.calibration import (
     Evidence,
     PlannerCalibration,
     Trajectory,
+    direction_spread,
+    evidence_after,
     fit_planner,
     mask_confidence,
     outside_masks,
+    silhouette_missed,
+    sphere_coverage,
     stopped_below,
+    view_directions,
 )
+from activehof.model.regressors import LinearModel, fit_trees, regressor_from_dict
 from activehof.planning.active_hof import ActiveHOFConfig
 from activehof.planning.episode import EpisodeSettings
+from activehof.planning.options import ActiveHOFOptions, CoverOptions, InfoGainOptions
 from activehof.planning.scene import PlanningScene, plan
+
+
+def step_evidence(own: float, views: int, change: float = 0.0, outside: float = 0.0
+                  ) -> Evidence:
+    """Evidence whose view-sphere shares grow with the views, as a planner's spread views do."""
+    return Evidence(own, views, change, 0.0, outside, min(1.0, 0.15 * views),
+                    min(1.0, 0.5 + 0.1 * views), min(0.6, 0.1 * (views - 1)), 0.0)
 
 
 def synthetic_episodes(n: int, rng: np.random.Generator) -> list[Trajectory]:
@@ -36,8 +50,8 @@ def synthetic_episodes(n: int, rng: np.random.Generator) -> list[Trajectory]:
         lag = rng.uniform(0.0, 0.25)
         own = np.minimum(1.0, np.cumsum(rng.uniform(0.1, 0.35, 12)))
         true = np.clip(own - lag * (1 - own / 2) + rng.normal(0, 0.02, 12), 0, 1)
-        evidence = [Evidence(float(c), k + 1, float(c - (own[k - 1] if k else 0.0)), 0.0,
-                             lag / 2) for k, c in enumerate(own)]
+        evidence = [step_evidence(float(c), k + 1, float(c - (own[k - 1] if k else 0.0)),
+                                  lag / 2) for k, c in enumerate(own)]
         out.append(Trajectory(evidence, true.tolist(), f"object-{e}"))
     return out
 
@@ -85,7 +99,7 @@ def test_too_few_episodes_give_no_stop_and_bad_settings_are_refused():
     rng = np.random.default_rng(2)
     few = fit_planner(synthetic_episodes(8, rng), delta=0.1)  # 4 calibration episodes < 9
     assert all(q == math.inf for q in few.quantiles)
-    assert not few.stops(Evidence(0.99, 5, 0.0, 0.0, 0.0), 0.8)
+    assert not few.stops(step_evidence(0.99, 5), 0.8)
     with pytest.raises(ValueError, match="delta"):
         fit_planner(synthetic_episodes(8, rng), delta=0.0)
     with pytest.raises(ValueError, match="at least 4 episodes on 2 objects"):
@@ -93,20 +107,69 @@ def test_too_few_episodes_give_no_stop_and_bad_settings_are_refused():
 
 
 def test_calibration_files_round_trip_and_damage_is_named(tmp_path):
-    entry = PlannerCalibration((0.0, 1.0) + (0.0,) * 7, (0.05, 0.0, 0.0, 0.0),
+    rng = np.random.default_rng(3)
+    fitted = fit_planner(synthetic_episodes(40, rng), delta=0.1)  # trees
+    entry = PlannerCalibration(LinearModel(("own",), (0.0, 1.0)), LinearModel((), (0.05,)),
                                (math.inf,) + (1.0,) * (len(LEVELS) - 1), 0.1, 30)
-    calibration = CoverageCalibration("abc", {"active-hof": entry}, {"objects": ["shoe-0001"]})
+    calibration = CoverageCalibration("abc", {"active-hof": entry, "active-hof-hull": fitted},
+                                      {"objects": ["shoe-0001"]})
     path = tmp_path / "m.calibration.json"
     calibration.save(path)
     assert "Infinity" not in path.read_text()  # plain JSON: an unreachable bound is null
     back = CoverageCalibration.load(path)
     assert back.for_planner("active-hof") == entry and back.for_planner("oracle") is None
-    path.write_text('{"version": 99, "planners": {}}')
+    assert back.for_planner("active-hof-hull") == fitted
+    probe = synthetic_episodes(1, rng)[0].evidence
+    np.testing.assert_array_equal(back.planners["active-hof-hull"].scores(probe)[0],
+                                  fitted.scores(probe)[0])
+    path.write_text('{"version": 2, "planners": {}}')
     with pytest.raises(CorruptFileError, match="m.calibration.json.*version"):
         CoverageCalibration.load(path)
-    path.write_text('{"version": 2, "planners": {"active-hof": {"coefficients": [1]}}}')
+    path.write_text('{"version": 3, "planners": {"active-hof": {"estimator": {"kind": "x"}}}}')
     with pytest.raises(CorruptFileError, match="damaged"):
         CoverageCalibration.load(path)
+    damaged = entry.estimator.to_dict() | {"features": ["own", "cheer"],
+                                           "coefficients": [0.0, 1.0, 0.0]}
+    with pytest.raises(ValueError, match="cheer"):
+        PlannerCalibration(regressor_from_dict(damaged), entry.scale, entry.quantiles, 0.1, 30)
+
+
+def test_tree_ensembles_predict_as_the_fitted_boosting_does():
+    from sklearn.ensemble import GradientBoostingRegressor
+
+    from activehof.model import regressors
+
+    rng = np.random.default_rng(4)
+    x = rng.uniform(0, 1, (300, 3))
+    y = np.sin(3 * x[:, 0]) + x[:, 1] * x[:, 2] + rng.normal(0, 0.05, 300)
+    trees = fit_trees(x, y, ("a", "b", "c"))
+    reference = GradientBoostingRegressor(
+        n_estimators=regressors.TREES, max_depth=regressors.TREE_DEPTH,
+        learning_rate=regressors.LEARNING_RATE, min_samples_leaf=regressors.MIN_LEAF,
+        random_state=0).fit(x, y)
+    fresh = rng.uniform(0, 1, (50, 3))
+    np.testing.assert_allclose(trees.predict(fresh), reference.predict(fresh), atol=1e-9)
+    assert trees == fit_trees(x, y, ("a", "b", "c"))  # deterministic
+    assert regressor_from_dict(trees.to_dict()) == trees
+
+
+def test_view_sphere_evidence_of_known_axes():
+    from activehof.geometry.visibility import fibonacci_sphere
+
+    up, side = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    poses = np.stack([look_at(0.5 * up, np.zeros(3)), look_at(0.5 * side, np.zeros(3))])
+    directions = view_directions(poses)
+    np.testing.assert_allclose(directions, [up, side], atol=1e-12)
+    # One view covers a cap of solid angle 2 pi (1 - cos 45°): 14.6 % of the sphere.
+    assert sphere_coverage(directions[:1], 45.0) == pytest.approx(
+        (1 - np.cos(np.radians(45))) / 2, abs=0.01)
+    assert sphere_coverage(directions[:1], 90.0) == pytest.approx(0.5, abs=0.01)
+    # Two perpendicular hemispheres overlap in a quarter of the sphere: 3/4 covered.
+    assert sphere_coverage(directions, 90.0) == pytest.approx(0.75, abs=0.01)
+    assert direction_spread(directions[:1]) == pytest.approx(0.0, abs=1e-12)
+    assert direction_spread(directions) == pytest.approx(1 - np.sqrt(0.5))
+    assert direction_spread(np.array([up, -up])) == pytest.approx(1.0)
+    assert sphere_coverage(fibonacci_sphere(256), 1.0) == 1.0
 
 
 def square_observation() -> Observation:
@@ -127,9 +190,24 @@ def test_mask_evidence_marks_the_points_the_silhouettes_contradict():
     np.testing.assert_allclose(mask_confidence(points, [obs, obs]), [1.0, 0.0, 1.0])
 
 
+def test_silhouette_evidence_counts_the_mask_cells_the_belief_leaves_empty():
+    obs = square_observation()  # the mask: pixels 15-24 of 40; cells of 40 / 8 = 5 px
+    assert silhouette_missed(np.zeros((0, 3)), obs, cells=8) == 1.0
+    centre = np.zeros((1, 3))  # projects to pixel (20, 20): cell (4, 4), which with its
+    # neighbours covers cells 3-5; the mask's cells (half their pixels on it) are 3 and 4
+    assert silhouette_missed(centre, obs, cells=8) == 0.0
+    off = np.array([[0.12, 0.0, 0.0]])  # far right of the image: no mask cell near it
+    assert silhouette_missed(off, obs, cells=8) == 1.0
+    behind = np.array([[0.0, 0.0, 0.9]])  # behind the camera: projects nowhere
+    assert silhouette_missed(behind, obs, cells=8) == 1.0
+    evidence = evidence_after([0.5], [10], np.concatenate([centre, off]), [obs])
+    assert evidence.outside_masks == 0.5 and evidence.views == 1
+    assert evidence.sphere_seen == pytest.approx(0.5, abs=0.01) and evidence.spread == 0.0
+
+
 def identity_calibration() -> PlannerCalibration:
     """estimate = own, bound = own - 0.05 (q = 1, sigma = 0.05) at every level."""
-    return PlannerCalibration((0.0, 1.0) + (0.0,) * 7, (0.05, 0.0, 0.0, 0.0),
+    return PlannerCalibration(LinearModel(("own",), (0.0, 1.0)), LinearModel((), (0.05,)),
                               (1.0,) * len(LEVELS), 0.1, 30)
 
 
@@ -169,9 +247,9 @@ def test_a_learned_planner_without_calibration_is_refused_before_planning(scene)
 
 
 @pytest.mark.parametrize(("make", "field", "allowed"), [
-    (lambda: EpisodeSettings(visibility="exakt"), "visibility", "'fast', 'hpr'"),
-    (lambda: EpisodeSettings(cover_order="tuor"), "cover_order", "'gain', 'tour', 'arm-tour'"),
-    (lambda: EpisodeSettings(ig_metric="nope"), "ig_metric", "'occlusion-aware'"),
+    (lambda: ActiveHOFOptions(visibility="exakt"), "visibility", "'fast', 'hpr'"),
+    (lambda: CoverOptions(order="tuor"), "order", "'gain', 'tour', 'arm-tour'"),
+    (lambda: InfoGainOptions(metric="nope"), "metric", "'occlusion-aware'"),
     (lambda: EpisodeSettings(stop="never"), "stop", "'own', 'true', 'calibrated'"),
     (lambda: ActiveHOFConfig(visibility="exact"), "visibility", "'fast', 'hpr'"),
 ])

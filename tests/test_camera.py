@@ -1,10 +1,12 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from activehof.geometry.camera import (
     Intrinsics,
     backproject_depth,
+    invert_rigid,
     look_at,
     project,
     unproject,
@@ -73,6 +75,26 @@ def test_project_unproject_round_trip(eye, u, v, z):
 def test_world_to_camera_inverts_pose():
     pose = look_at(np.array([0.3, -0.2, 0.4]), np.array([0.0, 0.0, 0.05]))
     assert np.allclose(world_to_camera(pose) @ pose, np.eye(4), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), count=st.integers(1, 5),
+       scale=st.sampled_from([1e-3, 1.0, 1e3]))
+def test_invert_rigid_is_the_inverse_of_random_rigid_transforms(seed, count, scale):
+    """T @ inv(T) = inv(T) @ T = I for random rigid T, one or a batch at once, and the same as
+    the general inverse (which the robot cell used before)."""
+    rng = np.random.default_rng(seed)
+    transforms = np.tile(np.eye(4), (count, 1, 1))
+    transforms[:, :3, :3] = Rotation.random(count, random_state=seed).as_matrix()
+    transforms[:, :3, 3] = rng.normal(size=(count, 3)) * scale
+    inverse = invert_rigid(transforms)
+    eye = np.broadcast_to(np.eye(4), inverse.shape)
+    tol = 1e-12 * max(scale, 1.0)
+    np.testing.assert_allclose(transforms @ inverse, eye, atol=tol)
+    np.testing.assert_allclose(inverse @ transforms, eye, atol=tol)
+    np.testing.assert_allclose(inverse, np.linalg.inv(transforms), atol=tol)
+    np.testing.assert_array_equal(invert_rigid(transforms[0]), inverse[0])  # batch = one by one
+    np.testing.assert_array_equal(inverse[:, 3], np.broadcast_to([0.0, 0, 0, 1], (count, 4)))
 
 
 def test_backproject_depth_plane():

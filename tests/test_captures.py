@@ -14,11 +14,10 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from activehof.capture.camera_sim import SimulatedCamera
-from activehof.captures import CaptureError, import_capture, read_capture
-from activehof.captures.formats import invert
+from activehof.captures import CaptureError, RawCapture, import_capture, read_capture
 from activehof.captures.frame import optical_axes_centre, roll_to_upright, roll_view
 from activehof.cli import main
-from activehof.geometry.camera import Intrinsics, look_at
+from activehof.geometry.camera import Intrinsics, invert_rigid, look_at
 
 W, H = 48, 36
 K = Intrinsics(W, H, 50.0, 51.0, 23.5, 18.25)
@@ -69,7 +68,7 @@ def write_colmap(root: Path, poses: np.ndarray) -> Path:
                                        f"{K.cy}\n")
     lines = ["# image list"]
     for i, (name, pose) in enumerate(zip(names, poses, strict=True)):
-        w2c = invert(pose)
+        w2c = invert_rigid(pose)
         q = rotation_to_quaternion(w2c[:3, :3])
         lines += [f"{i + 1} {' '.join(repr(float(v)) for v in q)} "
                   f"{' '.join(repr(float(v)) for v in w2c[:3, 3])} 1 {name}", "1.0 2.0 -1"]
@@ -81,7 +80,7 @@ def write_bop(root: Path, poses: np.ndarray) -> Path:
     write_images(root / "rgb", [f"{i:06d}.png" for i in range(len(poses))])
     cams = {}
     for i, pose in enumerate(poses):
-        w2c = invert(pose)
+        w2c = invert_rigid(pose)
         cams[str(i)] = {"cam_K": K.matrix.ravel().tolist(),
                         "cam_R_w2c": w2c[:3, :3].ravel().tolist(),
                         "cam_t_w2c": (w2c[:3, 3] * 1000).tolist(), "depth_scale": 1.0}
@@ -97,7 +96,7 @@ def write_middlebury(root: Path, poses: np.ndarray, images: list[np.ndarray] | N
         name = f"m{i:04d}.png"
         image = np.zeros((k.height, k.width, 3), np.uint8) if images is None else images[i]
         Image.fromarray(image).save(root / name)
-        w2c = invert(pose)
+        w2c = invert_rigid(pose)
         values = [*k.matrix.ravel(), *w2c[:3, :3].ravel(), *w2c[:3, 3]]
         lines.append(name + " " + " ".join(repr(float(v)) for v in values))
     (root / "scene_par.txt").write_text("\n".join(lines) + "\n")
@@ -253,6 +252,22 @@ def test_replay_chooses_among_the_captured_views(imported, tmp_path, capsys, pla
         assert recon is None and not (out / "reconstruction.json").exists()
 
 
+def test_the_replay_sensor_returns_the_frame_of_exactly_a_captured_pose(imported):
+    from activehof.captures.replay import CapturedViews, CapturedViewsSensor
+
+    views = CapturedViews.load(imported)
+    sensor = CapturedViewsSensor(views)
+    for i in (0, 7, len(views.camera_to_world) - 1):
+        obs = sensor.capture(views.camera_to_world[i].copy())
+        assert sensor.index_of(views.camera_to_world[i]) == i
+        np.testing.assert_array_equal(obs.rgb, views.rgb[i])
+        np.testing.assert_array_equal(obs.camera_to_world, views.camera_to_world[i])
+    near = views.camera_to_world[3].copy()
+    near[0, 3] += 1e-3
+    with pytest.raises(ValueError, match="only return captured views"):
+        sensor.capture(near)
+
+
 def test_replay_refuses_a_folder_that_is_not_an_import(tmp_path, capsys):
     assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o")]) == 2
     assert "not an imported capture" in capsys.readouterr().err
@@ -280,3 +295,46 @@ def test_a_mask_that_misses_part_of_the_object_in_one_view_carves_only_without_t
         heights[fraction] = hull[:, 2].max() - hull[:, 2].min()
     assert heights[0.1] >= 0.08 - grid.voxel_size  # one wrong view among 20 does not carve
     assert heights[0.0] < heights[0.1] - 2 * grid.voxel_size  # any one view does
+
+
+def _read_toy(path: Path) -> RawCapture:
+    """A toy format: one JSON file of image names, intrinsics and OpenCV camera_to_world."""
+    doc = json.loads(path.read_text())
+    return RawCapture([path.parent / n for n in doc["images"]],
+                      [Intrinsics(*k) for k in doc["intrinsics"]], np.array(doc["poses"]))
+
+
+def test_a_registered_toy_format_imports_through_the_cli(tmp_path, capsys, monkeypatch):
+    from activehof.captures.formats import FORMATS, FormatSpec, format_table
+
+    src, _ = render_y_up_scene(tmp_path / "src", n=12)
+    raw = read_capture(src, "middlebury")
+    toy = src / "capture.toy.json"
+    toy.write_text(json.dumps({
+        "images": [p.name for p in raw.images],
+        "intrinsics": [[k.width, k.height, k.fx, k.fy, k.cx, k.cy] for k in raw.intrinsics],
+        "poses": raw.camera_to_world.tolist()}))
+    monkeypatch.setitem(FORMATS, "toy", FormatSpec("toy", "a toy JSON file", "OpenCV",
+                                                   _read_toy))
+    assert "| `toy` | a toy JSON file | OpenCV |" in format_table()
+    common = ["--up", "+y", "--hull-resolution", "16", "--json"]
+    assert main(["import", str(toy), "--format", "toy", "--out", str(tmp_path / "t"),
+                 *common]) == 0
+    assert main(["import", str(src), "--format", "middlebury", "--out", str(tmp_path / "m"),
+                 *common]) == 0
+    summaries = [json.loads(line) for line in capsys.readouterr().out.strip().splitlines()]
+    assert summaries[0]["format"] == "toy" and summaries[0]["views"] == 12
+    with np.load(tmp_path / "t" / "views.npz") as t, np.load(tmp_path / "m" / "views.npz") as m:
+        np.testing.assert_allclose(t["camera_to_world"], m["camera_to_world"], atol=1e-12)
+        assert (t["mask"] == m["mask"]).all()
+    monkeypatch.delitem(FORMATS, "toy")
+    assert main(["import", str(toy), "--format", "toy", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_the_docs_format_table_is_the_registry():
+    from activehof.captures.formats import format_table
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "captures.md"
+    assert format_table() in docs.read_text(), (
+        "docs/captures.md's format table differs from the registry; paste "
+        "activehof.captures.formats.format_table() there")

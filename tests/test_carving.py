@@ -16,13 +16,19 @@ from activehof.geometry.camera import Intrinsics, look_at, project
 from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.objects.mesh import sample_surface
 from activehof.planning.episode import EpisodeSettings
+from activehof.planning.options import ActiveHOFOptions
 from activehof.planning.scene import PlanningScene, plan
-from activehof.reconstruction.carving import carve, observed_free, solid_from_surface
+from activehof.reconstruction.carving import (
+    SilhouetteCarver,
+    carve,
+    measured_points,
+    observed_free,
+    solid_from_surface,
+)
 from activehof.reconstruction.depth_fusion import (
     DepthFusionConfig,
     fuse_depth,
     fuse_points,
-    measured_points,
     predicted_draws,
 )
 
@@ -211,13 +217,13 @@ def test_belief_surface_lies_on_the_voxel_faces_and_faces_outwards():
 
 
 def test_silhouette_fusion_reads_no_depth_and_trims_the_blob_to_the_visual_hull(cup):
-    """use_depth=False (active-hof-hull): a blob much larger than the cup is cut down to the
+    """A silhouette carver (active-hof-hull): a blob much larger than the cup is cut down to the
     cup's visual hull by the masks alone, the depth is never read, and (masks cannot show a
     cavity) the lid over the opening stays."""
     blob = sample_surface(trimesh.creation.icosphere(3, radius=0.12), 12000, seed=0)[0]
     blob += [0.0, 0.0, 0.05]
     views = [view(cup, azimuth, 10) for azimuth in (0, 90, 180, 270)] + [view(cup, 30, 70)]
-    config = DepthFusionConfig(resolution=40, use_depth=False)
+    config = DepthFusionConfig(resolution=40, carver=SilhouetteCarver())
     surface = fuse_depth(blob, views, config)
     assert surface.is_watertight
     radial = np.linalg.norm(surface.vertices[:, :2], axis=1)
@@ -237,7 +243,7 @@ def test_silhouette_fusion_reads_no_depth_and_trims_the_blob_to_the_visual_hull(
 
 def test_only_a_silhouette_reconstruction_draws_extra_predicted_points():
     assert predicted_draws(500, DepthFusionConfig()) == 500
-    assert predicted_draws(500, DepthFusionConfig(use_depth=False)) == 1000
+    assert predicted_draws(500, DepthFusionConfig(carver=SilhouetteCarver())) == 1000
 
 
 def test_carve_fraction_keeps_what_only_a_few_masks_call_empty(box_mesh):
@@ -252,8 +258,8 @@ def test_carve_fraction_keeps_what_only_a_few_masks_call_empty(box_mesh):
     assert carve(beside, [honest, *blind], 0.005, carve_fraction=0.3).tolist() == [True, True]
     with pytest.raises(ValueError, match="carve fraction"):
         carve(beside, [honest], 0.005, carve_fraction=1.0)
-    with pytest.raises(ValueError, match="carve fraction"):
-        EpisodeSettings(carve_fraction=-0.1)
+    with pytest.raises(ValueError, match=r"carve_fraction must be in \[0, 1\), got -0.1"):
+        ActiveHOFOptions(carve_fraction=-0.1)
 
 
 def test_a_voxel_hidden_behind_the_measured_surface_does_not_vote(box_mesh):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import trimesh
@@ -23,12 +21,15 @@ from activehof.planning import (
     make_planner,
     run_episode,
 )
+from activehof.planning.choice import ChoiceContext
 from activehof.planning.cover import (
     ReplannedCoverChoice,
     angle_costs,
     tour_length,
     tour_order,
 )
+from activehof.planning.options import CoverOptions
+from activehof.planning.registry import planner_spec
 from activehof.planning.scene import PlanningScene, plan
 from activehof.planning.set_cover import (
     greedy_partial_cover,
@@ -55,19 +56,13 @@ def test_exact_cover_beats_greedy_where_greedy_is_myopic():
         solve_partial_cover(SETS[:1], 5)
 
 
-class _StubPlanner:
-    """What a choice rule reads of a planner: the coverage state, the candidates' voxels and the
-    poses taken, on a hand-made set system."""
-
-    def __init__(self, sees: np.ndarray):
-        self.last_voxels = sees
-        self.poses: list[np.ndarray] = []
-        n = sees.shape[1]
-        self._state = SimpleNamespace(target=np.ones(n, bool), covered=np.zeros(n, bool),
-                                      num_target=n, num_covered=0, fraction=0.0)
-
-    def coverage(self) -> SimpleNamespace:
-        return self._state
+def _context(sees: np.ndarray, candidates: np.ndarray | None = None) -> ChoiceContext:
+    """All a choice rule reads, on a hand-made set system: candidates seeing ``sees`` (n, M),
+    nothing covered yet, one view taken (at the identity) that sees nothing."""
+    n, m = sees.shape
+    candidates = np.zeros((n, 4, 4)) if candidates is None else candidates
+    return ChoiceContext.build(candidates, sees.sum(1), sees, np.ones(m, bool),
+                               np.zeros(m, bool), np.eye(4)[None], np.zeros((1, m), bool))
 
 
 def test_the_cover_keeps_the_greedy_view_unless_it_costs_a_view():
@@ -77,10 +72,10 @@ def test_the_cover_keeps_the_greedy_view_unless_it_costs_a_view():
                      [0, 0, 1, 1, 1, 1],
                      [1, 1, 0, 0, 0, 1]], bool)
     choice = ReplannedCoverChoice(1.0)
-    assert choice.choose(_StubPlanner(ties), np.zeros((3, 4, 4)), ties.sum(1)) == 0
+    assert choice.choose(_context(ties)) == 0
     assert choice.views_left() == 2
     # In the textbook case greedy's first view costs a view: the cover leaves it.
-    picked = choice.choose(_StubPlanner(SETS), np.zeros((3, 4, 4)), SETS.sum(1))
+    picked = choice.choose(_context(SETS))
     assert picked in (1, 2) and choice.views_left() == 2
 
 
@@ -115,9 +110,7 @@ def test_the_cover_plus_tour_objective_visits_the_cover_with_the_shortest_tour()
     for alternatives in (2, 5):
         choice = ReplannedCoverChoice(1.0, order="arm-tour", tour_costs=line_costs,
                                       alternatives=alternatives)
-        planner = _StubPlanner(TWO_COVERS)
-        planner.poses = [np.eye(4)]
-        assert choice.choose(planner, candidates, TWO_COVERS.sum(1)) == 2
+        assert choice.choose(_context(TWO_COVERS, candidates)) == 2
         assert choice.last is not None and choice.last.views == [2, 3]
     with pytest.raises(ValueError, match="needs a robot"):
         ReplannedCoverChoice(0.9, order="arm-tour")
@@ -126,7 +119,7 @@ def test_the_cover_plus_tour_objective_visits_the_cover_with_the_shortest_tour()
     with pytest.raises(ValueError, match="tour"):
         ReplannedCoverChoice(0.9, order="gain", alternatives=4)
     with pytest.raises(ValueError, match="tour"):
-        EpisodeSettings(cover_alternatives=4)
+        CoverOptions(alternatives=4)
 
 
 def test_tour_order_follows_the_costs_and_tour_length_adds_them_up():
@@ -249,8 +242,8 @@ def test_cover_planners_run_on_a_prediction_and_estimate_the_views_left():
             return sample_surface(mesh, n, seed=seed)[0]
 
     for name in ("active-hof-cover", "active-hof-depth-cover"):
-        record, planner = plan(scene, name, EpisodeSettings(alpha=0.9, candidates=40,
-                                                            cover_order="tour"), Surface())
+        spec = planner_spec(name).configured(cover_order="tour")
+        record, planner = plan(scene, spec, EpisodeSettings(alpha=0.9, candidates=40), Surface())
         left = [s.views_left for s in record.steps[1:]]
         assert record.steps[0].views_left is None and all(v is not None for v in left)
         assert record.stopped_by == "own" and record.coverage_pred[-1] >= 0.9 - 1e-9

@@ -5,20 +5,23 @@ from __future__ import annotations
 import csv
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from activehof.cli import main
+from activehof.configs import Bounds, option
 from activehof.data.build import BuildConfig, build_dataset
 from activehof.data.render import RenderConfig
 from activehof.data.sources import procedural_sources
 from activehof.data.store import Dataset
-from activehof.experiments import EXPERIMENTS, multiview
+from activehof.experiments import multiview
 from activehof.experiments.common import views_stats
 from activehof.experiments.entropy import entropy_maps
-from activehof.experiments.runner import Unit, run_units
+from activehof.experiments.registry import EXPERIMENTS
+from activehof.experiments.runner import CACHE_VERSION, Unit, UnitFailure, run_units
 from activehof.experiments.tables import Table
 from activehof.planning.episode import first_reach
 
@@ -102,11 +105,50 @@ def test_runner_caches_resumes_recomputes_stale_units_and_reports_errors(tmp_pat
     fresh = run_units(_square, units, tmp_path, resume=False, progress=False)
     assert fresh[0]["t"] != first[0]["t"]
     bad = run_units(_square, [Unit("neg", {"x": -1})], tmp_path, progress=False)
-    assert bad[0]["error"] == "ValueError: negative" and not (tmp_path / "neg.json").exists()
+    assert isinstance(bad[0], UnitFailure) and bad[0].error == "ValueError: negative"
+    assert not (tmp_path / "neg.json").exists()
     with pytest.raises(ValueError, match="unique"):
         run_units(_square, [units[0], units[0]], None, progress=False)
     with pytest.raises(ValueError, match="file name"):
         Unit("a/b", {})
+
+
+@dataclass(frozen=True)
+class _Point:
+    x: float
+    tags: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Cube:
+    side: float
+    corner: _Point | None
+    volume: float
+
+
+def _cube(params: _Point) -> _Cube:
+    return _Cube(params.x, _Point(params.x, ("corner",)), np.float64(params.x) ** 3)
+
+
+def test_typed_units_round_trip_through_the_cache_and_another_version_is_recomputed(tmp_path):
+    units = [Unit(f"c{i}", _Point(float(i), ("a", "b"))) for i in range(1, 3)]
+    first = run_units(_cube, units, tmp_path, progress=False)
+    # In-process results are what the cache gives back: the same types, Python floats.
+    assert first == [_Cube(1.0, _Point(1.0, ("corner",)), 1.0), _Cube(2.0, _Point(2.0, (
+        "corner",)), 8.0)]
+    assert type(first[1].volume) is float
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.json")}
+    assert run_units(_cube, units, tmp_path, progress=False) == first
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.glob("*.json")} == stamps
+    cached = json.loads((tmp_path / "c1.json").read_text())
+    assert cached["version"] == CACHE_VERSION and cached["params"] == {"x": 1.0,
+                                                                       "tags": ["a", "b"]}
+    # A cache file of another version (or shape) is recomputed, never read.
+    (tmp_path / "c1.json").write_text(json.dumps({**cached, "version": CACHE_VERSION - 1}))
+    (tmp_path / "c2.json").write_text(json.dumps({**cached, "result": {"side": 2.0}}))
+    assert run_units(_cube, units, tmp_path, progress=False) == first
+    assert all(p.stat().st_mtime_ns != stamps[p] for p in tmp_path.glob("*.json"))
+    assert json.loads((tmp_path / "c1.json").read_text())["version"] == CACHE_VERSION
 
 
 def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):
@@ -128,9 +170,9 @@ def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):
         assert per_k[str(k)]["iou_std"] == pytest.approx(ref["per_k"][k]["iou_std"])
 
 
-def _values(results: list[dict]) -> np.ndarray:
-    return np.array([[row[k] for k in ("k", "iou", "chamfer_l1", "fscore")]
-                     for r in results for row in r["rows"]])
+def _values(results: list) -> np.ndarray:
+    return np.array([[row.k, row.iou, row.chamfer_l1, row.fscore]
+                     for r in results for row in r.rows])
 
 
 def test_process_pool_gives_the_in_process_results_and_caches_them(tmp_path):
@@ -341,7 +383,7 @@ def test_report_gathers_every_experiment(quick_runs, tmp_path, capsys):
 
 def test_clear_errors(tmp_path, capsys):
     assert main(["experiment", "coverage", "--out", str(tmp_path), "--alphas", "70,80"]) == 2
-    assert "fractions in (0, 1]" in capsys.readouterr().err
+    assert "--alphas: each value must be in (0, 1], got 70" in capsys.readouterr().err
     assert main(["experiment", "report", "--results", str(tmp_path / "none"),
                  "--out", str(tmp_path)]) == 2
     assert main(["experiment", "report", "--results", str(tmp_path), "--out", str(tmp_path),
@@ -432,3 +474,62 @@ def test_paired_interval_treats_objects_as_the_sample():
     naive = stats.t.interval(0.95, 7, loc=0.0, scale=stats.sem([1.0] * 4 + [-1.0] * 4))
     assert wide[1] - wide[0] > naive[1] - naive[0]
     assert all(np.isnan(object_interval(["a", "a"], np.array([1.0, 2.0]))))
+
+
+# --- a toy experiment registered from outside: the CLI, the cache and the report read it -------
+
+@dataclass(frozen=True)
+class ToyConfig:
+    count: int = option(3, "how many squares", bounds=Bounds(1))
+    levels: tuple[float, ...] = option((0.5,), "levels to mark", bounds=Bounds(0.0, 1.0))
+    loud: bool = option(False, "shout the title")
+    hidden: int = 7
+    """Not an option: no metadata."""
+
+
+def _toy_unit(params: _Point) -> _Cube:
+    return _Cube(params.x, None, params.x ** 2)
+
+
+def _toy_run(ctx, cfg: ToyConfig) -> dict:
+    from activehof.experiments.common import failures_of, write_outputs
+
+    units = [Unit(f"n{i}", _Point(float(i))) for i in range(cfg.count)]
+    results = ctx.sweep(_toy_unit, units, "toy")
+    table = Table("T", "Squares!" if cfg.loud else "Squares", ["n", "n^2"],
+                  [[f"{r.side:g}", f"{r.volume:g}"] for r in results])
+    return write_outputs(ctx, "toy", {"count": cfg.count, "levels": list(cfg.levels)},
+                         [{"n": r.side} for r in results], {}, [table], ["a finding"], [],
+                         failures_of(units, results))
+
+
+def test_a_registered_toy_experiment_runs_through_the_cli_and_the_report(tmp_path, capsys,
+                                                                         monkeypatch):
+    from activehof.experiments.registry import ExperimentSpec
+
+    spec = ExperimentSpec("toy", ToyConfig, lambda quick: ToyConfig(count=2 if quick else 3),
+                          _toy_run, "A toy experiment (Table T)", "it is a toy",
+                          needs_data=False)
+    monkeypatch.setitem(EXPERIMENTS, "toy", spec)
+    assert main(["experiment", "toy", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "--count COUNT" in text and "how many squares (default 3; --quick: 2)" in text
+    assert "--loud" in text and "--hidden" not in text
+    out = tmp_path / "runs" / "toy"
+    assert main(["experiment", "toy", "--out", str(out), "--count", "4", "--levels",
+                 "0.25,0.75", "--loud", "--workers", "1", "--json"]) == 0
+    data = json.loads((out / "results.json").read_text())
+    assert data["settings"] == {"count": 4, "levels": [0.25, 0.75]}
+    assert data["tables"][0]["title"] == "Squares!" and data["tables"][0]["rows"][3] == ["3", "9"]
+    assert data["command"].endswith("--count 4 --levels 0.25,0.75 --loud")
+    assert len(list((out / "units").glob("*.json"))) == 4
+    capsys.readouterr()
+    assert main(["experiment", "toy", "--out", str(tmp_path / "bad"), "--count", "0"]) == 2
+    assert "--count: must be at least 1, got 0" in capsys.readouterr().err
+    assert main(["experiment", "report", "--results", str(tmp_path / "runs"), "--out",
+                 str(tmp_path / "report"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["experiments"] == ["toy"] and "toy" not in summary["missing"]
+    md = (tmp_path / "report" / "results.md").read_text()
+    assert "## A toy experiment (Table T)" in md and "Why ours differs: it is a toy" in md
+    assert "**Table T.** Squares!" in md

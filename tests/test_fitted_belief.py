@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from activehof.capture.camera_sim import SimulatedCamera
@@ -19,9 +21,9 @@ from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
 from activehof.objects.mesh import sample_surface
 from activehof.planning.checks import ShrunkSurface
-from activehof.planning.fitted_belief import FittedBelief, FittedPredictor
+from activehof.planning.fitted_belief import FittedBelief, FittedPredictor, turned_offset
 from activehof.planning.registry import REGISTRY
-from activehof.reconstruction.fitting import FitConfig, fit_loss, view_targets
+from activehof.reconstruction.fitting import FitConfig, fit, fit_loss, view_targets
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -199,6 +201,97 @@ def test_fitted_belief_plans_on_the_fitted_prediction(with_handle, no_handle_pre
     assert "active-hof-fit" in REGISTRY and REGISTRY["active-hof-fit"].needs_predictor
 
 
+def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_prediction):
+    """Fitting after every view, as a planner's belief does: the first fit is cold, each later
+    one starts from the last offset and takes the warm steps."""
+    config = FitConfig(steps=30, warm_steps=10, lr=1e-2, **FAST)
+    fitted = FittedPredictor(no_handle_prediction, config)
+    fitted.reset()
+    for observation in with_handle:
+        fitted.add(observation)
+        after = fitted.sample(2048, seed=3)
+    assert [r.warm for r in fitted.records] == [False] + [True] * (len(with_handle) - 1)
+    assert [r.steps for r in fitted.records][1:] == [10] * (len(with_handle) - 1)
+    assert in_handle(after).mean() > 0.04
+
+
+def test_a_warm_fit_from_a_fitted_offset_stays_put(with_handle, no_handle_prediction):
+    """Warm-started from the offset a long fit reached on the same images, a fit has little
+    left to do: it moves the points far less than the fit did, and never raises the loss."""
+    config = FitConfig(steps=60, lr=1e-2, **FAST)
+    predictor = no_handle_prediction
+    cold = FittedPredictor(predictor, config)
+    cold.reset()
+    for observation in with_handle:
+        cold.add(observation)
+    cold.sample(16)
+    start_offset = cold.offset
+    assert start_offset is not None
+    pooled, yaw = predictor.pooled()
+    model = predictor.model
+    x = predictor.unit_ball(config.points, seed=5)
+    with torch.no_grad():
+        theta = model.theta(pooled)
+        features = model.apply_f(theta, x, hidden=True)[0]
+    fan_in, fan_out = model.f_shapes[-1]
+    head = theta[:, -(fan_in * fan_out + fan_out):]
+
+    def decode(params: torch.Tensor) -> torch.Tensor:
+        w = params[0, :fan_in * fan_out].view(fan_in, fan_out)
+        return model.to_world((features @ w + params[0, fan_in * fan_out:])[None], yaw)[0]
+
+    views = [view_targets(o, predictor.origin, config, config.points) for o in with_handle]
+    warm = fit(decode, head, views, config, init=start_offset[0], steps=10)
+    moved_by_warm = (decode(head + warm.delta) - decode(head + start_offset[0])).norm(dim=1)
+    moved_by_cold = (decode(head + start_offset[0]) - decode(head)).norm(dim=1)
+    assert warm.loss_after <= warm.loss_before
+    assert float(moved_by_warm.mean()) < 0.2 * float(moved_by_cold.mean())
+
+
+def test_early_stop_ends_a_fit_whose_loss_stops_falling(with_handle):
+    """With a patience, a fit whose loss does not fall (here: a zero learning rate) stops after
+    that many steps, keeping its start; without one it takes every step."""
+    surface = sample_surface(cup(True), 256, seed=0)[0]
+    start = torch.as_tensor(0.5 * surface, dtype=torch.float32)  # shrunk: the cover term pulls
+    targets = [view_targets(o, np.zeros(3), FitConfig(), 256) for o in with_handle[:2]]
+
+    def decode(params: torch.Tensor) -> torch.Tensor:
+        return params.view(-1, 3)
+
+    stalled = fit(decode, start, targets, FitConfig(lr=0.0, steps=20, patience=3))
+    assert stalled.steps == 3 and stalled.loss_before > 0
+    assert torch.equal(stalled.delta, torch.zeros_like(start))
+    assert fit(decode, start, targets, FitConfig(lr=0.0, steps=20)).steps == 20
+
+
+@pytest.fixture(scope="module")
+def small_model() -> MultiHOF:
+    return MultiHOF(ModelConfig(image_size=32, f_hidden=(16,), g2_hidden=(8,), mode="canonical"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), st.integers(0, 2**16))
+def test_a_turned_offset_moves_the_world_points_as_before(small_model, yaw_old, yaw_new, seed):
+    """The output layer's offset, turned by the change of the frame's yaw, corrects the world
+    points exactly as it did in the old frame (for the same hidden features)."""
+    gen = torch.Generator().manual_seed(seed)
+    model = small_model
+    fan_in, fan_out = model.f_shapes[-1]
+    features = torch.rand(64, fan_in, generator=gen, dtype=torch.float64)
+    delta = torch.randn(1, fan_in * fan_out + fan_out, generator=gen, dtype=torch.float64)
+
+    def correction(offset: torch.Tensor, yaw: float) -> torch.Tensor:
+        w = offset[0, :fan_in * fan_out].view(fan_in, fan_out)
+        out = features @ w + offset[0, fan_in * fan_out:]
+        angle = torch.tensor([yaw], dtype=torch.float64)
+        return model.to_world(out[None], angle)[0] - model.to_world(0 * out[None], angle)[0]
+
+    turned = turned_offset(delta, "output", model,
+                           torch.tensor([yaw_old - yaw_new], dtype=torch.float64))
+    torch.testing.assert_close(correction(turned, yaw_new), correction(delta, yaw_old))
+    assert turned_offset(delta, "code", model, torch.tensor([1.0])) is delta
+
+
 def test_resampled_point_sets_also_regain_the_handle(with_handle, no_handle_prediction):
     config = FitConfig(steps=30, lr=1e-2, resample=3, **FAST)
     before, after, _ = fitted_points(no_handle_prediction, with_handle, config)
@@ -206,7 +299,8 @@ def test_resampled_point_sets_also_regain_the_handle(with_handle, no_handle_pred
 
 
 @pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4), dict(target="z"),
-                                 dict(resample=0),
+                                 dict(resample=0), dict(warm_steps=-1), dict(patience=-2),
+                                 dict(tolerance=-0.1),
                                  dict(lr=-1.0), dict(mask_margin=-1)])
 def test_bad_fit_settings_are_refused(bad):
     with pytest.raises(ValueError, match="fit"):

@@ -11,6 +11,7 @@ from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.voxels import VoxelGrid
 from activehof.planning.checks import contract_scene
 from activehof.planning.episode import EpisodeSettings
+from activehof.planning.info_gain import default_info_grid
 from activehof.planning.pb_nbv import (
     Ellipsoid,
     PBNBVConfig,
@@ -25,7 +26,7 @@ from activehof.planning.pb_nbv import (
 )
 from activehof.planning.pb_nbv.partition import choose
 from activehof.planning.pb_nbv.planner import view_score
-from activehof.planning.pb_nbv.voxel_states import stretch_along
+from activehof.planning.pb_nbv.voxel_states import VoxelStates, map_grid, stretch_along
 from activehof.planning.registry import planner_spec
 from activehof.planning.scene import plan
 
@@ -173,6 +174,14 @@ def test_fit_ellipsoids_separates_two_blobs_and_encloses_them():
     assert all(any(e.contains(c[None])[0] for e in ellipsoids) for c in centres)
 
 
+def test_one_voxel_is_one_ellipsoid_the_sphere_through_its_corners():
+    grid = VoxelGrid((0.0, 0.0, 0.0), 0.01, (8, 8, 8))
+    ids = np.ravel_multi_index(([3], [4], [5]), grid.dims)
+    (e,) = fit_ellipsoids(ids, grid, t_max=10)
+    np.testing.assert_allclose(e.center, grid.centers(ids)[0], atol=1e-9)
+    np.testing.assert_allclose(e.semi_axes, np.full(3, np.sqrt(3) / 2 * 0.01), rtol=1e-6)
+
+
 def test_the_score_prefers_frontier_seen_in_front_of_occupied_space():
     frontier = [sphere([0, 0, 0.5], 0.05)]
     occupied = [sphere([0, 0, 1.0], 0.05)]
@@ -191,3 +200,58 @@ def test_pb_nbv_is_registered_and_raises_coverage_in_an_episode():
     assert curve is not None and curve[-1] > curve[0]
     assert planner.last_gains is not None and len(planner.last_gains) == 8
     assert record.reconstruction is not None and record.reconstruction["chamfer_l1"] < 0.01
+
+
+def test_the_map_s_floor_is_the_table_plane():
+    scene = contract_scene()
+    vs, k = scene.viewspace, scene.sensor.intrinsics
+    info = default_info_grid(vs, k, 32)  # the info-gain map: same voxels, cut below the table
+    cube = map_grid(vs, k, 32, table_z=None)
+    grid = map_grid(vs, k, 32)
+    assert cube.dims == (32, 32, 32) and cube.origin[2] < 0
+    assert grid.voxel_size == info.voxel_size == cube.voxel_size
+    assert grid.origin[:2] == cube.origin[:2] and grid.origin[2] == 0.0
+    # Whole layers from the table up to the cube's top: ceil(top / voxel) of them.
+    top = cube.origin[2] + 32 * cube.voxel_size
+    assert grid.dims == (32, 32, int(np.ceil(top / grid.voxel_size)))
+    assert grid.origin[2] + grid.dims[2] * grid.voxel_size >= top
+    with pytest.raises(ValueError, match="under the table"):
+        map_grid(vs, k, 32, table_z=top + 0.01)
+
+
+def test_no_voxel_lies_under_the_table_and_the_base_is_in_the_bottom_layer():
+    scene = contract_scene()
+    pose = look_at(np.array([0.0, -0.05, 0.3]), np.array([0.0, 0.0, 0.025]))
+    obs = scene.sensor.capture(pose)
+    cut = PBNBVPlanner(scene.viewspace, PBNBVConfig(ray_stride=1))
+    cut.reset(obs)
+    whole = PBNBVPlanner(scene.viewspace, PBNBVConfig(ray_stride=1, table_z=None))
+    whole.reset(obs)
+    assert cut.states is not None and whole.states is not None
+    g = whole.states.grid
+    under = g.centers()[:, 2] < 0
+    # Without the cut, the rays behind the box go on under the table: hidden space there.
+    assert (whole.states.state.reshape(-1)[under] == State.UNKNOWN).any()
+    g = cut.states.grid
+    assert g.centers()[:, 2].min() == pytest.approx(g.voxel_size / 2)
+    # Layers count up from the table: the lowest measured point's voxel is layer z // edge.
+    layer = int(cut.states.points[:, 2].min() // g.voxel_size)
+    occupied = cut.states.occupied()
+    assert occupied[:, :, layer].any() and not occupied[:, :, :layer].any()
+
+
+def test_the_frontier_neighbourhood_six_faces_or_twenty_six():
+    grid = VoxelGrid((0.0, 0.0, 0.0), 0.01, (5, 5, 5))
+    states = {n: VoxelStates(grid, neighbourhood=n) for n in (6, 26)}
+    for s in states.values():
+        s.box = (np.zeros(3, np.int64), np.full(3, 5, np.int64))
+        s.state[2, 2, 2] = State.UNKNOWN
+        s.state[3, 2, 2] = State.OCCUPIED  # a face neighbour
+        s.state[3, 3, 2] = State.EMPTY  # across an edge only
+    assert states[26].frontier()[2, 2, 2] and states[26].frontier().sum() == 1
+    assert not states[6].frontier().any()
+    for s in states.values():
+        s.state[2, 2, 1] = State.EMPTY  # now a face neighbour is free too
+        assert s.frontier()[2, 2, 2] and s.frontier().sum() == 1
+    with pytest.raises(ValueError, match="6 or 26"):
+        VoxelStates(grid, neighbourhood=18)

@@ -13,10 +13,10 @@ from hypothesis import strategies as st
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace, fit_radius
-from activehof.geometry.voxels import VoxelGrid, voxelize_labels
+from activehof.geometry.voxels import VoxelGrid
 from activehof.objects.mesh import bounding_radius, object_center
 from activehof.planning.base import UnreachableCoverageError, check_alpha
-from activehof.planning.coverage import CoverageState, majority_visible, voxel_membership
+from activehof.planning.coverage import CoverageState
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import LogOddsConfig, LogOddsGrid, logit, march
 from activehof.planning.set_cover import greedy_order, min_partial_cover, required_count
@@ -48,21 +48,6 @@ def cube_truth():
 
 
 # ---------------------------------------------------------------- voxel coverage
-
-
-@settings(max_examples=25, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 4))
-def test_majority_matches_voxelize_labels(seed, views):
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(-1, 1, (200, 3))
-    visible = rng.random((views, 200)) < 0.5
-    grid = VoxelGrid.bounding_cube(points, 4)
-    voxels, inverse = voxel_membership(points, grid)
-    batched = majority_visible(visible, inverse, len(voxels))
-    for v in range(views):
-        ids, label = voxelize_labels(points, visible[v], grid)
-        np.testing.assert_array_equal(ids, voxels)
-        np.testing.assert_array_equal(label, batched[v])
 
 
 def test_gains_count_only_new_voxels():
@@ -217,46 +202,21 @@ def test_cube_ground_truth_known_fractions(cube_truth):
 # ---------------------------------------------------------------- greedy tie-breaking
 
 
-class GainsBelief:
-    """A belief whose visibility makes candidate c see exactly gains[c] of its points."""
-
-    def __init__(self, points: np.ndarray, gains: np.ndarray):
-        self._points, self.gains = points, gains
-
-    def reset(self, observation) -> None:
-        """Nothing to take in."""
-
-    def update(self, observation) -> bool:
-        return False
-
-    def points(self) -> np.ndarray:
-        return self._points
-
-    def visibility(self):
-        def visible(pts, poses):
-            seen = np.zeros((len(poses), len(pts)), bool)
-            for c, g in enumerate(self.gains[: len(poses)]):
-                seen[c, : int(g)] = True
-            return seen
-        return visible
-
-
 def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
                        explore_after: float = 0.0):
-    """A greedy planner in which candidate c sees exactly gains[c] new voxels (one point each)."""
-    from activehof.geometry.visibility import PointSet
-    from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
+    """The greedy rule, choosing for candidates that see exactly gains[c] of 20 open voxels
+    with one view ``taken`` (a ChoiceContext made by hand: all a choice rule reads)."""
+    from activehof.planning.choice import ChoiceContext, GreedyChoice
 
+    rule = GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after)
     n_voxels = 20
-    points = np.random.default_rng(0).uniform(0, 1, (n_voxels, 3))
-    planner = CoveragePlanner("greedy", GainsBelief(points, gains),
-                              GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after),
-                              CoverageSettings(resolution=4))
-    grid = VoxelGrid((0.0, 0.0, 0.0), 0.05, (20, 20, 20))
-    planner.point_set = PointSet(points)
-    planner.state = CoverageState.build(points, grid, np.zeros((1, n_voxels), bool))
-    planner.poses = [taken]
-    return planner
+
+    def choose(candidates: np.ndarray) -> int:
+        sees = np.arange(n_voxels)[None, :] < np.asarray(gains)[:len(candidates), None]
+        return rule.choose(ChoiceContext.build(
+            candidates, sees.sum(axis=1), sees, np.ones(n_voxels, bool),
+            np.zeros(n_voxels, bool), taken[None], np.zeros((1, n_voxels), bool)))
+    return choose
 
 
 def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
@@ -265,12 +225,12 @@ def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
     near, far, other = view_at(vs, 20, 10)[0], view_at(vs, 180, 10)[0], view_at(vs, 90, 10)[0]
     candidates = np.stack([near, far, other])
     # exact ties between 0 and 1: the far one wins; a smaller gain never does
-    assert _greedy_with_gains(np.array([5, 5, 4]), taken, 0.0).next_view(candidates) == 1
-    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0).next_view(candidates) == 0
+    assert _greedy_with_gains(np.array([5, 5, 4]), taken, 0.0)(candidates) == 1
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0)(candidates) == 0
     # within 5 % of |X| = 20 voxels (one voxel): 6 and 5 tie, and the far view is taken
-    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05).next_view(candidates) == 1
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05)(candidates) == 1
     # ... but only once the own estimate reached explore_after (Algorithm 1 until then)
     before = _greedy_with_gains(np.array([6, 5, 4]), taken, 0.05, explore_after=0.5)
-    assert before.next_view(candidates) == 0
+    assert before(candidates) == 0
     with pytest.raises(ValueError, match="tie_tolerance"):
         _greedy_with_gains(np.array([1]), taken, 1.5)

@@ -122,11 +122,11 @@ def test_one_dataset_holds_both_varieties_under_distinct_names_and_seeds():
     assert standard == procedural_sources({"mug": 3}, 0.0, 1)
 
 
-def test_experiment_units_carry_the_variety_and_keep_standard_digests():
-    from activehof.experiments.common import source_dict, source_from_dict
+def test_experiment_units_carry_the_variety():
+    from activehof.data.sources import ObjectSource
+    from activehof.experiments.records import from_plain, to_plain
 
     standard, wide = procedural_sources({"box": 1, "box:wide": 1}, 0.0, 0)
-    assert "variety" not in source_dict(standard)  # cached sweeps keep their unit digests
-    assert source_dict(wide)["variety"] == "wide"
-    assert source_from_dict(source_dict(wide)) == wide
-    assert source_from_dict(source_dict(standard)) == standard
+    assert to_plain(standard)["variety"] == "standard" and to_plain(wide)["variety"] == "wide"
+    assert from_plain(ObjectSource, to_plain(wide)) == wide
+    assert from_plain(ObjectSource, to_plain(standard)) == standard

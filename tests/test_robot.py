@@ -316,6 +316,36 @@ def test_cell_refuses_unreachable_poses_and_candidates_are_filtered(cell):
     assert vs.contains(start[None, :3, 3])[0] and cell.reachable(start[None]).mask[0]
 
 
+def test_a_robot_episodes_results_come_from_its_log(cell):
+    """The cell is the scene's sensor and its reach; the episode log, an observer of the
+    episode, sees every view and gives the robot's counters."""
+    from dataclasses import replace
+
+    from activehof.planning import EpisodeSettings, GroundTruth
+    from activehof.planning.scene import PlanningScene, episode_views, plan, planner_spec
+    from activehof.robot import RobotEpisodeLog
+
+    box = trimesh.creation.box(extents=(0.1, 0.08, 0.12))  # the cell's object
+    box.apply_translation([0, 0, 0.06])
+    vs = ViewSpace(center=(0.0, 0.0, 0.06), radius=0.35)
+    truth = GroundTruth(box, vs, cell.intrinsics, 600, 48)
+    scene = PlanningScene(box, cell.intrinsics, vs, cell, truth)
+    assert scene.reach is cell
+    settings = EpisodeSettings(alpha=1.0, max_views=3, candidates=8, stop="true")
+    views = episode_views(scene, planner_spec("uniform"), settings)
+    assert isinstance(views.candidates, ReachableCandidates)
+    log = RobotEpisodeLog(cell, views.candidates)
+    cell.capture(views.first)  # joints of an earlier episode: the log starts afresh
+    record, _ = plan(scene, "uniform", settings, None, replace(views, observers=(log,)))
+    assert log.record is record and len(log.views) == record.views == 3
+    assert log.steps == len(views.candidates.log) == 2
+    assert log.unreachable == views.candidates.unreachable
+    assert log.offered == sum(e.candidates for e in views.candidates.log) == 16
+    assert len(log.joints) == record.views and log.motion_cost() == cell.motion_cost() > 0
+    np.testing.assert_allclose(log.step_costs().sum(), log.motion_cost())
+    assert len(log.segmentation_ious) == 3 and min(log.segmentation_ious) >= 0.85
+
+
 @pytest.mark.skipif(not REAL_DEV.exists(), reason="real-dev meshes not available")
 def test_real_robot_adapter_example_runs(capsys):
     example = Path(__file__).resolve().parents[1] / "examples/real_robot_adapter.py"

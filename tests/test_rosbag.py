@@ -21,7 +21,7 @@ from rosbags.rosbag2 import StoragePlugin  # noqa: E402
 from rosbags.rosbag2 import Writer as Ros2Writer  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
-from activehof.captures.formats import CaptureError, invert, read_middlebury, rigid  # noqa: E402
+from activehof.captures.formats import CaptureError, read_middlebury, rigid  # noqa: E402
 from activehof.captures.rosbag import (  # noqa: E402
     BagTopics,
     TransformBuffer,
@@ -30,7 +30,7 @@ from activehof.captures.rosbag import (  # noqa: E402
     read_bag,
     undistort,
 )
-from activehof.geometry.camera import Intrinsics  # noqa: E402
+from activehof.geometry.camera import Intrinsics, invert_rigid  # noqa: E402
 
 TEMPLE = Path(__file__).resolve().parents[2] / "shared" / "data" / "real-capture" / "temple"
 KINDS = ("ros1", "sqlite3", "mcap")
@@ -166,7 +166,7 @@ def temple_bag(temple: Path, path: Path, kind: str) -> Path:
         # bgr8, as most ROS camera drivers publish it
         bag.image("/camera/color/image_raw", stamp, rgb[..., ::-1], "bgr8")
         bag.camera_info("/camera/color/camera_info", stamp, k)
-        bag.transform(stamp, "world", "arm", pose @ invert(ARM_TO_CAMERA))
+        bag.transform(stamp, "world", "arm", pose @ invert_rigid(ARM_TO_CAMERA))
     return bag.write()
 
 
@@ -375,7 +375,7 @@ def test_tf_buffer_chains_and_refuses_extrapolation():
     pose = tf.lookup("a", "c", 15)
     assert np.allclose(pose[:3, :3], Rotation.from_rotvec([0, 0, 0.3]).as_matrix())
     assert np.allclose(pose[:3, 3], [1, 0, 0])
-    assert np.allclose(tf.lookup("c", "a", 15), invert(pose))
+    assert np.allclose(tf.lookup("c", "a", 15), invert_rigid(pose))
     with pytest.raises(CaptureError, match="known from"):
         tf.lookup("a", "c", 25)
     with pytest.raises(CaptureError, match="two parents"):

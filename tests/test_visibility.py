@@ -1,6 +1,8 @@
 """Visibility: exact ray casting against analytic answers, HPR and fast splatting against exact."""
 
+import dataclasses
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 import pytest
@@ -13,12 +15,17 @@ from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.raycast import MeshRaycaster
 from activehof.geometry.viewspace import ViewSpace, fit_radius
 from activehof.geometry.visibility import (
+    FastVisibilityConfig,
     PointSet,
+    PointVisibility,
+    VisibilityMethod,
+    check_point_method,
     estimate_normals,
     exact_visibility,
     fast_visibility,
     fibonacci_sphere,
     hpr_visibility,
+    make_visibility,
     orient_normals,
     point_spacing,
     point_visibility,
@@ -228,3 +235,52 @@ def test_a_point_set_computes_its_geometry_once_and_sees_as_its_array():
     np.testing.assert_array_equal(np.concatenate([first, rest]), fast_visibility(BOX_PTS, poses, K))
     np.testing.assert_array_equal(point_visibility(pset, poses, K, method="hpr"),
                                   point_visibility(BOX_PTS, poses, K, method="hpr"))
+
+
+def test_the_one_dispatch_refuses_an_unknown_method_naming_the_allowed_ones(box_rc):
+    with pytest.raises(ValueError, match="'magic'; choose one of 'fast', 'hpr', 'exact'$"):
+        make_visibility("magic", K, box_rc)
+    # without a mesh only the point-set methods are allowed, and "exact" says what it lacks
+    with pytest.raises(ValueError, match="'magic'; choose one of 'fast', 'hpr'$"):
+        make_visibility("magic", K)
+    with pytest.raises(ValueError, match="exact visibility needs a mesh.*'fast', 'hpr'$"):
+        point_visibility(BOX_PTS, np.eye(4), K, method="exact")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="needs a mesh"):
+        check_point_method("exact")
+    assert [check_point_method(m) for m in get_args(PointVisibility)] == ["fast", "hpr"]
+
+
+def test_a_prediction_belief_is_refused_a_mesh_method_when_built():
+    from activehof.planning.belief import PredictionBelief
+
+    with pytest.raises(ValueError, match="exact visibility needs a mesh"):
+        PredictionBelief(None, np.zeros(3), visibility="exact")
+    with pytest.raises(ValueError, match="'exakt'; choose one of 'fast', 'hpr'$"):
+        PredictionBelief(None, np.zeros(3), visibility="exakt")
+
+
+def test_every_method_name_reaches_its_function(box_rc):
+    poses = look_at(np.array([[0.6, 0.1, 0.3], [-0.5, 0.3, 0.2]]), np.zeros(3))
+    direct = {"fast": fast_visibility(BOX_PTS, poses, K),
+              "hpr": point_visibility(BOX_PTS, poses, K, method="hpr"),
+              "exact": exact_visibility(box_rc, BOX_PTS, poses, K)}
+    assert tuple(direct) == get_args(VisibilityMethod)
+    for name, expected in direct.items():
+        np.testing.assert_array_equal(make_visibility(name, K, box_rc)(BOX_PTS, poses), expected)
+
+
+def test_the_frozen_config_is_the_orientation_cache_key():
+    """Every field of FastVisibilityConfig is part of PointSet's cache key: a config that
+    differs in any field gets its own orientation, an equal one reuses it."""
+    pset, spacing = PointSet(BOX_PTS), 0.004
+    base = FastVisibilityConfig()
+    pset.oriented(spacing, base)
+    assert pset.oriented(spacing, FastVisibilityConfig()) is pset.oriented(spacing, base)
+    other = {"pixel": 0.7, "radius": 2, "depth_tol": 1.5, "slope": 0.5, "max_tol": 6.0,
+             "orient": False, "orient_confidence": 0.4, "max_resolution": 128}
+    assert set(other) == {f.name for f in dataclasses.fields(FastVisibilityConfig)}
+    for n, (name, value) in enumerate(other.items(), start=2):
+        pset.oriented(spacing, dataclasses.replace(base, **{name: value}))
+        assert len(pset._oriented) == n, name
+    pset.oriented(2 * spacing, base)
+    assert len(pset._oriented) == len(other) + 2

@@ -9,10 +9,12 @@ from hypothesis.extra.numpy import arrays
 from activehof.geometry.voxels import (
     VoxelGrid,
     binary_entropy,
+    majority_visible,
     occupancy,
     occupancy_iou,
     voting_probability,
     voxel_keys,
+    voxel_membership,
     voxelize_labels,
 )
 
@@ -62,6 +64,29 @@ def test_majority_rule_and_tie():
     assert majority.tolist() == [True, True, False, False]
     with pytest.raises(ValueError, match="labels"):
         voxelize_labels(pts, labels[:3], UNIT)
+
+
+@settings(max_examples=40, deadline=None)
+@given(points=point_arrays, seed=st.integers(0, 2**32 - 1), views=st.integers(1, 4),
+       resolution=st.integers(1, 6))
+def test_majority_rule_counts_each_voxels_points(points, seed, views, resolution):
+    """The one majority rule: a voxel is seen when at least half of its points are (a tie
+    counts as seen), counted point by point here; voxelize_labels is the same rule."""
+    rng = np.random.default_rng(seed)
+    labels = rng.random((views, len(points))) < rng.random()
+    grid = VoxelGrid.cube(np.zeros(3), 8.0, resolution)
+    voxels, inverse = voxel_membership(points, grid)
+    seen = majority_visible(labels, inverse, len(voxels))
+    assert seen.shape == (views, len(voxels)) and seen.dtype == bool
+    flat = grid.flat_index(points)
+    np.testing.assert_array_equal(voxels, np.unique(flat[flat >= 0]))
+    for v in range(views):
+        for m, voxel in enumerate(voxels):
+            mine = labels[v, flat == voxel]
+            assert seen[v, m] == (mine.sum() >= len(mine) - mine.sum())
+        ids, label = voxelize_labels(points, labels[v], grid)
+        np.testing.assert_array_equal(ids, voxels)
+        np.testing.assert_array_equal(label, seen[v])
 
 
 def test_occupancy_grid():

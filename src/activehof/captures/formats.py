@@ -7,6 +7,10 @@ quaternion and translation), BOP scenes (``scene_camera.json``: K and world-to-c
 ``*_par.txt`` (``name K R t`` per line, projection ``K [R | t]``). Poses come back as
 ``camera_to_world`` in the file's own world frame and units; :mod:`activehof.captures.frame`
 moves them into the project's conventions.
+
+:data:`FORMATS` maps each format's name (``activehof import --format``) to its
+:class:`FormatSpec`: its reader and the docs' words on it. A new format is one reader function
+and one :func:`register_format` call (docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -20,11 +24,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, invert_rigid
+from activehof.registries import Registry
 from activehof.schema import Node, text_rows, tokens
-
-FORMATS = ("transforms", "colmap", "bop", "middlebury", "rosbag")
-"""``rosbag`` (ROS 1/2 bags) is read by :mod:`activehof.captures.rosbag`, which needs topics."""
 
 
 class CaptureError(ValueError):
@@ -76,12 +78,6 @@ def rigid(rotation: np.ndarray, translation: ArrayLike) -> np.ndarray:
     out = np.eye(4)
     out[:3, :3], out[:3, 3] = rotation, translation
     return out
-
-
-def invert(pose: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid 4x4 transform."""
-    r, t = pose[:3, :3], pose[:3, 3]
-    return rigid(r.T, -r.T @ t)
 
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -190,7 +186,7 @@ def read_colmap(folder: str | Path, images_dir: str | Path | None = None) -> Raw
         w2c = rigid(quaternion_to_rotation(qw, qx, qy, qz), [tx, ty, tz])
         images.append(name.relative_path(images_dir))
         intr.append(cameras[cam_id])
-        poses.append(invert(w2c))
+        poses.append(invert_rigid(w2c))
     if not images:
         raise CaptureError(f"{folder / 'images.txt'} lists no images")
     return RawCapture(images, intr, np.stack(poses))
@@ -243,7 +239,7 @@ def read_bop(scene: str | Path) -> RawCapture:
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
-        poses.append(invert(rigid(r, t)))
+        poses.append(invert_rigid(rigid(r, t)))
     return RawCapture(images, intr, np.stack(poses), unit_m=0.001)
 
 
@@ -290,24 +286,78 @@ def read_middlebury(path: str | Path) -> RawCapture:
         w, h = _image_size(file)
         images.append(file)
         intr.append(Intrinsics(w, h, k[0, 0], k[1, 1], k[0, 2], k[1, 2]))
-        poses.append(invert(rigid(r, t)))
+        poses.append(invert_rigid(rigid(r, t)))
     if not images:
         raise CaptureError(f"{path} lists no images")
     return RawCapture(images, intr, np.stack(poses))
 
 
-READERS: dict[str, Callable[[str | Path], RawCapture]] = {
-    "transforms": read_transforms, "colmap": read_colmap, "bop": read_bop,
-    "middlebury": read_middlebury}
+@dataclass(frozen=True)
+class FormatSpec:
+    """One capture format: its name, how it is read, and the docs' words on it."""
+
+    name: str
+    """``activehof import --format NAME``."""
+    reads: str
+    """What it reads (docs/captures.md's format table, Markdown)."""
+    axes: str
+    """Its camera axes and units, and how they become the project's."""
+    read: Callable[[Path], RawCapture] | None
+    """The reader: the capture's file or folder -> a :class:`RawCapture`. None for a format
+    with an import of its own (:attr:`topics`)."""
+    topics: bool = False
+    """A ROS bag: imported by :func:`activehof.captures.rosbag.import_rosbag`, which needs
+    the bag's topics and frames (``activehof import``'s bag options)."""
+
+
+FORMATS: Registry[FormatSpec] = Registry("capture format", CaptureError)
+"""Name -> spec, in the order of docs/captures.md's table."""
+
+
+def register_format(spec: FormatSpec) -> FormatSpec:
+    """Add ``spec`` to :data:`FORMATS` (a name is registered once)."""
+    return FORMATS.add(spec.name, spec)
+
+
+def format_spec(fmt: str) -> FormatSpec:
+    """The spec of ``fmt``; a :class:`CaptureError` lists the registered formats."""
+    return FORMATS.spec(fmt)
+
+
+def format_table() -> str:
+    """docs/captures.md's table of the formats (Markdown), from :data:`FORMATS`."""
+    rows = [f"| `{s.name}` | {s.reads} | {s.axes} |" for s in FORMATS.values()]
+    return "\n".join(["| `--format` | what it reads | camera axes and units |",
+                      "|---|---|---|", *rows]) + "\n"
 
 
 def read_capture(source: str | Path, fmt: str) -> RawCapture:
-    """Read a capture of format ``fmt`` (one of :data:`FORMATS`)."""
-    if fmt == "rosbag":
-        raise CaptureError("a ROS bag needs its topics: import it with activehof.captures.rosbag."
-                           "import_rosbag (activehof import BAG --format rosbag)")
-    if fmt not in READERS:
-        raise CaptureError(f"unknown capture format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    """Read a capture of format ``fmt`` (a name of :data:`FORMATS`)."""
+    spec = format_spec(fmt)
+    if spec.read is None:
+        raise CaptureError(f"a ROS bag needs its topics: import it with activehof.captures."
+                           f"rosbag.import_rosbag (activehof import BAG --format {fmt})")
     if not Path(source).exists():
         raise CaptureError(f"capture not found: {source}")
-    return READERS[fmt](source)
+    return spec.read(Path(source))
+
+
+register_format(FormatSpec(
+    "transforms", "nerfstudio / instant-ngp `transforms.json` (file or folder): "
+    "`transform_matrix` per frame; `fl_x`, `fl_y`, `cx`, `cy`, `w`, `h` (per frame or global) "
+    "or `camera_angle_x`", "OpenGL (x right, y up, z backwards): flipped to OpenCV",
+    read_transforms))
+register_format(FormatSpec(
+    "colmap", "COLMAP's text model folder (`cameras.txt`, `images.txt`; PINHOLE, SIMPLE_PINHOLE, "
+    "SIMPLE_RADIAL, RADIAL, OPENCV — distortion is ignored); images in `images/` beside or "
+    "above it", "world-to-camera quaternion (w, x, y, z) + translation, inverted", read_colmap))
+register_format(FormatSpec(
+    "bop", "a BOP scene folder: `scene_camera.json` (`cam_K`, `cam_R_w2c`, `cam_t_w2c`) and "
+    "`rgb/NNNNNN.png`", "millimetres, scaled to metres", read_bop))
+register_format(FormatSpec(
+    "middlebury", "Middlebury multi-view `*_par.txt` (`name K R t` per line, projection "
+    "`K [R | t]`)", "OpenCV", read_middlebury))
+register_format(FormatSpec(
+    "rosbag", "a ROS 1 `.bag` or a ROS 2 bag folder (sqlite3 `.db3` or `.mcap`): images, "
+    "CameraInfo and tf ([below](#ros-bags))",
+    "ROS optical frame = OpenCV; the base frame's +z is up", None, topics=True))

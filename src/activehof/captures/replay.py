@@ -133,22 +133,25 @@ def _load_hull(path: Path, voxels: int, voxel_m: float, fix: str) -> np.ndarray:
 class CapturedViewsSensor:
     """A :class:`~activehof.capture.sensor.Sensor` that returns the captured frame of a pose.
 
-    The pose must be one of the captured ones (the candidates are exactly those); depth is
-    rendered from ``depth_mesh`` when given (photographs have none), else zero (no reading).
+    The pose must be one of the captured ones, exactly (the candidates are exactly those, so
+    each is looked up by its value, not searched for); depth is rendered from ``depth_mesh``
+    when given (photographs have none), else zero (no reading).
     """
 
     def __init__(self, views: CapturedViews, depth_mesh: trimesh.Trimesh | None = None):
         self.views = views
         self.intrinsics = views.intrinsics
         self._depth = None if depth_mesh is None else SimulatedCamera(depth_mesh, views.intrinsics)
+        self._index: dict[bytes, int] = {}
+        for i, pose in enumerate(views.camera_to_world):
+            self._index.setdefault(_key(pose), i)  # a pose captured twice: its first frame
 
     def index_of(self, pose: np.ndarray) -> int:
-        d = np.abs(self.views.camera_to_world - np.asarray(pose)[None]).reshape(len(
-            self.views.camera_to_world), -1).max(1)
-        i = int(np.argmin(d))
-        if d[i] > 1e-6:
-            raise ValueError("the replay sensor can only return captured views; the pose is "
-                             f"{d[i]:.3g} away from the nearest one")
+        """The captured view whose camera_to_world is ``pose`` (4, 4)."""
+        i = self._index.get(_key(pose))
+        if i is None:
+            raise ValueError("the replay sensor can only return captured views; plan among the "
+                             "captured poses (episode_views(..., candidate_poses=...))")
         return i
 
     def capture(self, camera_to_world: np.ndarray) -> Observation:
@@ -158,6 +161,11 @@ class CapturedViewsSensor:
                  else self._depth.capture(self.views.camera_to_world[i]).depth)
         return Observation(self.views.rgb[i], self.views.mask[i], depth, self.intrinsics,
                            self.views.camera_to_world[i].copy())
+
+
+def _key(pose: np.ndarray) -> bytes:
+    """A pose's exact value as a dictionary key."""
+    return np.ascontiguousarray(pose, dtype=np.float64).tobytes()
 
 
 def replay_scene(views: CapturedViews, rendered_depth: bool, gt_points: int = 8192,

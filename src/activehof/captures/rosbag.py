@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from activehof.captures.formats import OPENGL_TO_OPENCV, CaptureError, invert, rigid
-from activehof.geometry.camera import Intrinsics, depth_in_metres
+from activehof.captures.formats import OPENGL_TO_OPENCV, CaptureError, rigid
+from activehof.geometry.camera import Intrinsics, depth_in_metres, invert_rigid
 from activehof.io import atomic_save_png, atomic_savez, atomic_write_json, read_json
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -288,7 +288,7 @@ class TransformBuffer:
             raise CaptureError(f"tf: frames {target!r} and {source!r} are not connected (their "
                                f"trees have roots {self.root(target)!r} and "
                                f"{self.root(source)!r}): a transform is missing from the bag")
-        return invert(self._to_root(target, stamp_ns)) @ self._to_root(source, stamp_ns)
+        return invert_rigid(self._to_root(target, stamp_ns)) @ self._to_root(source, stamp_ns)
 
 
 class _Extrapolation(CaptureError):

@@ -2,9 +2,10 @@
 
 Runs each planner on procedural training objects (or the train split of ``--data``) with the
 simulated camera until the true coverage reaches 0.97 or the view limit, and fits the estimate
-of the true coverage and its conformal lower bound (activehof.model.calibration) from the
-evidence after every view. The fit is written beside the model's weights
-(``<weights>.calibration.json``), where ``load_predictor`` reads it, or to ``--out``.
+of the true coverage (gradient-boosted trees) and its conformal lower bound
+(activehof.model.calibration) from the evidence after every view. The fit is written beside
+the model's weights (``<weights>.calibration.json``), where ``load_predictor`` reads it, or
+to ``--out``.
 Episodes are cached under ``--work`` and resume.
 """
 
@@ -65,11 +66,12 @@ def run(args: argparse.Namespace) -> int:
     from activehof.data.default import cache_dir
     from activehof.experiments import stopping
     from activehof.experiments.common import Context, model_identity
-    from activehof.model.calibration import calibration_path
+    from activehof.model.calibration import VERSION, calibration_path
     from activehof.model.predictor import resolve_weights
 
     sha = model_identity(args.model)
-    work = args.work or cache_dir() / f"calibration-{sha[:12]}"
+    # The evidence an episode records changes with the file format: one cache per version.
+    work = args.work or cache_dir() / f"calibration-{sha[:12]}-v{VERSION}"
     ctx = Context(out=work, data=args.data, model=args.model, quick=args.quick,
                   objects=args.objects,
                   workers=args.workers or os.cpu_count() or 1, device=args.device,

@@ -9,9 +9,12 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from activehof.io import to_jsonable
+
+if TYPE_CHECKING:
+    from activehof.configs import Bounds
 
 _Number = TypeVar("_Number", int, float)
 
@@ -40,7 +43,9 @@ def fmt_coverage(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
 
-def _number(kind: type[_Number], text: str) -> _Number:
+def number(kind: type[_Number], text: str) -> _Number:
+    """``text`` read as ``kind`` (int or float; finite) for an argparse type, or an
+    ArgumentTypeError that says what was expected."""
     try:
         value = kind(text)
     except ValueError:
@@ -51,10 +56,22 @@ def _number(kind: type[_Number], text: str) -> _Number:
     return value
 
 
+def bounded_number(kind: type[_Number], bounds: Bounds | None) -> Callable[[str], _Number]:
+    """argparse type: a number of ``kind`` within ``bounds`` (an :func:`~activehof.configs.
+    option` field's; the message says them)."""
+    def parse(text: str) -> _Number:
+        value = number(kind, text)
+        if bounds is not None and not bounds.allows(value):
+            raise argparse.ArgumentTypeError(f"{bounds.describe()}, got {value:g}")
+        return value
+    parse.__name__ = kind.__name__  # argparse names the type in "invalid ... value"
+    return parse
+
+
 def at_least(minimum: int) -> Callable[[str], int]:
     """argparse type: an integer >= ``minimum`` (the message names the bound)."""
     def parse(text: str) -> int:
-        value = _number(int, text)
+        value = number(int, text)
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
         return value
@@ -69,7 +86,7 @@ non_negative_int = at_least(0)
 def int_between(minimum: int, maximum: int) -> Callable[[str], int]:
     """argparse type: an integer in [minimum, maximum] (a size whose arrays must fit)."""
     def parse(text: str) -> int:
-        value = _number(int, text)
+        value = number(int, text)
         if not minimum <= value <= maximum:
             raise argparse.ArgumentTypeError(
                 f"must be between {minimum} and {maximum}, got {value}")
@@ -80,12 +97,12 @@ def int_between(minimum: int, maximum: int) -> Callable[[str], int]:
 
 def finite_float(text: str) -> float:
     """argparse type: any finite number (an angle, a threshold); NaN and inf are refused."""
-    return _number(float, text)
+    return number(float, text)
 
 
 def non_negative_float(text: str) -> float:
     """argparse type: a finite number >= 0 (a weight, a margin)."""
-    value = _number(float, text)
+    value = number(float, text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be at least 0, got {value:g}")
     return value
@@ -112,7 +129,7 @@ finite_floats = comma_list(finite_float, "finite numbers")
 
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
-    value = _number(float, text)
+    value = number(float, text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {value:g}")
     return value
@@ -120,7 +137,7 @@ def positive_float(text: str) -> float:
 
 def coverage_fraction(text: str) -> float:
     """argparse type: a target coverage in (0, 1]."""
-    value = _number(float, text)
+    value = number(float, text)
     if not 0 < value <= 1:
         raise argparse.ArgumentTypeError(f"must be in (0, 1], got {value:g}")
     return value
@@ -128,7 +145,7 @@ def coverage_fraction(text: str) -> float:
 
 def fraction_below_one(text: str) -> float:
     """argparse type: a share in [0, 1)."""
-    value = _number(float, text)
+    value = number(float, text)
     if not 0 <= value < 1:
         raise argparse.ArgumentTypeError(f"must be in [0, 1), got {value:g}")
     return value

@@ -46,22 +46,25 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from activehof.cli.episode_args import planner_from_args, settings_from_args
     from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
     from activehof.objects.procedural import generate
-    from activehof.planning.episode import EpisodeSettings, first_reach
+    from activehof.planning.episode import first_reach
     from activehof.planning.scene import PlanningScene, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
-    settings = EpisodeSettings(alpha=args.coverage, stop="true", seed=args.seed, progress=True,
-                               snapshots=True)
     predictor = load_planner_predictor("active-hof", args.model)
     mesh = generate("shoe", args.seed, type="sneaker")
     scene = PlanningScene.from_mesh(mesh, seed=args.seed)
     records = {}
     rows: list[dict[str, Any]] = []  # one JSON object per planner
     for name in DEMO_PLANNERS:
+        # Views to the true coverage (the paper's measure); each planner's default options.
+        settings = settings_from_args(args, name, predictor, stop="true", progress=True,
+                                      snapshots=True)
+        spec = planner_from_args(args, name)
         t0 = time.perf_counter()
-        record, planner = plan(scene, name, settings, predictor)
+        record, planner = plan(scene, spec, settings, predictor)
         wall = time.perf_counter() - t0
         write_episode(record, planner, args.out / name, seed=args.seed)
         records[name] = record

@@ -1,138 +1,141 @@
 """``activehof experiment NAME --out DIR``: the paper's experiments, and the report.
 
-NAME is entropy (Exp. 1), coverage (Exp. 2), multiview (Exp. 3), novel-class (Exp. 4), robot
-(Exp. 5) or report. Every experiment writes results.csv, results.json, tables.md and figures/
-into --out, caches one JSON per unit under --out/units and resumes from it (docs/experiments.md).
+NAME is one of the registered experiments (activehof.experiments.registry: entropy, coverage,
+multiview, novel-class, robot, stopping) or report. Every experiment writes results.csv,
+results.json, tables.md and figures/ into --out, caches one JSON per unit under --out/units and
+resumes from it (docs/experiments.md).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import importlib
 import os
 import shlex
+import types
+import typing
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from activehof.cli.common import (
-    at_least,
-    coverage_fraction,
+    bounded_number,
     device_name,
-    finite_float,
-    finite_floats,
-    non_negative_float,
-    non_negative_int,
     output_folder,
-    positive_float,
     positive_int,
     print_json,
     report_failures,
-    view_counts,
 )
+from activehof.configs import Bounds, FlatOption, flat_options, flat_values, with_flat_values
+
+if TYPE_CHECKING:
+    from activehof.experiments.registry import ExperimentSpec
 
 
-def _fractions(text: str) -> tuple[float, ...]:
-    values = finite_floats(text)
-    if not all(0 < v <= 1 for v in values):
-        raise argparse.ArgumentTypeError(f"coverage levels are fractions in (0, 1] (for 90% "
-                                         f"pass 0.9), got {text!r}")
-    return values
+# --- the options of an experiment, derived from its config's option fields ---------------------
+
+def _optional(annotation: Any) -> Any:
+    """``X`` of ``X | None`` (the annotation itself otherwise)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return annotation
 
 
-def _counts(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(x) for x in text.split(","))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected whole numbers separated by commas, got "
-                                         f"{text!r}") from exc
-    if not all(v >= 2 for v in values):
-        raise argparse.ArgumentTypeError(f"each count must be >= 2, got {text!r}")
-    return values
+def _listed(kind: type, bounds: Bounds | None) -> Callable[[str], tuple]:
+    """argparse type: values separated by commas; whole numbers also as ranges ``1..11``."""
+    one = bounded_number(kind, None)
+    what = "whole numbers" if kind is int else "finite numbers"
 
-
-def _stop_rule(text: str) -> str:
-    if text not in ("calibrated", "own"):
-        raise argparse.ArgumentTypeError(f"a robot stops on 'calibrated' or 'own', got {text!r}")
-    return text
+    def parse(text: str) -> tuple:
+        spans: list[tuple] = []  # (first, last) of each comma-separated part
+        try:
+            for token in text.split(","):
+                low, dots, high = token.partition("..")
+                spans.append((one(low), one(high)) if kind is int and dots else (one(token),))
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"expected {what} separated by commas, got "
+                                             f"{text!r}") from None
+        values: list = []
+        for span in spans:
+            if len(span) == 2 and span[1] < span[0]:
+                raise argparse.ArgumentTypeError(
+                    f"the range {span[0]}..{span[1]} is empty; write the smaller number first "
+                    f"({span[1]}..{span[0]})")
+            values += range(span[0], span[1] + 1) if len(span) == 2 else span
+        bad = [v for v in values if bounds is not None and not bounds.allows(v)]
+        if bounds is not None and bad:
+            raise argparse.ArgumentTypeError(f"each value {bounds.describe()}, got {bad[0]:g} "
+                                             f"in {text!r}")
+        # Whole numbers are counts (views k, covers): each once, in order, as --views had them.
+        return tuple(sorted(set(values))) if kind is int else tuple(values)
+    return parse
 
 
 def _names(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
-# Per experiment: (flag, config field, type, help); None values keep the config's default.
-Option = tuple[str, str, Callable[[str], Any], str]
-PLANNING: list[Option] = [
-    ("--max-views", "max_views", positive_int, "hard limit of views per episode (20)"),
-    ("--candidates", "candidates", positive_int, "candidate views per step (default: ε-net, 60)"),
-    ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")]
-OPTIONS: dict[str, list[Option]] = {
-    "entropy": [("--views", "views", view_counts,
-                 "numbers of consecutive views k, e.g. 5,8,11"),
-                ("--step-deg", "step_deg", positive_float, "azimuth between consecutive views (5)"),
-                ("--elevation-deg", "elevation_deg", finite_float, "elevation of the views (30)"),
-                ("--points", "points", positive_int, "points per single-view reconstruction"),
-                ("--size", "size", at_least(16), "image size in pixels (default: the dataset's)")],
-    "coverage": [("--planners", "planners", _names, "planners, comma-separated"),
-                 ("--alphas", "alphas", _fractions, "true-coverage levels (0.7,0.8,0.9)"),
-                 *PLANNING],
-    "multiview": [("--views", "views", view_counts, "k values for the IoU tables (1..11)"),
-                  ("--alphas", "alphas", _fractions, "predicted-coverage levels"),
-                  ("--points", "points", positive_int,
-                   "predicted points (default: as many as true)"),
-                  *PLANNING],
-    "novel-class": [("--mug-model", "mug_model", str, "model trained on mugs only "
-                                                     "(default: train one into OUT/models)"),
-                    ("--shoe-model", "shoe_model", str, "model trained on shoes only"),
-                    ("--train-data", "train_data", str, "dataset whose mugs and shoes train "
-                     "those models (default: --data's train split)"),
-                    ("--train-config", "train_config", str,
-                     "trainer preset for those models (cpu-long)"),
-                    ("--train-steps", "train_steps", positive_int,
-                     "first-stage training steps of those models (4500)"),
-                    ("--train-points", "train_points", positive_int,
-                     "points per sample in the first stage's training loss"),
-                    ("--finetune-config", "finetune_config", str,
-                     "trainer preset of the second stage, a fine-tune (cpu-dense)"),
-                    ("--finetune-steps", "finetune_steps", non_negative_int,
-                     "second-stage steps (1500; 0: one stage only)"),
-                    ("--views", "views", view_counts, "k values for Table VI (1..7)"),
-                    ("--alphas", "alphas", _fractions, "true mug coverage levels"),
-                    *PLANNING],
-    "robot": [("--alpha", "alpha", coverage_fraction, "predicted coverage to reach (0.8)"),
-              ("--stop", "stop", _stop_rule, "calibrated (default: the model's calibrated "
-               "bound on the true coverage) or own (the paper's rule: the own estimate)"),
-              ("--yaws", "yaws_deg", finite_floats, "object yaws in degrees, e.g. 0,90,180,270"),
-              ("--motion-weight", "motion_weight", non_negative_float,
-               "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off"),
-              ("--planner", "planner", str, "a planner that sees only the images: active-hof "
-                                             "(default), active-hof-depth, info-gain, ..."),
-              ("--cover-alternatives", "cover_alternatives", _counts,
-               "with --motion: the cover-plus-tour rows, each the shortest arm tour of this "
-               "many minimum covers (4)"),
-              *PLANNING],
-    "stopping": [("--planners", "planners", _names, "learned planners, comma-separated"),
-                 ("--alphas", "alphas", _fractions, "coverage targets (0.7,0.8,0.9)"),
-                 ("--delta", "delta", positive_float,
-                  "the bound may fail in at most this share of episodes (0.1)"),
-                 *PLANNING],
-}
+def argument_type(option: FlatOption) -> Callable[[str], Any]:
+    """The argparse type of an option field, from its annotation and bounds."""
+    kind = _optional(option.annotation)
+    bounds = option.metadata.get("bounds")
+    if typing.get_origin(kind) is tuple:
+        item = typing.get_args(kind)[0]
+        return _names if item is str else _listed(item, bounds)
+    if kind in (int, float):
+        return bounded_number(kind, bounds)
+    return str
 
-SWITCHES: dict[str, list[tuple[str, str, bool, str]]] = {
-    # experiment -> (flag, config field, the value it sets, help)
-    "coverage": [("--depth-noise", "depth_noise", True,
-                  "RealSense-like depth noise instead of exact depth"),
-                 ("--fixed-candidates", "fixed_candidates", True,
-                  "one candidate set per episode for every planner (with --candidates: the "
-                  "same set for all, so greedy and cover planners differ only in their choice)")],
-    "robot": [("--no-noise", "noise", False, "exact depth instead of RealSense-like noise"),
-              ("--motion", "motion", True,
-               "also compare the arm's path of greedy next-best-view, the motion-aware "
-               "wrapper and the replanned cover in a short tour (Table VIII-b)")],
-}
 
+def flag_of(option: FlatOption, default: Any) -> str:
+    """``--name-with-dashes``; a switch that is on by default is ``--no-name``."""
+    name = option.name.replace("_", "-")
+    return f"--no-{name}" if _optional(option.annotation) is bool and default else f"--{name}"
+
+
+def _shown(value: Any) -> str:
+    """A default as the user would type it: ``0,90,180``, ``0.8``."""
+    if isinstance(value, tuple):
+        return ",".join(_shown(v) for v in value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _help(option: FlatOption, full: Any, quick: Any) -> str:
+    text = option.metadata["help"]
+    if _optional(option.annotation) is bool or full is None:
+        return text
+    shown = f"default {_shown(full)}"
+    if quick != full:
+        shown += f"; --quick: {_shown(quick)}"
+    return f"{text} ({shown})"
+
+
+def experiment_options(spec: ExperimentSpec) -> list[tuple[FlatOption, str]]:
+    """(option field, flag) of each CLI option of an experiment."""
+    defaults = flat_values(spec.default_config(False))
+    return [(o, flag_of(o, defaults[o.name])) for o in flat_options(spec.config)
+            if o.metadata.get("cli", True)]
+
+
+def _add_options(q: argparse.ArgumentParser, spec: ExperimentSpec) -> None:
+    full, quick = flat_values(spec.default_config(False)), flat_values(spec.default_config(True))
+    for option, flag in experiment_options(spec):
+        name = option.name
+        text = _help(option, full[name], quick[name])
+        if _optional(option.annotation) is bool:
+            q.add_argument(flag, dest=f"cfg_{name}", action="store_const",
+                           const=not full[name], default=None, help=text)
+        elif typing.get_origin(_optional(option.annotation)) is Literal:
+            q.add_argument(flag, dest=f"cfg_{name}", choices=option.choices, default=None,
+                           help=text)
+        else:
+            q.add_argument(flag, dest=f"cfg_{name}", type=argument_type(option), default=None,
+                           help=text, metavar=option.metadata.get("metavar")
+                           or name.upper())
+
+
+# --- the command ----------------------------------------------------------------------------
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=output_folder, required=True,
@@ -166,22 +169,16 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from activehof.experiments import EXPERIMENTS
-    from activehof.experiments.report import TITLES
+    from activehof.experiments.registry import EXPERIMENTS
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments, or the report",
                        description=__doc__.split("\n\n")[1])
     ex = p.add_subparsers(dest="experiment", metavar="NAME", required=True)
-    for name in EXPERIMENTS:
-        q = ex.add_parser(name, help=TITLES[name], description=f"{TITLES[name]}; see "
+    for name, spec in EXPERIMENTS.items():
+        q = ex.add_parser(name, help=spec.title, description=f"{spec.title}; see "
                           "docs/experiments.md.")
         _add_common(q)
-        for flag, fld, kind, text in OPTIONS[name]:
-            q.add_argument(flag, dest=f"cfg_{fld}", type=kind, default=None, help=text,
-                           metavar=flag[2:].upper().replace("-", "_"))
-        for flag, fld, value, text in SWITCHES.get(name, []):
-            q.add_argument(flag, dest=f"cfg_{fld}", action="store_const", const=value,
-                           default=None, help=text)
+        _add_options(q, spec)
         q.set_defaults(func=run)
     r = ex.add_parser("report", help="gather every experiment into results.md / results.html")
     r.add_argument("--results", type=Path, required=True,
@@ -209,13 +206,17 @@ def command_line(args: argparse.Namespace) -> str:
             words += [flag, str(value)]
     words += [flag for flag in ("--quick", "--no-resume") if getattr(args, flag[2:].replace(
         "-", "_"))]
-    for flag, fld, _, _ in OPTIONS[args.experiment]:
-        value = getattr(args, f"cfg_{fld}")
-        if value is not None:
+    from activehof.experiments.registry import experiment_spec
+
+    for option, flag in experiment_options(experiment_spec(args.experiment)):
+        value = getattr(args, f"cfg_{option.name}")
+        if value is None:
+            continue
+        if _optional(option.annotation) is bool:
+            words.append(flag)
+        else:
             text = ",".join(str(v) for v in value) if isinstance(value, tuple) else str(value)
             words += [flag, text]
-    words += [flag for flag, fld, _, _ in SWITCHES.get(args.experiment, [])
-              if getattr(args, f"cfg_{fld}") is not None]
     return shlex.join(words)
 
 
@@ -229,12 +230,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from activehof.experiments import EXPERIMENTS
     from activehof.experiments.common import Context
+    from activehof.experiments.registry import experiment_spec
 
-    module = importlib.import_module(EXPERIMENTS[args.experiment])
+    spec = experiment_spec(args.experiment)
     workers = args.workers or (1 if args.quick else os.cpu_count() or 1)
-    if args.data is None and getattr(module, "NEEDS_DATA", True):
+    if args.data is None and spec.needs_data:
         from activehof.data.default import default_dataset
 
         args.data = default_dataset("quick" if args.quick else "full", args.cache,
@@ -245,8 +246,8 @@ def _run(args: argparse.Namespace) -> int:
                   ray=args.ray, device=args.device, resume=not args.no_resume,
                   progress=not (args.no_progress or args.json), command=command_line(args))
     overrides = {k[4:]: v for k, v in vars(args).items() if k.startswith("cfg_") and v is not None}
-    cfg = dataclasses.replace(module.default_config(args.quick), **overrides)
-    data = module.run(ctx, cfg)
+    cfg = with_flat_values(spec.default_config(args.quick), overrides)
+    data = spec.run(ctx, cfg)
     if args.json:
         print_json({"experiment": args.experiment, "out": str(args.out),
                     "tables": [{"id": t["id"], "rows": len(t["rows"]),

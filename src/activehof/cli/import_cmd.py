@@ -21,14 +21,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     from activehof.captures.hull import CARVE_FRACTION
 
     p = sub.add_parser(
-        "import", help="import a posed capture (transforms.json, COLMAP, BOP, Middlebury, ROS bag)",
+        "import", help=f"import a posed capture ({', '.join(FORMATS)})",
         description="Read photographs and their cameras, move them into the project's "
                     "conventions (z up, metres, the object on z = 0 at x = y = 0, OpenCV "
                     "camera axes; every view rolled upright), segment the object and "
                     "carve its visual hull. OUT gets views.npz, rgb/mask PNGs, hull.ply, "
                     "capture.json, contact-sheet.png and poses.png (docs/captures.md).")
     p.add_argument("source", type=Path, help="the capture: a file or folder of the format")
-    p.add_argument("--format", required=True, choices=FORMATS, help="the capture's format")
+    p.add_argument("--format", required=True, choices=list(FORMATS),
+                   help="the capture's format (docs/captures.md)")
     p.add_argument("--out", type=output_folder, required=True, help="observation folder")
     p.add_argument("--up", choices=sorted(AXES), default=None,
                    help="the source's up axis (default: estimated from a hemisphere of cameras)")
@@ -43,7 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--carve-fraction", type=fraction_below_one, default=CARVE_FRACTION,
                    help="carve a hull voxel when more than this share of the views that see "
                         f"it show background (default {CARVE_FRACTION}; 0: any one view)")
-    bag = p.add_argument_group("ROS 1 / ROS 2 bags (--format rosbag; docs/captures.md)")
+    bag = p.add_argument_group("ROS 1 / ROS 2 bags (--format "
+                               f"{', '.join(n for n, s in FORMATS.items() if s.topics)}; "
+                               "docs/captures.md)")
     bag.add_argument("--image-topic", help="sensor_msgs/Image or CompressedImage topic "
                      "(default: the bag's only one)")
     bag.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo topic (default: the "
@@ -68,6 +71,7 @@ IMPORT_PRODUCTS = ("rgb_*.png", "mask_*.png", "views.npz", "hull.ply", "capture.
 
 
 def run(args: argparse.Namespace) -> int:
+    from activehof.captures.formats import format_spec
     from activehof.captures.importer import import_capture
     from activehof.captures.masks import BackgroundMaskConfig
     from activehof.cli import CLIError
@@ -75,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
     # Locked, and the views of an earlier import that this one did not rewrite are removed.
     with claimed_output(args.out, "import", IMPORT_PRODUCTS):
-        if args.format == "rosbag":
+        if format_spec(args.format).topics:
             from activehof.captures.rosbag import BagTopics, import_rosbag
 
             if args.masks is not None:

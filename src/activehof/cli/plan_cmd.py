@@ -10,10 +10,9 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple, cast
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,13 +20,18 @@ from activehof.cli.common import (
     at_least,
     coverage_fraction,
     fmt_coverage,
-    fraction_below_one,
     last_coverage,
     non_negative_int,
     output_file,
     output_folder,
     positive_float,
     positive_int,
+)
+from activehof.cli.episode_args import (
+    add_planner_options,
+    planner_from_args,
+    settings_from_args,
+    summary_options,
 )
 from activehof.io import atomic_save_png, atomic_write_bytes, atomic_write_json
 from activehof.memory import BYTES_PER_RAY, require_memory
@@ -38,8 +42,6 @@ DEFAULT_RECON_POINTS = 20000
 
 
 def register(subparsers) -> None:
-    from activehof.planning.info_gain import METRICS
-
     p = subparsers.add_parser(
         "plan", help="plan views of a mesh with Active-HOF or a baseline",
         description="Run one planner on a mesh (metres, z up, resting on z = 0) with the "
@@ -55,15 +57,8 @@ def register(subparsers) -> None:
                             "(default 0.05 = 60 candidates)")
     p.add_argument("--fixed-candidates", action="store_true",
                    help="one candidate set for the whole episode (always so for set-cover)")
-    p.add_argument("--visibility", choices=("fast", "hpr"), default="fast",
-                   help="point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
-                        "active-hof-hull and active-hof-depth (and their covers) ray-cast "
-                        "their carved mesh instead")
     p.add_argument("--radius", type=positive_float, help="view-space radius in metres")
     p.add_argument("--size", type=at_least(16), default=128, help="square image size in pixels")
-    p.add_argument("--ig-metric", choices=METRICS, default="rear-side-entropy",
-                   help="information metric of the info-gain planner")
-    p.add_argument("--resolution", type=positive_int, default=24, help="coverage voxels per edge")
     p.add_argument("--units", choices=("m", "cm", "mm"), default="m", help="mesh file units")
     p.add_argument("--recon-points", type=positive_int, default=DEFAULT_RECON_POINTS,
                    help="points of the final reconstruction (PLY)")
@@ -74,7 +69,8 @@ def register(subparsers) -> None:
 
 
 def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
-    """The options of one planning episode that ``plan`` and ``replay`` share."""
+    """The options of one planning episode that ``plan`` and ``replay`` share: the episode's
+    and every registered planner's (:mod:`activehof.cli.episode_args`)."""
     from activehof.planning.registry import REGISTRY
 
     p.add_argument("--planner", choices=tuple(REGISTRY), default="active-hof",
@@ -89,17 +85,7 @@ def add_episode_options(p: argparse.ArgumentParser, seed_help: str) -> None:
                         "(activehof calibrate; the default where the model has one for the "
                         "planner); own: the planner's own estimate (the paper's rule, the "
                         "default otherwise); true: the true coverage")
-    p.add_argument("--cover-order", choices=("gain", "tour"), default="gain",
-                   help="cover planners: visit the view of the cover with the largest new "
-                        "coverage (gain) or the first of a short tour from the camera (tour)")
-    p.add_argument("--cover-alternatives", type=positive_int, default=1, metavar="N",
-                   help="with --cover-order tour: compare N minimum covers by the length of "
-                        "their tour and visit the shortest (1)")
-    p.add_argument("--carve-fraction", type=fraction_below_one, default=0.0, metavar="F",
-                   help="the hull and depth planners (and their covers): carve a voxel when "
-                        "more than this share of the images that see it show it empty (0: "
-                        "any one; about 0.2 for real photographs, whose masks miss shadows); "
-                        "the other planners do not carve")
+    add_planner_options(p)  # derived from the registered planners' options types
     p.add_argument("--model", default="default",
                    help="shipped model name or weights path (planners with a predictor)")
     p.add_argument("--out", type=output_folder, required=True, help="output folder")
@@ -120,26 +106,6 @@ def load_planner_predictor(planner: str, model: str):
     return load_predictor(model)
 
 
-if TYPE_CHECKING:
-    from activehof.planning.episode import StopRule
-
-
-def resolve_stop(requested: str | None, planner: str, predictor) -> StopRule:
-    """The stopping rule to run: ``requested``, else "calibrated" where the predictor's model
-    calibrates the planner (or the planner plans without a model), else "own" with a note."""
-    from activehof.planning.registry import planner_spec
-    from activehof.planning.scene import calibrated_or_own
-
-    if requested is not None:
-        return cast("StopRule", requested)  # argparse's choices checked it
-    if calibrated_or_own(planner_spec(planner),
-                         getattr(predictor, "calibration", None)) == "calibrated":
-        return "calibrated"
-    print(f"note: the model has no calibration for {planner}: stopping on its own estimate "
-          "(fit one with `activehof calibrate`)", file=sys.stderr)
-    return "own"
-
-
 # What `plan` writes into --out; a rerun deletes those of an earlier run it did not rewrite.
 PLAN_PRODUCTS = ("poses.json", "coverage.csv", "coverage.png", "episode.html",
                  "reconstruction.ply", "belief.ply", "images/view_*.png")
@@ -154,7 +120,6 @@ def check_reconstruction_memory(points: int, predictor) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from activehof.objects.mesh import load_mesh
-    from activehof.planning.episode import EpisodeSettings
     from activehof.planning.scene import PlanningScene, check_candidate_memory, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
@@ -165,20 +130,15 @@ def run(args: argparse.Namespace) -> int:
     require_memory(args.size * args.size * BYTES_PER_RAY, f"--size {args.size}",
                    "use a smaller --size (the default is 128 pixels)")
     check_candidate_memory(args.candidates, args.epsilon)
+    spec = planner_from_args(args, args.planner)  # bad options refused before any work
     predictor = load_planner_predictor(args.planner, args.model)
     check_reconstruction_memory(args.recon_points, predictor)
-    settings = EpisodeSettings(
-        alpha=args.coverage, max_views=args.max_views,
-        stop=resolve_stop(args.stop, args.planner, predictor), seed=args.seed,
-        candidates=args.candidates, epsilon=args.epsilon, fixed_candidates=args.fixed_candidates,
-        visibility=args.visibility, resolution=args.resolution, ig_metric=args.ig_metric,
-        cover_order=args.cover_order, cover_alternatives=args.cover_alternatives,
-        carve_fraction=args.carve_fraction, progress=True, snapshots=True)
+    settings = settings_from_args(args, args.planner, predictor, progress=True, snapshots=True)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh, args.units), args.size, args.radius,
                                     seed=args.seed)
     with claimed_output(args.out, "plan", PLAN_PRODUCTS):
         t0 = time.perf_counter()
-        record, planner = plan(scene, args.planner, settings, predictor)
+        record, planner = plan(scene, spec, settings, predictor)
         wall = time.perf_counter() - t0
         recon = write_episode(record, planner, args.out, args.recon_points, args.seed)
         plot_coverage({record.planner: record}, args.coverage, args.out / "coverage.png")
@@ -191,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
 
             write_rerun(args.rerun, episodes, scene.mesh, scene.intrinsics)
     summary = {**record.to_dict(), "wall_seconds": wall, "mesh": str(args.mesh),
-               "carve_fraction": args.carve_fraction,
+               **summary_options(spec),
                "radius": scene.viewspace.radius, "center": list(scene.viewspace.center),
                "out": str(args.out), "reconstruction": None if recon is None else recon.path,
                "html": str(html),

@@ -31,34 +31,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from activehof.captures.replay import CapturedViews, reconstruction_report, replay_scene
-    from activehof.cli.plan_cmd import (
-        load_planner_predictor,
-        plot_coverage,
-        resolve_stop,
-        write_episode,
-    )
-    from activehof.planning.episode import EpisodeSettings
-    from activehof.planning.registry import planner_spec
+    from activehof.cli.episode_args import planner_from_args, settings_from_args, summary_options
+    from activehof.cli.plan_cmd import load_planner_predictor, plot_coverage, write_episode
     from activehof.planning.scene import episode_views, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
+    spec = planner_from_args(args, args.planner)  # bad options refused before any work
     views = CapturedViews.load(args.capture)
     max_views = min(args.max_views, len(views.camera_to_world))
     if max_views < args.max_views:  # more would only take captured views again
         print(f"activehof replay: note: --max-views {args.max_views} is more than the "
               f"{max_views} captured views; capped at {max_views}", file=sys.stderr)
-    rendered_depth = planner_spec(args.planner).reads_depth
+    rendered_depth = spec.reads_depth
     scene = replay_scene(views, rendered_depth, seed=args.seed)
     predictor = load_planner_predictor(args.planner, args.model)
     t0 = time.perf_counter()
-    settings = EpisodeSettings(alpha=args.coverage, max_views=max_views,
-                               stop=resolve_stop(args.stop, args.planner, predictor),
-                               seed=args.seed, cover_order=args.cover_order,
-                               cover_alternatives=args.cover_alternatives,
-                               carve_fraction=args.carve_fraction,
-                               progress=not args.json, snapshots=True)
-    episode = episode_views(scene, planner_spec(args.planner), settings, views.camera_to_world)
-    record, planner = plan(scene, args.planner, settings, predictor, episode)
+    # The captured poses are the candidates: no count, ε or fixed set to choose.
+    settings = settings_from_args(args, args.planner, predictor, max_views=max_views,
+                                  progress=not args.json, snapshots=True)
+    episode = episode_views(scene, spec, settings, views.camera_to_world)
+    record, planner = plan(scene, spec, settings, predictor, episode)
     wall = time.perf_counter() - t0
     recon = write_episode(record, planner, args.out, seed=args.seed)
     recon_metrics = None
@@ -70,8 +62,7 @@ def run(args: argparse.Namespace) -> int:
     write_episode_page(html, [PageEpisode(record.planner, record)], scene.mesh,
                        scene.intrinsics, f"{args.capture.name}: {record.planner} (replay)")
     summary = {**record.to_dict(), "wall_seconds": wall, "capture": str(args.capture),
-               "carve_fraction": args.carve_fraction,
-               "candidates": len(views.camera_to_world),
+               **summary_options(spec), "candidates": len(views.camera_to_world),
                "ground_truth": "visual hull (externally visible surface)",
                "depth": "rendered from the visual hull" if rendered_depth else None,
                "views_to": {f"{a:.0%}": record.views_to(a) for a in (0.7, 0.8, 0.9)},

@@ -24,8 +24,14 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from activehof.experiments.benchmark_suite import SuiteObject, get_suite, safe_id, suite_objects
-from activehof.experiments.common import Context, SweepSettings, failures_of, model_identity
-from activehof.experiments.episodes import episode_params, episode_unit
+from activehof.experiments.common import (
+    Context,
+    SweepSettings,
+    error_of,
+    failures_of,
+    model_identity,
+)
+from activehof.experiments.episodes import EpisodeResult, episode_params, episode_unit
 from activehof.experiments.runner import Unit
 from activehof.planning.episode import first_reach
 from activehof.planning.field_metrics import curve_auc, value_at
@@ -35,6 +41,10 @@ NAME = "benchmark"
 PLANNERS = ("pb-nbv", "active-hof-depth", "active-hof", "active-hof-hull", "info-gain",
             "oracle", "random", "uniform")
 REFERENCE = "pb-nbv"
+REVISIONS = {"pb-nbv": 2}
+"""Revision of a planner's implementation, in its units' digest: bump it when a planner's choices
+change so that cached units of it are recomputed (a digest holds the settings, not the code).
+pb-nbv 2: the frontier test's 6-neighbourhood and the map's floor on the table plane."""
 
 
 @dataclass(frozen=True)
@@ -81,10 +91,12 @@ def make_units(ctx: Context, cfg: BenchmarkConfig, objects: list[SuiteObject],
         for seed in range(ctx.n_seeds(cfg.seeds)):
             for name in cfg.planners:
                 spec = planner_spec(name)
+                revision = f"revision {REVISIONS[name]}" if name in REVISIONS else ""
                 units.append(Unit(
                     f"{safe_id(obj.source.object_id)}__{name}__s{seed}",
                     episode_params(ctx, obj.source, obj.group, name, seed, 1.0, "true", config,
-                                   ctx.model, sha if spec.needs_predictor else None)))
+                                   ctx.model, sha if spec.needs_predictor else None,
+                                   label=revision)))
     keys = [u.key for u in units]
     if len(set(keys)) < len(keys):  # "a b" and "a_b" share a unit key, hence a cached result
         clash = sorted({k for k in keys if keys.count(k) > 1})
@@ -93,16 +105,14 @@ def make_units(ctx: Context, cfg: BenchmarkConfig, objects: list[SuiteObject],
     return units
 
 
-def observed_curve(planner: str, result: dict, depth_cloud: bool = False
-                   ) -> list[float] | None:
+def observed_curve(planner: str, result: EpisodeResult, depth_cloud: bool = False
+                   ) -> tuple[float, ...] | None:
     """A point-coverage curve of the episode: with the true surface points its views see as
     the observed points (every planner, the headline), or with ``depth_cloud`` PB-NBV's own,
     the back-projected depth points (planners that read depth; None for the others)."""
     if depth_cloud and not planner_spec(planner).reads_depth:
         return None
-    curve: list[float] | None = result.get("point_coverage" if depth_cloud
-                                           else "point_coverage_seen")
-    return curve
+    return result.point_coverage if depth_cloud else result.point_coverage_seen
 
 
 def measure_names(cfg: BenchmarkConfig) -> dict[str, str]:
@@ -117,25 +127,28 @@ def measure_names(cfg: BenchmarkConfig) -> dict[str, str]:
     return names
 
 
-def episode_row(unit: Unit, result: dict, cfg: BenchmarkConfig) -> dict:
-    """The plain row of one episode: its identity and every measure (None where missing)."""
+def episode_row(unit: Unit, result, cfg: BenchmarkConfig) -> dict:
+    """The plain row of one episode: its identity and every measure (None where missing;
+    ``result``: an :class:`EpisodeResult`, or the failure of its unit)."""
     p = unit.params
-    curve = observed_curve(p["planner"], result)
-    recon = result.get("reconstruction") or {}
-    views = first_reach(result.get("coverage_true"), 0.9)
-    row = {"object": p["source"]["object_id"], "group": p["group"], "planner": p["planner"],
-           "seed": p["seed"], "views": result.get("views"), "error": result.get("error")}
+    row = {"object": p.source.object_id, "group": p.group, "planner": p.planner,
+           "seed": p.seed, "views": None, "error": error_of(result)}
+    r = result if isinstance(result, EpisodeResult) else EpisodeResult()
+    curve = observed_curve(p.planner, r)
+    recon = r.reconstruction or {}
+    views = first_reach(r.coverage_true, 0.9)
+    row["views"] = r.views
     row.update({f"cov@{k}": value_at(curve, k) for k in cfg.budgets})
-    cloud = observed_curve(p["planner"], result, depth_cloud=True)
+    cloud = observed_curve(p.planner, r, depth_cloud=True)
     row.update({f"dcov@{k}": value_at(cloud, k) for k in cfg.budgets})
     row.update({
         "auc": curve_auc(curve, cfg.max_views),
-        "surface@10": value_at(result.get("coverage_true"), 10),
+        "surface@10": value_at(r.coverage_true, 10),
         # An episode that never reached 90 % counts as one view past the budget (a floor).
-        "views_to_90": None if "error" in result else (views or cfg.max_views + 1),
+        "views_to_90": None if row["error"] else (views or cfg.max_views + 1),
         "chamfer_l1_mm": None if "chamfer_l1" not in recon else 1e3 * recon["chamfer_l1"],
-        "fscore": recon.get("fscore"), "s_per_view": result.get("seconds_per_view"),
-        "path_m": result.get("path_length")})
+        "fscore": recon.get("fscore"), "s_per_view": r.seconds_per_view,
+        "path_m": r.path_length})
     return row
 
 

@@ -28,7 +28,7 @@ from activehof.experiments.common import (
     write_outputs,
 )
 from activehof.experiments.coverage import object_interval
-from activehof.experiments.runner import Unit
+from activehof.experiments.runner import Unit, succeeded
 from activehof.experiments.tables import MISSING, Table
 from activehof.io import atomic_write_bytes, atomic_write_json
 from activehof.planning.field_metrics import value_at
@@ -164,14 +164,14 @@ def suite_table(suite: Suite, objects: list[SuiteObject]) -> Table:
                  [suite.description])
 
 
-def _curves(units: list[Unit], results: list[dict], planner: str, views: np.ndarray
+def _curves(units: list[Unit], results: list, planner: str, views: np.ndarray
             ) -> dict[tuple[str, int], np.ndarray]:
     """(object, seed) -> the planner's point-coverage curve read at ``views``."""
     out = {}
-    for u, r in zip(units, results, strict=True):
-        curve = observed_curve(planner, r) if "error" not in r else None
-        if u.params["planner"] == planner and curve:
-            key = (u.params["source"]["object_id"], u.params["seed"])
+    for u, r in succeeded(units, results):
+        curve = observed_curve(planner, r)
+        if u.params.planner == planner and curve:
+            key = (u.params.source.object_id, u.params.seed)
             out[key] = np.array([value_at(curve, int(k)) for k in views], dtype=np.float64)
     return out
 

@@ -12,11 +12,13 @@ import functools
 import io
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from activehof.configs import Bounds, option
 from activehof.data.sources import ObjectSource, mesh_folder_sources, round_robin
-from activehof.experiments.runner import Unit, UnitFn, run_units
+from activehof.experiments.runner import Unit, UnitFailure, UnitFn, run_units
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes, atomic_write_json
 from activehof.plotting import pyplot, save_figure  # noqa: F401  (the experiments import them from here)
@@ -54,7 +56,7 @@ class Context:
     it)."""
 
     def sweep(self, fn: UnitFn, units: list[Unit], desc: str, cache: str = "units"
-              ) -> list[dict]:
+              ) -> list[Any]:
         """Run units through :func:`run_units` with this context's cache, workers and Ray."""
         return run_units(fn, units, self.out / cache, self.workers, self.ray, self.resume,
                          self.progress, desc)
@@ -69,18 +71,30 @@ class Context:
 
 # --- episode settings ------------------------------------------------------------------------
 
+FRACTION = Bounds(0.0, 1.0, low_open=True)
+"""A coverage level: in (0, 1]."""
+COUNT = Bounds(1)
+"""A whole number >= 1."""
+IMAGE_SIZE = Bounds(16)
+"""Image sizes in pixels."""
+
+
 @dataclass(frozen=True)
 class SweepSettings:
     """Settings of the planning episodes an experiment sweeps (coverage, multiview,
-    novel-class); each episode runs with :class:`activehof.planning.episode.EpisodeSettings`."""
+    novel-class, stopping); each episode runs with
+    :class:`activehof.planning.episode.EpisodeSettings`. The fields made with
+    :func:`~activehof.configs.option` are the options of ``activehof experiment NAME``."""
 
-    max_views: int = 20
+    max_views: int = option(20, "hard limit of views per episode", bounds=COUNT)
     """Hard limit of views per episode (the paper's 20)."""
-    candidates: int | None = None
+    candidates: int | None = option(None, "candidate views per step (None: the ε-net's, 60)",
+                                    bounds=COUNT)
     """Candidate views per step (None: the ε-net count, 60)."""
     seeds: int = 3
     """First views (and candidate sets) per object."""
-    size: int | None = None
+    size: int | None = option(None, "image size in pixels (None: the dataset's)",
+                              bounds=IMAGE_SIZE)
     """Image size in pixels (None: the dataset's)."""
     gt_points: int = 8192
     """Surface points of the ground truth."""
@@ -89,11 +103,33 @@ class SweepSettings:
     resolution: int = 24
     """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
 
-    def planning(self, ig_metric: str = "rear-side-entropy") -> dict:
-        """The settings the shared episode unit (experiments.coverage) reads."""
-        return {"max_views": self.max_views, "candidates": self.candidates, "size": self.size,
-                "gt_points": self.gt_points, "gt_reference": self.gt_reference,
-                "resolution": self.resolution, "ig_metric": ig_metric}
+    def planning(self, ig_metric: str = "rear-side-entropy") -> EpisodeConfig:
+        """The settings the shared episode unit (experiments.episodes) reads."""
+        return EpisodeConfig(self.max_views, self.candidates, self.size, self.gt_points,
+                             self.gt_reference, self.resolution, ig_metric)
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """The settings of one planning episode unit (:class:`~activehof.experiments.episodes.
+    EpisodeParams`): only what its result depends on, so that its digest changes exactly when
+    its result can (another seed count or planner list reuses every cached episode)."""
+
+    max_views: int
+    candidates: int | None
+    size: int | None
+    gt_points: int
+    gt_reference: int
+    resolution: int
+    ig_metric: str = "rear-side-entropy"
+    depth_noise: bool = False
+    """RealSense-like depth noise on the simulated camera."""
+    fixed_candidates: bool = False
+    """One candidate set per episode for every planner."""
+    calibration_file: str | None = None
+    """The calibration the planner's predictor stops on (experiment stopping)."""
+    calibration_sha256: str | None = None
+    """That file's sha256: a refit reruns the episodes."""
 
 
 def with_dataset_size(cfg, dataset):
@@ -102,25 +138,6 @@ def with_dataset_size(cfg, dataset):
 
 
 # --- objects ---------------------------------------------------------------------------------
-
-def source_dict(source: ObjectSource) -> dict:
-    """An object source as plain data (unit params).
-
-    The variety (and a mesh file's scale) is named only when it is not the standard one (1),
-    so that the cached units of earlier sweeps keep their digests."""
-    data: dict[str, str | int | float | None] = {
-        "object_id": source.object_id, "class_name": source.class_name, "split": source.split,
-        "seed": source.seed, "path": source.path, "units": source.units}
-    if source.variety != "standard":
-        data["variety"] = source.variety
-    if source.scale != 1.0:  # a scaled mesh file (a package mesh); absent = 1, as before
-        data["scale"] = source.scale
-    return data
-
-
-def source_from_dict(data: dict) -> ObjectSource:
-    return ObjectSource(**data)
-
 
 def require_data(ctx: Context, what: str):
     """The context's Dataset, or a clear error naming the experiment that needs it."""
@@ -241,10 +258,28 @@ def write_outputs(ctx: Context, name: str, settings: dict, rows: list[dict], sum
     return data
 
 
-def failures_of(units: list[Unit], results: list[dict]) -> list[dict]:
-    """The units that raised: key and error message."""
-    return [{"key": u.key, "error": r["error"]} for u, r in zip(units, results, strict=True)
-            if "error" in r]
+def failures_of(units: list[Unit], results: list) -> list[dict]:
+    """The units that raised: key and error message (results.json's ``failures``)."""
+    return [{"key": u.key, "error": r.error} for u, r in zip(units, results, strict=True)
+            if isinstance(r, UnitFailure)]
+
+
+def result_fields(result: Any, names: tuple[str, ...]) -> dict[str, Any]:
+    """The fields ``names`` of a unit's result as results.csv columns (None for a failed
+    unit)."""
+    ok = not isinstance(result, UnitFailure)
+    return {name: getattr(result, name) if ok else None for name in names}
+
+
+def last_value(values: Any) -> Any:
+    """The last of a result's per-view values (None for none)."""
+    return values[-1] if values else None
+
+
+def error_of(result: Any) -> str | None:
+    """The error message of a failed unit's result, None for a result (results.csv's
+    ``error`` column)."""
+    return result.error if isinstance(result, UnitFailure) else None
 
 
 def figure_path(ctx: Context, name: str) -> Path:

@@ -10,18 +10,22 @@ views (the paper's hard limit) and are counted as unreached.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from activehof.configs import option
 from activehof.experiments.common import (
+    FRACTION,
     Context,
     SweepSettings,
+    error_of,
     failures_of,
     figure_path,
     model_identity,
     pyplot,
     require_data,
+    result_fields,
     save_figure,
     test_objects,
     views_stats,
@@ -29,13 +33,15 @@ from activehof.experiments.common import (
     write_outputs,
 )
 from activehof.experiments.episodes import (
+    EpisodeParams,
+    EpisodeResult,
     episode_params,
     episode_unit,
     episodes,
     levels_run,
     views_to,
 )
-from activehof.experiments.runner import Unit
+from activehof.experiments.runner import Unit, succeeded
 from activehof.experiments.tables import PAPER, Table, fmt_pair
 from activehof.planning.registry import REGISTRY, planner_spec
 
@@ -58,13 +64,16 @@ def planner_label(planner: str) -> str:
 
 @dataclass(frozen=True)
 class CoverageConfig(SweepSettings):
-    planners: tuple[str, ...] = PLANNERS
-    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
+    planners: tuple[str, ...] = option(PLANNERS, "planners, comma-separated")
+    alphas: tuple[float, ...] = option((0.7, 0.8, 0.9), "true-coverage levels",
+                                       bounds=FRACTION)
     ig_metric: str = "rear-side-entropy"
-    depth_noise: bool = False
+    depth_noise: bool = option(False, "RealSense-like depth noise instead of exact depth")
     """RealSense-like depth noise on the camera (what info-gain and Active-HOF with depth
     read); False = exact depth."""
-    fixed_candidates: bool = False
+    fixed_candidates: bool = option(
+        False, "one candidate set per episode for every planner (with --candidates: the same "
+        "set for all, so greedy and cover planners differ only in their choice)")
     """One candidate set per episode for every planner (with ``candidates``, the same set for
     all of them: greedy and cover planners then differ only in their choice rule)."""
 
@@ -83,15 +92,12 @@ def default_config(quick: bool) -> CoverageConfig:
 
 
 def make_units(ctx: Context, cfg: CoverageConfig, sources: list[tuple], sha: str | None
-               ) -> list[Unit]:
+               ) -> list[Unit[EpisodeParams]]:
     """Units object x seed x planner (x level for set-cover); sources: (ObjectSource, group)."""
     # Only what changes an episode's result goes into its digest (not the other planners or
     # the seed count), so adding a planner or a seed reuses every cached episode.
-    config = cfg.planning(cfg.ig_metric)
-    if cfg.depth_noise:  # absent = exact depth, so the exact-depth episodes keep their digests
-        config["depth_noise"] = True
-    if cfg.fixed_candidates:  # likewise: absent = each planner's own candidate rule
-        config["fixed_candidates"] = True
+    config = replace(cfg.planning(cfg.ig_metric), depth_noise=cfg.depth_noise,
+                     fixed_candidates=cfg.fixed_candidates)
     units = []
     for s, group in sources:
         for seed in range(ctx.n_seeds(cfg.seeds)):
@@ -113,7 +119,7 @@ def summarize(units, results, cfg: CoverageConfig, group: str | None = None) -> 
         out[str(alpha)] = {}
         for planner in cfg.planners:
             eps = episodes(units, results, alpha, planner, group)
-            feasible = [(u, r) for u, r in eps if not r.get("unreachable")]
+            feasible = [(u, r) for u, r in eps if not r.unreachable]
             stats = views_stats([views_to(u, r, alpha) for u, r in feasible], cfg.max_views)
             stats["infeasible"] = len(eps) - len(feasible)
             out[str(alpha)][planner] = stats
@@ -165,9 +171,9 @@ def paired(units, results, cfg: CoverageConfig) -> dict:
             views: list[dict[tuple[str, int], int]] = [{}, {}]
             for side, planner in enumerate((a, b)):
                 for u, r in episodes(units, results, alpha, planner):
-                    if not r.get("unreachable"):
+                    if not r.unreachable:
                         v = views_to(u, r, alpha)
-                        key = (u.params["source"]["object_id"], u.params["seed"])
+                        key = (u.params.source.object_id, u.params.seed)
                         views[side][key] = cfg.max_views if v is None else v
             both = sorted(set(views[0]) & set(views[1]))
             if both:
@@ -223,11 +229,11 @@ def paired_table(pairs: dict, cfg: CoverageConfig) -> Table:
 def step_times(units, results, cfg: CoverageConfig) -> Table:
     """Median planner time per view (choosing it and taking it in, solve included)."""
     rows = []
+    done = [(u, r) for u, r in succeeded(units, results) if isinstance(r, EpisodeResult)]
     for planner in cfg.planners:
-        per_view = [1e3 * r["seconds"] / r["views"] for u, r in zip(units, results, strict=True)
-                    if u.params["planner"] == planner and r.get("views")]
-        left = [v for u, r in zip(units, results, strict=True)
-                if u.params["planner"] == planner for v in (r.get("views_left") or [])
+        per_view = [1e3 * r.seconds / r.views for u, r in done
+                    if u.params.planner == planner and r.views and r.seconds is not None]
+        left = [v for u, r in done if u.params.planner == planner for v in r.views_left
                 if v is not None]
         rows.append([planner_label(planner),
                      f"{np.median(per_view):.0f}" if per_view else "—",
@@ -287,7 +293,7 @@ def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]
         data, labels = [], []
         for planner in cfg.planners:
             v = [views_to(u, r, alpha) for u, r in episodes(units, results, alpha, planner)
-                 if not r.get("unreachable")]
+                 if not r.unreachable]
             data.append([cfg.max_views if x is None else x for x in v])
             labels.append(planner_label(planner))
         ax.hist(data, bins=bins, label=labels)
@@ -297,9 +303,9 @@ def draw_figures(ctx: Context, units, results, cfg: CoverageConfig) -> list[str]
 
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for planner in cfg.planners:
-        curves = [r["coverage_true"] for u, r in episodes(units, results, max(cfg.alphas),
-                                                          planner)
-                  if not r.get("unreachable") and r.get("coverage_true")]
+        curves = [list(r.coverage_true) for u, r in episodes(units, results, max(cfg.alphas),
+                                                             planner)
+                  if not r.unreachable and r.coverage_true]
         if not curves:
             continue
         # Episodes stop when they reach the level: carry their last value to the cap.
@@ -327,17 +333,16 @@ def run(ctx: Context, cfg: CoverageConfig | None = None) -> dict:
     rows = []
     for u, r in zip(units, results, strict=True):
         p = u.params
-        row = {"object": p["source"]["object_id"], "class": p["source"]["class_name"],
-               "group": p["group"], "planner": p["planner"], "seed": p["seed"],
-               "run_alpha": p["alpha"], "views": r.get("views"),
-               "stopped_by": r.get("stopped_by"), "unreachable": r.get("unreachable"),
-               "error": r.get("error")}
+        row = {"object": p.source.object_id, "class": p.source.class_name,
+               "group": p.group, "planner": p.planner, "seed": p.seed, "run_alpha": p.alpha,
+               **result_fields(r, ("views", "stopped_by", "unreachable")),
+               "error": error_of(r)}
         for alpha in cfg.alphas:
             row[f"views_to_{round(100 * alpha)}"] = views_to(u, r, alpha)
         rows.append(row)
     summary = {"all": summarize(units, results, cfg)}
     tables = [make_table(summary["all"], cfg, "all test objects")]
-    groups = sorted({u.params["group"] for u in units})
+    groups = sorted({u.params.group for u in units})
     if len(groups) > 1:
         for i, g in enumerate(groups):
             summary[g] = summarize(units, results, cfg, g)

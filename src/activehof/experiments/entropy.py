@@ -16,12 +16,15 @@ Mean and std of H are pooled over the voxels of every object and start.
 from __future__ import annotations
 
 import functools
-import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from activehof.configs import Bounds, option
+from activehof.data.sources import ObjectSource
 from activehof.experiments.common import (
+    COUNT,
+    IMAGE_SIZE,
     Context,
     failures_of,
     figure_path,
@@ -30,8 +33,6 @@ from activehof.experiments.common import (
     pyplot,
     require_data,
     save_figure,
-    source_dict,
-    source_from_dict,
     test_objects,
     with_dataset_size,
     write_outputs,
@@ -45,11 +46,13 @@ NAME = "entropy"
 
 @dataclass(frozen=True)
 class EntropyConfig:
-    views: tuple[int, ...] = (5, 8, 11)
+    views: tuple[int, ...] = option((5, 8, 11), "numbers of consecutive views k",
+                                    bounds=COUNT)
     """Numbers k of consecutive views (the paper's 5, 8, 11); the first k of max(views)."""
-    step_deg: float = 5.0
+    step_deg: float = option(5.0, "azimuth between consecutive views, degrees",
+                             bounds=Bounds(0.0, low_open=True))
     """Azimuth between consecutive views."""
-    elevation_deg: float = 30.0
+    elevation_deg: float = option(30.0, "elevation of the views, degrees")
     """Elevation of the ring of views."""
     starts: int = 2
     """Start azimuths per object: 180 deg (behind a shoe, as in the paper's Fig. 3) and then
@@ -58,9 +61,10 @@ class EntropyConfig:
     """Voxels per edge of the cube (40: 10 mm, 80: 5 mm voxels)."""
     side_m: float = 0.4
     """Edge of the voxel cube, centred on the object's bounding-box centre."""
-    points: int = 4096
+    points: int = option(4096, "points per single-view reconstruction", bounds=COUNT)
     """Points per single-view reconstruction."""
-    size: int | None = None
+    size: int | None = option(None, "image size in pixels (None: the dataset's)",
+                              bounds=IMAGE_SIZE)
     """Image size in pixels (None: the dataset's)."""
 
     def __post_init__(self) -> None:
@@ -75,32 +79,70 @@ def default_config(quick: bool) -> EntropyConfig:
     return EntropyConfig(points=1024, starts=1) if quick else EntropyConfig()
 
 
-def reconstruct_views(source: dict, cfg: dict, model: str, device: str, start_deg: float
-                      ) -> dict:
+@dataclass(frozen=True)
+class EntropyParams:
+    """One object and start azimuth."""
+
+    source: ObjectSource
+    config: EntropyConfig
+    """With its image size resolved."""
+    model: str
+    model_sha256: str
+    device: str
+    start_deg: float
+
+
+@dataclass(frozen=True)
+class VoxelSums:
+    """Count, sum and sum of squares of voxel entropies (pooled over units afterwards)."""
+
+    n: int
+    sum: float
+    sumsq: float
+
+
+@dataclass(frozen=True)
+class EntropyStats:
+    """The entropy sums of one unit at one resolution and number of views k."""
+
+    resolution: int
+    k: int
+    grid_mean: float
+    """Mean entropy of the whole grid."""
+    entire: VoxelSums
+    """Over the voxels any of the k reconstructions occupies."""
+    visible: VoxelSums
+    """Over those of them some view sees."""
+
+
+@dataclass(frozen=True)
+class EntropyResult:
+    stats: tuple[EntropyStats, ...]
+
+
+@functools.lru_cache(maxsize=1)
+def reconstruct_views(source: ObjectSource, cfg: EntropyConfig, model: str, device: str,
+                      start_deg: float) -> dict:
     """Render k_max consecutive views of one object and reconstruct each on its own.
 
     Returns {"poses" (K, 4, 4), "images" (K, S, S, 3) masked RGB, "points" [K x (N, 3)],
     "visible" [K x (N,) bool from its own view], "center" (3,)}. The last call is remembered
     per process, so the figure of a unit just computed costs nothing.
     """
-    return _reconstruct(json.dumps([source, cfg, model, device, start_deg], sort_keys=True))
-
-
-@functools.lru_cache(maxsize=1)
-def _reconstruct(key: str) -> dict:
-    source, cfg, model, device, start_deg = json.loads(key)
     from activehof.capture.camera_sim import SimulatedCamera
     from activehof.geometry.camera import Intrinsics
     from activehof.geometry.visibility import point_visibility
     from activehof.objects.mesh import viewspace_around
 
-    mesh = source_from_dict(source).make_mesh()
-    intr = Intrinsics.square(cfg["size"])
+    if cfg.size is None:
+        raise ValueError("entropy: the image size must be resolved before rendering")
+    mesh = source.make_mesh()
+    intr = Intrinsics.square(cfg.size)
     space = viewspace_around(mesh, intr)
-    k_max = max(cfg["views"])
-    az = np.radians(start_deg + cfg["step_deg"] * np.arange(k_max))
+    k_max = max(cfg.views)
+    az = np.radians(start_deg + cfg.step_deg * np.arange(k_max))
     poses = space.poses(space.points_from_angles(az, np.full(k_max, np.radians(
-        cfg["elevation_deg"]))))
+        cfg.elevation_deg))))
     camera = SimulatedCamera(mesh, intr)
     net = predictor(model, device)
     images, points, visible = [], [], []
@@ -108,7 +150,7 @@ def _reconstruct(key: str) -> dict:
         obs = camera.capture(pose)
         net.reset()
         net.add(obs)
-        p = net.sample(cfg["points"], seed=0)
+        p = net.sample(cfg.points, seed=0)
         points.append(p)
         visible.append(point_visibility(p, pose[None], intr)[0])
         images.append(obs.masked_rgb)
@@ -134,46 +176,46 @@ def entropy_maps(recon: dict, k: int, resolution: int, side: float
     return occupied, h.ravel()[occupied], seen[occupied], h
 
 
-def entropy_unit(params: dict) -> dict:
+def _sums(values: np.ndarray) -> VoxelSums:
+    return VoxelSums(int(len(values)), float(values.sum()), float(np.square(values).sum()))
+
+
+def entropy_unit(params: EntropyParams) -> EntropyResult:
     """One object and start azimuth: pooled-entropy sums for every (resolution, k)."""
-    cfg = params["config"]
-    recon = reconstruct_views(params["source"], cfg, params["model"], params["device"],
-                              params["start_deg"])
+    cfg = params.config
+    recon = reconstruct_views(params.source, cfg, params.model, params.device,
+                              params.start_deg)
     stats = []
-    for res in cfg["resolutions"]:
-        for k in cfg["views"]:
-            _, h, vis, whole = entropy_maps(recon, k, res, cfg["side_m"])
-            row = {"resolution": res, "k": k, "grid_mean": float(whole.mean())}
-            for part, values in (("entire", h), ("visible", h[vis])):
-                row[f"{part}_n"] = int(len(values))
-                row[f"{part}_sum"] = float(values.sum())
-                row[f"{part}_sumsq"] = float(np.square(values).sum())
-            stats.append(row)
-    return {"stats": stats}
+    for res in cfg.resolutions:
+        for k in cfg.views:
+            _, h, vis, whole = entropy_maps(recon, k, res, cfg.side_m)
+            stats.append(EntropyStats(res, k, float(whole.mean()), _sums(h), _sums(h[vis])))
+    return EntropyResult(tuple(stats))
 
 
-def _pooled(rows: list[dict], part: str) -> tuple[float | None, float | None]:
-    n = sum(r[f"{part}_n"] for r in rows)
+def _pooled(parts: list[VoxelSums]) -> tuple[float | None, float | None]:
+    n = sum(p.n for p in parts)
     if n == 0:
         return None, None
-    mean = sum(r[f"{part}_sum"] for r in rows) / n
-    var = max(0.0, sum(r[f"{part}_sumsq"] for r in rows) / n - mean**2)
+    mean = sum(p.sum for p in parts) / n
+    var = max(0.0, sum(p.sumsq for p in parts) / n - mean**2)
     return float(mean), float(np.sqrt(var))
 
 
-def summarize(results: list[dict], cfg: EntropyConfig) -> dict:
+def summarize(results: list, cfg: EntropyConfig) -> dict:
     """Pooled mean/std per (resolution, k) over every unit that succeeded."""
     out = {}
     for res in cfg.resolutions:
         for k in cfg.views:
-            rows = [s for r in results if "stats" in r for s in r["stats"]
-                    if s["resolution"] == res and s["k"] == k]
-            entire, visible = _pooled(rows, "entire"), _pooled(rows, "visible")
+            rows = [s for r in results if isinstance(r, EntropyResult) for s in r.stats
+                    if s.resolution == res and s.k == k]
+            entire = _pooled([s.entire for s in rows])
+            visible = _pooled([s.visible for s in rows])
             out[f"{res}/{k}"] = {
                 "resolution": res, "k": k, "units": len(rows),
                 "entire_mean": entire[0], "entire_std": entire[1],
                 "visible_mean": visible[0], "visible_std": visible[1],
-                "grid_mean": float(np.mean([s["grid_mean"] for s in rows])) if rows else None}
+                "grid_mean": float(np.mean([s.grid_mean for s in rows])) if rows else None}
     return out
 
 
@@ -252,24 +294,23 @@ def run(ctx: Context, cfg: EntropyConfig | None = None) -> dict:
         raise ValueError(f"{ctx.data} has no test objects for experiment entropy")
     starts = [180.0 + 360.0 * s / ctx.n_seeds(cfg.starts) for s in range(ctx.n_seeds(cfg.starts))]
     sha = model_identity(ctx.model)
-    config = asdict(cfg)
     units = [Unit(f"{s.object_id}__a{int(a) % 360:03d}",
-                  {"source": source_dict(s), "config": config, "model": ctx.model,
-                   "model_sha256": sha, "device": ctx.device, "start_deg": a})
+                  EntropyParams(s, cfg, ctx.model, sha, ctx.device, a))
              for s in sources for a in starts]
     results = ctx.sweep(entropy_unit, units, "entropy")
-    rows = [{"object": u.params["source"]["object_id"], "start_deg": u.params["start_deg"],
-             "resolution": s["resolution"], "k": s["k"],
-             "entire_mean": s["entire_sum"] / max(1, s["entire_n"]), "entire_voxels": s["entire_n"],
-             "visible_mean": s["visible_sum"] / max(1, s["visible_n"]),
-             "visible_voxels": s["visible_n"], "grid_mean": s["grid_mean"]}
-            for u, r in zip(units, results, strict=True) for s in r.get("stats", [])]
+    rows = [{"object": u.params.source.object_id, "start_deg": u.params.start_deg,
+             "resolution": s.resolution, "k": s.k,
+             "entire_mean": s.entire.sum / max(1, s.entire.n), "entire_voxels": s.entire.n,
+             "visible_mean": s.visible.sum / max(1, s.visible.n),
+             "visible_voxels": s.visible.n, "grid_mean": s.grid_mean}
+            for u, r in zip(units, results, strict=True) if isinstance(r, EntropyResult)
+            for s in r.stats]
     summary = summarize(results, cfg)
-    ok = sum("stats" in r for r in results)
-    figures = draw_figures(ctx, reconstruct_views(units[0].params["source"], config, ctx.model,
-                                                  ctx.device, starts[0]),
+    ok = sum(isinstance(r, EntropyResult) for r in results)
+    figures = draw_figures(ctx, reconstruct_views(sources[0], cfg, ctx.model, ctx.device,
+                                                  starts[0]),
                            cfg, sources[0].object_id)
-    return write_outputs(ctx, NAME, {**config, "starts_deg": starts,
+    return write_outputs(ctx, NAME, {**asdict(cfg), "starts_deg": starts,
                                      "objects": [s.object_id for s in sources]},
                          rows, summary, [make_table(summary, ok)], findings(summary), figures,
                          failures_of(units, results))

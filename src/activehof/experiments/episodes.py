@@ -1,33 +1,33 @@
-"""The planning episode every experiment shares (coverage, multiview, novel-class).
+"""The planning episode every experiment shares (coverage, multiview, novel-class, stopping).
 
 One unit = one registered planner on one object from one first view, with the simulated camera
-(:func:`activehof.planning.scene.plan`). Its params are plain data: the object source, the
-planner, the seed, the level it runs to, the stopping rule, the episode settings
-(``SweepSettings.planning()``) and the model with its sha256, so that the unit's digest changes
-exactly when its result can.
+(:func:`activehof.planning.scene.plan`). Its params (:class:`EpisodeParams`) are the object
+source, the planner, the seed, the level it runs to, the stopping rule, the episode settings
+(:class:`~activehof.experiments.common.EpisodeConfig`) and the model with its sha256, so that
+the unit's digest changes exactly when its result (:class:`EpisodeResult`) can.
 """
 
 from __future__ import annotations
 
 import functools
-import json
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass
 
-from activehof.experiments.common import Context, predictor, source_dict, source_from_dict
-from activehof.experiments.runner import Unit
+from activehof.data.sources import ObjectSource
+from activehof.experiments.common import Context, EpisodeConfig, predictor
+from activehof.experiments.runner import Unit, UnitFailure
+from activehof.model.calibration import Evidence
 from activehof.planning.episode import EpisodeSettings, StopRule, first_reach
-from activehof.planning.registry import planner_spec
+from activehof.planning.registry import PlannerSpec, planner_spec
 
 
 @functools.lru_cache(maxsize=2)
-def _scene(source_json: str, size: int, gt_points: int, gt_reference: int,
+def _scene(source: ObjectSource, size: int, gt_points: int, gt_reference: int,
            depth_noise: bool = False):
     """One PlanningScene per object and process (the ground truth is the expensive part)."""
     from activehof.capture.noise import DepthNoise
     from activehof.planning.scene import PlanningScene
 
-    mesh = source_from_dict(json.loads(source_json)).make_mesh()
-    return PlanningScene.from_mesh(mesh, size=size, gt_points=gt_points,
+    return PlanningScene.from_mesh(source.make_mesh(), size=size, gt_points=gt_points,
                                    gt_reference=gt_reference, seed=0,
                                    depth_noise=DepthNoise() if depth_noise else None)
 
@@ -42,11 +42,9 @@ def _calibration(path: str):
 
 @dataclass(frozen=True)
 class EpisodeParams:
-    """The params of one episode unit, typed; the unit holds them as plain data
-    (:meth:`to_dict`), which its digest and cache file are made of."""
+    """The params of one episode unit (its digest and cache file are made of them)."""
 
-    source: dict
-    """:func:`~activehof.experiments.common.source_dict` of the object."""
+    source: ObjectSource
     group: str
     """"dataset" or "mesh folder"."""
     planner: str
@@ -54,74 +52,98 @@ class EpisodeParams:
     alpha: float
     """The level the episode runs to."""
     stop: StopRule
-    config: dict
-    """``SweepSettings.planning()``: max_views, candidates, size, ground truth, resolution."""
+    config: EpisodeConfig
     model: str
     model_sha256: str | None
     device: str
-    labels: dict = field(default_factory=dict)
-    """Keys that only label the unit (they still enter its digest)."""
-
-    def to_dict(self) -> dict:
-        plain = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "labels"}
-        return {**plain, **self.labels}
-
-    @classmethod
-    def from_dict(cls, params: dict) -> EpisodeParams:
-        names = {f.name for f in fields(cls)} - {"labels"}
-        return cls(**{k: params[k] for k in names},
-                   labels={k: v for k, v in params.items() if k not in names})
+    label: str = ""
+    """A name that only labels the unit (stopping: its role; novel-class: the training class
+    of its model); it still enters the digest."""
 
     def settings(self) -> EpisodeSettings:
         cfg = self.config
-        return EpisodeSettings(alpha=self.alpha, max_views=cfg["max_views"], stop=self.stop,
-                               seed=self.seed, candidates=cfg["candidates"],
-                               fixed_candidates=cfg.get("fixed_candidates", False),
-                               resolution=cfg["resolution"], ig_metric=cfg["ig_metric"])
+        return EpisodeSettings(alpha=self.alpha, max_views=cfg.max_views, stop=self.stop,
+                               seed=self.seed, candidates=cfg.candidates,
+                               fixed_candidates=cfg.fixed_candidates)
+
+    def spec(self) -> PlannerSpec:
+        """The planner with the options of the config (the others' defaults)."""
+        cfg = self.config
+        return planner_spec(self.planner).configured(resolution=cfg.resolution,
+                                                     ig_metric=cfg.ig_metric)
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """What an episode unit keeps of its :class:`~activehof.planning.episode.EpisodeRecord`;
+    an episode whose level its candidates cannot reach (set-cover) is ``unreachable``."""
+
+    unreachable: bool = False
+    reason: str | None = None
+    """Why it is unreachable."""
+    views: int | None = None
+    stopped_by: str | None = None
+    coverage_true: tuple[float, ...] | None = None
+    coverage_pred: tuple[float, ...] | None = None
+    seconds: float | None = None
+    external_fraction: float | None = None
+    views_left: tuple[int | None, ...] = ()
+    coverage_estimate: tuple[float | None, ...] = ()
+    coverage_bound: tuple[float, ...] | None = None
+    evidence: tuple[Evidence | None, ...] = ()
+    point_coverage: tuple[float, ...] | None = None
+    """The field's measures (issue 28)."""
+    point_coverage_seen: tuple[float, ...] | None = None
+    reconstruction: dict[str, float] | None = None
+    seconds_per_view: float | None = None
+    path_length: float | None = None
 
 
 def scene_for(params: EpisodeParams):
     cfg = params.config
-    return _scene(json.dumps(params.source, sort_keys=True), cfg["size"], cfg["gt_points"],
-                  cfg["gt_reference"], cfg.get("depth_noise", False))
+    return _scene(params.source, cfg.size, cfg.gt_points, cfg.gt_reference, cfg.depth_noise)
 
 
-def episode_unit(params: dict) -> dict:
+def episode_unit(params: EpisodeParams) -> EpisodeResult:
     """One planner on one object from one first view (:class:`EpisodeParams`): it runs to its
     level ``alpha`` under its stopping rule ``stop``."""
     from activehof.planning.base import UnreachableCoverageError
     from activehof.planning.scene import plan
 
-    p = EpisodeParams.from_dict(params)
+    p = params
     scene = scene_for(p)
     net = predictor(p.model, p.device) if planner_spec(p.planner).needs_predictor else None
-    if net is not None and p.config.get("calibration_file"):
-        net.calibration = _calibration(p.config["calibration_file"])
+    if net is not None and p.config.calibration_file:
+        net.calibration = _calibration(p.config.calibration_file)
     try:
-        record, _ = plan(scene, p.planner, p.settings(), net)
+        record, _ = plan(scene, p.spec(), p.settings(), net)
     except UnreachableCoverageError as exc:
-        return {"unreachable": True, "reason": str(exc), "views": None}
-    return {"unreachable": False, "views": record.views, "stopped_by": record.stopped_by,
-            "coverage_true": record.coverage_true, "coverage_pred": record.coverage_pred,
-            "seconds": record.seconds, "external_fraction": scene.ground_truth.external_fraction,
-            "views_left": [step.views_left for step in record.steps],
-            "coverage_estimate": [step.coverage_estimate for step in record.steps],
-            "coverage_bound": record.coverage_bound,
-            "evidence": [None if step.evidence is None else asdict(step.evidence)
-                         for step in record.steps],
-            # The field's measures (issue 28; absent from units cached before it).
-            "point_coverage": record.point_coverage,
-            "point_coverage_seen": record.point_coverage_seen,
-            "reconstruction": record.reconstruction,
-            "seconds_per_view": record.seconds_per_view, "path_length": record.path_length}
+        return EpisodeResult(unreachable=True, reason=str(exc))
+    return EpisodeResult(
+        views=record.views, stopped_by=record.stopped_by,
+        coverage_true=_floats(record.coverage_true), coverage_pred=_floats(record.coverage_pred),
+        seconds=record.seconds, external_fraction=scene.ground_truth.external_fraction,
+        views_left=tuple(step.views_left for step in record.steps),
+        coverage_estimate=tuple(step.coverage_estimate for step in record.steps),
+        coverage_bound=_floats(record.coverage_bound),
+        evidence=tuple(step.evidence for step in record.steps),
+        point_coverage=_floats(record.point_coverage),
+        point_coverage_seen=_floats(record.point_coverage_seen),
+        reconstruction=record.reconstruction, seconds_per_view=record.seconds_per_view,
+        path_length=record.path_length)
 
 
-def episode_params(ctx: Context, source, group: str, planner: str, seed: int, alpha: float,
-                   stop: StopRule, config: dict, model: str, sha: str | None, **labels) -> dict:
-    """The plain-data params of an :class:`EpisodeParams` unit (coverage, multiview and
-    novel-class share it). source: an ObjectSource; labels: more keys that only label it."""
-    return EpisodeParams(source_dict(source), group, planner, seed, alpha, stop, config, model,
-                         sha, ctx.device, labels).to_dict()
+def _floats(values) -> tuple[float, ...] | None:
+    return None if values is None else tuple(float(v) for v in values)
+
+
+def episode_params(ctx: Context, source: ObjectSource, group: str, planner: str, seed: int,
+                   alpha: float, stop: StopRule, config: EpisodeConfig, model: str,
+                   sha: str | None, label: str = "") -> EpisodeParams:
+    """The params of an episode unit (coverage, multiview, novel-class and stopping share it);
+    label: a name that only labels it."""
+    return EpisodeParams(source, group, planner, seed, alpha, stop, config, model, sha,
+                         ctx.device, label)
 
 
 def levels_run(planner: str, alphas: tuple[float, ...]) -> tuple[float, ...]:
@@ -130,32 +152,32 @@ def levels_run(planner: str, alphas: tuple[float, ...]) -> tuple[float, ...]:
     return alphas if planner_spec(planner).alpha_dependent else (max(alphas),)
 
 
-def measures_level(params: dict, alpha: float) -> bool:
-    """Whether the episode of ``params`` (an :class:`EpisodeParams` dict) measures ``alpha``."""
-    p = EpisodeParams.from_dict(params)
-    return not planner_spec(p.planner).alpha_dependent or abs(p.alpha - alpha) <= 1e-9
+def measures_level(params: EpisodeParams, alpha: float) -> bool:
+    """Whether the episode of ``params`` measures ``alpha``."""
+    return not planner_spec(params.planner).alpha_dependent or abs(params.alpha - alpha) <= 1e-9
 
 
-def views_to(unit: Unit, result: dict, alpha: float) -> int | None:
+def views_to(unit: Unit[EpisodeParams], result: EpisodeResult | UnitFailure, alpha: float
+             ) -> int | None:
     """Views this episode needed to reach ``alpha`` true coverage (None: not reached)."""
-    if result.get("unreachable") or "error" in result:
+    if not isinstance(result, EpisodeResult) or result.unreachable:
         return None
     if not measures_level(unit.params, alpha):
         return None
-    return first_reach(result["coverage_true"], alpha)
+    return first_reach(result.coverage_true, alpha)
 
 
-def episodes(units: list[Unit], results: list[dict], alpha: float, planner: str,
-             group: str | None = None) -> list[tuple[Unit, dict]]:
+def episodes(units: list[Unit[EpisodeParams]], results: list, alpha: float, planner: str,
+             group: str | None = None) -> list[tuple[Unit[EpisodeParams], EpisodeResult]]:
     """The successful episodes of ``planner`` that measure level ``alpha`` (and ``group``)."""
     out = []
     for u, r in zip(units, results, strict=True):
         p = u.params
-        if p["planner"] != planner or "error" in r:
+        if p.planner != planner or not isinstance(r, EpisodeResult):
             continue
         if not measures_level(p, alpha):
             continue
-        if group is not None and p["group"] != group:
+        if group is not None and p.group != group:
             continue
         out.append((u, r))
     return out

@@ -14,8 +14,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from activehof.configs import option
 from activehof.data.sources import round_robin
 from activehof.experiments.common import (
+    COUNT,
+    FRACTION,
     Context,
     SweepSettings,
     failures_of,
@@ -30,8 +33,8 @@ from activehof.experiments.common import (
     with_dataset_size,
     write_outputs,
 )
-from activehof.experiments.episodes import episode_params, episode_unit
-from activehof.experiments.reconstructions import iou_by_k, recon_unit, recon_units
+from activehof.experiments.episodes import EpisodeResult, episode_params, episode_unit
+from activehof.experiments.reconstructions import ReconResult, iou_by_k, recon_unit, recon_units
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair, fmt_paper
 from activehof.planning.episode import first_reach
@@ -42,11 +45,13 @@ MODES = {"active-hof-static": "static", "active-hof": "dynamic"}
 
 @dataclass(frozen=True)
 class MultiviewConfig(SweepSettings):
-    views: tuple[int, ...] = tuple(range(1, 12))
+    views: tuple[int, ...] = option(tuple(range(1, 12)), "k values for the IoU tables",
+                                    bounds=COUNT)
     """Numbers of input views k for the IoU tables (1..4: Table III, 5..11: Table IV)."""
-    points: int | None = None
+    points: int | None = option(None, "predicted points (None: as many as true)", bounds=COUNT)
     """Predicted points per reconstruction (None: as many as the true points)."""
-    alphas: tuple[float, ...] = (0.8, 0.85, 0.9, 0.95)
+    alphas: tuple[float, ...] = option((0.8, 0.85, 0.9, 0.95), "predicted-coverage levels",
+                                       bounds=FRACTION)
     """Predicted-coverage levels of Table V."""
 
 
@@ -96,12 +101,12 @@ def static_dynamic(units: list[Unit], results: list[dict], cfg: MultiviewConfig)
         for planner, mode in MODES.items():
             views, true = [], []
             for u, r in zip(units, results, strict=True):
-                if u.params["planner"] != planner or "error" in r:
+                if u.params.planner != planner or not isinstance(r, EpisodeResult):
                     continue
-                k = first_reach(r["coverage_pred"], alpha)
+                k = first_reach(r.coverage_pred, alpha)
                 views.append(k)
-                if k is not None and r.get("coverage_true"):
-                    true.append(r["coverage_true"][k - 1])
+                if k is not None and r.coverage_true:
+                    true.append(r.coverage_true[k - 1])
             stats = views_stats(views, cfg.max_views)
             stats["true_coverage"] = mean_std(true)[0]
             out[str(alpha)][mode] = stats
@@ -199,14 +204,16 @@ def run(ctx: Context, cfg: MultiviewConfig | None = None) -> dict:
     p_results = ctx.sweep(episode_unit, p_units, "static vs dynamic")
     sd = static_dynamic(p_units, p_results, cfg)
 
-    rows = [{"object": u.params["object_id"], "k": row["k"], "iou": row["iou"],
-             "chamfer_l1": row["chamfer_l1"], "fscore": row["fscore"]}
-            for u, r in zip(r_units, r_results, strict=True) for row in r.get("rows", [])]
-    rows += [{"object": u.params["source"]["object_id"], "planner": u.params["planner"],
-              "seed": u.params["seed"], "views": r.get("views"),
-              **{f"views_to_pred_{round(100 * a)}": first_reach(r.get("coverage_pred"), a)
+    rows = [{"object": u.params.object_id, "k": row.k, "iou": row.iou,
+             "chamfer_l1": row.chamfer_l1, "fscore": row.fscore}
+            for u, r in zip(r_units, r_results, strict=True) if isinstance(r, ReconResult)
+            for row in r.rows]
+    rows += [{"object": u.params.source.object_id, "planner": u.params.planner,
+              "seed": u.params.seed, "views": ok.views if ok else None,
+              **{f"views_to_pred_{round(100 * a)}": first_reach(ok.coverage_pred if ok else None, a)
                  for a in cfg.alphas}}
-             for u, r in zip(p_units, p_results, strict=True)]
+             for u, r in zip(p_units, p_results, strict=True)
+             for ok in [r if isinstance(r, EpisodeResult) else None]]
     tables = [*iou_tables(per_k), static_dynamic_table(sd, cfg)]
     return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
                                      "objects": ids},

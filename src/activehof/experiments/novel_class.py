@@ -29,7 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from activehof.configs import Bounds, option
 from activehof.experiments.common import (
+    COUNT,
+    FRACTION,
     Context,
     SweepSettings,
     failures_of,
@@ -43,8 +46,8 @@ from activehof.experiments.common import (
     with_dataset_size,
     write_outputs,
 )
-from activehof.experiments.episodes import episode_params, episode_unit
-from activehof.experiments.reconstructions import iou_by_k, recon_unit, recon_units
+from activehof.experiments.episodes import EpisodeResult, episode_params, episode_unit
+from activehof.experiments.reconstructions import ReconResult, iou_by_k, recon_unit, recon_units
 from activehof.experiments.runner import Unit
 from activehof.experiments.tables import MISSING, PAPER, Table, fmt, fmt_pair
 from activehof.io import atomic_write_json, read_json
@@ -58,30 +61,37 @@ TEST_CLASS = "mug"
 
 @dataclass(frozen=True)
 class NovelClassConfig(SweepSettings):
-    mug_model: str | None = None
+    mug_model: str | None = option(None, "model trained on mugs only (None: train one into "
+                                         "OUT/models)")
     """A model trained on mugs only (None: train one)."""
-    shoe_model: str | None = None
+    shoe_model: str | None = option(None, "model trained on shoes only (None: train one)")
     """A model trained on shoes only (None: train one)."""
-    train_data: str | None = None
+    train_data: str | None = option(None, "dataset whose mugs and shoes train those models "
+                                          "(None: --data's train split)")
     """Dataset whose train objects of each class train the models (None: the test dataset's
     train split). A larger one, drawn with another seed, gives each class more objects."""
-    train_config: str = "cpu-long"
+    train_config: str = option("cpu-long", "trainer preset for those models")
     """Trainer preset of the models trained here."""
-    train_steps: int | None = 4500
+    train_steps: int | None = option(4500, "first-stage training steps of those models",
+                                     bounds=COUNT)
     """First-stage training steps (None: the preset's). With the fine-tune below, the default
     budget is 4500 steps of ``cpu-long`` (batch 32, 144k samples, about 54 minutes per model
     on a 2-core CPU), then 1500 steps of ``cpu-dense`` (batch 16 at 2048 points, 24k samples,
     about 16 minutes)."""
-    train_points: int | None = None
+    train_points: int | None = option(None, "points per sample in the first stage's training "
+                                            "loss (None: the preset's)", bounds=COUNT)
     """Predicted and true points per sample in the first stage's loss (None: the preset's);
     more points give sharper surfaces (docs/model.md, "What limits the surface")."""
-    finetune_config: str = "cpu-dense"
+    finetune_config: str = option("cpu-dense", "trainer preset of the second stage, a "
+                                               "fine-tune")
     """Trainer preset of the second stage, a fine-tune of the first stage's model."""
-    finetune_steps: int = 1500
+    finetune_steps: int = option(1500, "second-stage steps (0: one stage only)",
+                                 bounds=Bounds(0))
     """Second-stage steps; 0 trains one stage only."""
-    views: tuple[int, ...] = tuple(range(1, 8))
+    views: tuple[int, ...] = option(tuple(range(1, 8)), "k values for Table VI", bounds=COUNT)
     points: int | None = None
-    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
+    alphas: tuple[float, ...] = option((0.7, 0.8, 0.9), "true mug coverage levels",
+                                       bounds=FRACTION)
 
 
 def default_config(quick: bool) -> NovelClassConfig:
@@ -281,23 +291,24 @@ def run(ctx: Context, cfg: NovelClassConfig | None = None) -> dict:
     planning = cfg.planning()
     p_units = [Unit(f"{s.object_id}__{c}-model__s{seed}", episode_params(
         ctx, s, group, "active-hof", seed, max(cfg.alphas), "true", planning, models[c],
-        shas[c], train_class=c))
+        shas[c], label=c))
         for s, group in test_objects(ctx, dataset, (TEST_CLASS,))
         for seed in range(ctx.n_seeds(cfg.seeds)) for c in CLASSES]
     p_results = ctx.sweep(episode_unit, p_units, "mug planning")
-    views = {str(a): {c: views_stats([first_reach(r.get("coverage_true"), a)
+    views = {str(a): {c: views_stats([first_reach(r.coverage_true, a)
                                       for u, r in zip(p_units, p_results, strict=True)
-                                      if u.params["train_class"] == c and "error" not in r],
+                                      if u.params.label == c and isinstance(r, EpisodeResult)],
                                      cfg.max_views) for c in CLASSES} for a in cfg.alphas}
 
-    rows = [{"object": u.params["object_id"], "train_class": CLASSES[i // n], "k": row["k"],
-             "iou": row["iou"], "chamfer_l1": row["chamfer_l1"]}
+    rows = [{"object": u.params.object_id, "train_class": CLASSES[i // n], "k": row.k,
+             "iou": row.iou, "chamfer_l1": row.chamfer_l1}
             for i, (u, r) in enumerate(zip(r_units, r_results, strict=True))
-            for row in r.get("rows", [])]
-    rows += [{"object": u.params["source"]["object_id"], "train_class": u.params["train_class"],
-              "seed": u.params["seed"], "views": r.get("views"),
-              **{f"views_to_{round(100 * a)}": first_reach(r.get("coverage_true"), a)
-                 for a in cfg.alphas}} for u, r in zip(p_units, p_results, strict=True)]
+            if isinstance(r, ReconResult) for row in r.rows]
+    rows += [{"object": u.params.source.object_id, "train_class": u.params.label,
+              "seed": u.params.seed, "views": ok.views if ok else None,
+              **{f"views_to_{round(100 * a)}": first_reach(ok.coverage_true if ok else None, a)
+                 for a in cfg.alphas}} for u, r in zip(p_units, p_results, strict=True)
+             for ok in [r if isinstance(r, EpisodeResult) else None]]
     return write_outputs(ctx, NAME, {**asdict(cfg), "models": models,
                                      "seeds": ctx.n_seeds(cfg.seeds), "objects": mug_ids},
                          rows, {"iou": iou, "views": views}, make_tables(iou, views, cfg, n),

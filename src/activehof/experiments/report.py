@@ -2,8 +2,10 @@
 
 Reads ``RESULTS/**/results.json`` (written by ``activehof experiment NAME --out ...``), copies
 each experiment's figures to ``OUT/figures/results/<name>/`` and writes, per experiment in the
-paper's order: the exact command that produced the numbers, its tables (ours beside the
-paper's), the generated findings on where ours differs and a line on why, and its figures.
+order of :data:`~activehof.experiments.registry.EXPERIMENTS` (every registered experiment,
+the paper's order): the exact command that produced the numbers, its tables (ours beside the
+paper's), the generated findings on where ours differs and its spec's line on why, and its
+figures.
 """
 
 from __future__ import annotations
@@ -13,38 +15,9 @@ import json
 import shutil
 from pathlib import Path
 
+from activehof.experiments.registry import EXPERIMENTS
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes
-
-ORDER = ("entropy", "coverage", "multiview", "novel-class", "robot", "stopping")
-TITLES = {
-    "entropy": "Experiment 1: visibility and reconstruction quality (Table I, Fig. 3)",
-    "coverage": "Experiment 2: visibility-based coverage (Table II, Fig. 4)",
-    "multiview": "Experiment 3: single vs multi-view reconstruction (Tables III-V)",
-    "novel-class": "Experiment 4: generalisation to a novel class (Tables VI-VII)",
-    "robot": "Experiment 5: the robot system (Table VIII)",
-    "stopping": "Stopping at a coverage target: the calibrated stop (Table IX, Fig. 9; ours)",
-}
-WHY = {
-    "entropy": "The paper reconstructs photographs of real shoes with its trained ResNet-34 "
-               "network; ours are simulated renders of held-out procedural objects through our "
-               "model, and we average entropy over occupied voxels rather than (as the paper's "
-               "magnitudes suggest) the whole grid.",
-    "coverage": "Our objects are procedural and scanned meshes rendered by the simulator, the "
-                "ground truth is exact ray casting on the true mesh, and Active-HOF plans on "
-                "our model's predictions; the paper used its real-shoe dataset and fixed "
-                "captured views.",
-    "multiview": "IoU depends on the voxel grid (ours: 32^3 over the true bounding cube) and on "
-                 "how well the model is trained; the paper's grid size is not stated.",
-    "novel-class": "Our mug and shoe models are trained here from scratch with the same "
-                   "trainer and budget (--train-config, --train-steps) on procedural mugs and "
-                   "shoes (--train-data, none of them a test object), not on ShapeNet mugs and "
-                   "real shoes; their IoU is on our 32^3 grid.",
-    "robot": "Ours is the simulated Jaco2 cell (IK reachability, noisy simulated depth, "
-             "table-plane segmentation) on procedural shoes, not the physical robot.",
-    "stopping": "The paper stops on its own estimate and reports no stopping figure; the "
-                "calibration is ours, fitted on procedural training objects.",
-}
 
 
 def find_results(results: str | Path) -> dict[str, tuple[Path, dict]]:
@@ -58,7 +31,7 @@ def find_results(results: str | Path) -> dict[str, tuple[Path, dict]]:
             data = json.loads(path.read_text())
         except ValueError:
             continue
-        if data.get("experiment") in ORDER:
+        if data.get("experiment") in EXPERIMENTS:
             found[data["experiment"]] = (path.parent, data)
     return found
 
@@ -126,10 +99,10 @@ def build_report(results: str | Path, out: str | Path, preamble: str | None = No
     preamble = (preamble or "").strip() or DEFAULT_PREAMBLE
     md = ["# Results: the paper's experiments, reproduced", "", preamble, ""]
     body = [_preamble_html(preamble)]
-    missing = [n for n in ORDER if n not in found]
-    for name in ORDER:
-        md += [f"## {TITLES[name]}", ""]
-        body.append(f"<h2>{html.escape(TITLES[name])}</h2>")
+    missing = [n for n in EXPERIMENTS if n not in found]
+    for name, spec in EXPERIMENTS.items():
+        md += [f"## {spec.title}", ""]
+        body.append(f"<h2>{html.escape(spec.title)}</h2>")
         if name not in found:
             md += [f"Not run yet: `activehof experiment {name} --out DIR ...`.", ""]
             body.append("<p>Not run yet.</p>")
@@ -144,7 +117,7 @@ def build_report(results: str | Path, out: str | Path, preamble: str | None = No
         for t in tables:
             md += [t.to_markdown(), ""]
             body.append(t.to_html())
-        lines = [*data.get("findings", []), f"Why ours differs: {WHY[name]}"]
+        lines = [*data.get("findings", []), f"Why ours differs: {spec.why}"]
         md += ["Where ours differs:", "", *[f"- {line}" for line in lines], ""]
         body.append("<p>Where ours differs:</p><ul>"
                     + "".join(f"<li>{html.escape(line)}</li>" for line in lines) + "</ul>")
@@ -165,4 +138,4 @@ def build_report(results: str | Path, out: str | Path, preamble: str | None = No
             "reproduced</h1>" + "".join(body) + "</body></html>")
     atomic_write_bytes(out / "results.html", page.encode())
     return {"md": str(out / "results.md"), "html": str(out / "results.html"),
-            "experiments": [n for n in ORDER if n in found], "missing": missing}
+            "experiments": [n for n in EXPERIMENTS if n in found], "missing": missing}

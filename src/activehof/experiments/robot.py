@@ -14,36 +14,38 @@ from __future__ import annotations
 
 import sys
 from dataclasses import asdict, dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from activehof.configs import Bounds, option
+from activehof.data.sources import ObjectSource
 from activehof.experiments.common import (
+    COUNT,
+    FRACTION,
+    IMAGE_SIZE,
     Context,
     dataset_sources,
+    error_of,
     failures_of,
     figure_path,
+    last_value,
     mean_std,
     model_identity,
     predictor,
     pyplot,
     require_data,
+    result_fields,
     save_figure,
-    source_dict,
-    source_from_dict,
     with_dataset_size,
     write_outputs,
 )
-from activehof.experiments.runner import Unit
+from activehof.experiments.records import to_plain
+from activehof.experiments.runner import Unit, succeeded
 from activehof.experiments.tables import PAPER, Table, fmt
 from activehof.planning.episode import StopRule
 from activehof.planning.field_metrics import path_length
 from activehof.planning.reachable import ReachableCandidates
 from activehof.planning.registry import REGISTRY, planner_spec
-
-if TYPE_CHECKING:  # activehof.robot needs Pinocchio: imported where a unit runs
-    from activehof.capture.sensor import Observation
-    from activehof.robot.cell import RobotCell
 
 NAME = "robot"
 SHOE_TYPES = {"heel": "train", "sneaker": "train", "derby": "train", "boot": "test",
@@ -54,42 +56,53 @@ GENERATED_SEED = 1000
 MOTION_WEIGHT = 0.02
 """The motion-aware wrapper's weight in the motion comparison when --motion-weight gives none
 (docs/robot.md)."""
-RUN_FIELDS = ("cover_alternatives",)
-"""RobotConfig fields that only add variants: each variant's run dict records its own value, so
-they stay out of every unit's config (and of its cache digest)."""
 
 
 @dataclass(frozen=True)
 class RobotConfig:
-    alpha: float = 0.8
+    alpha: float = option(0.8, "predicted coverage to reach", bounds=FRACTION)
     """Predicted coverage to reach (the paper's 80 % of the reconstruction)."""
-    yaws_deg: tuple[float, ...] = (0.0, 90.0, 180.0, 270.0)
+    yaws_deg: tuple[float, ...] = option((0.0, 90.0, 180.0, 270.0),
+                                         "object yaws in degrees, e.g. 0,90,180,270",
+                                         name="yaws")
     """Object yaws on the table (relative to the robot base)."""
     seeds: int = 2
     """First views / candidate sets per yaw."""
-    max_views: int = 20
-    candidates: int | None = None
+    max_views: int = option(20, "hard limit of views per episode", bounds=COUNT)
+    candidates: int | None = option(None, "candidate views per step before the reachability "
+                                          "filter (None: the ε-net's, 60)", bounds=COUNT)
     """Candidate views per step before the reachability filter (None: ε-net count, 60)."""
-    size: int | None = None
-    noise: bool = True
+    size: int | None = option(None, "image size in pixels (None: the dataset's)",
+                              bounds=IMAGE_SIZE)
+    noise: bool = option(True, "exact depth instead of RealSense-like noise")
     """RealSense-like depth noise (segmentation works on noisy depth)."""
     gt_points: int = 4096
     gt_reference: int = 256
     resolution: int = 24
-    motion_weight: float = 0.0
+    motion_weight: float = option(
+        0.0, "trade coverage against arm motion: utility = gain/|X| - w * cost (rad); 0 = off",
+        bounds=Bounds(0.0))
     """Utility = gain / |X| - motion_weight * joint-path cost (radians); 0 = coverage only."""
-    stop: StopRule = "calibrated"
+    stop: StopRule = option("calibrated", "calibrated (the model's calibrated bound on the "
+                                          "true coverage) or own (the paper's rule: the own "
+                                          "estimate)",
+                            cli_choices=("calibrated", "own"))
     """"calibrated": the model's calibrated lower bound on the true coverage reaches alpha
     (docs/planning.md); "own": the planner's own estimate does (the paper's rule)."""
-    planner: str = "active-hof"
+    planner: str = option("active-hof", "a planner that sees only the images: active-hof, "
+                                        "active-hof-depth, info-gain, ...")
     """Any registered planner that a robot can run, i.e. one that does not plan on the true
     surface: "active-hof" (Algorithm 1), "active-hof-hull" (the prediction carved by the
     masks), "active-hof-depth" (the prediction corrected by the cell's noisy depth,
     docs/planning.md), "info-gain", ..."""
-    cover_alternatives: tuple[int, ...] = (4,)
+    cover_alternatives: tuple[int, ...] = option(
+        (4,), "with --motion: the cover-plus-tour rows, each the shortest arm tour of this "
+        "many minimum covers", bounds=Bounds(2))
     """With ``motion``: one cover-plus-tour variant per count, the shortest joint-space tour of
-    that many minimum covers (``EpisodeSettings.cover_alternatives``)."""
-    motion: bool = False
+    that many minimum covers (``CoverOptions.alternatives``)."""
+    motion: bool = option(False, "also compare the arm's path of greedy next-best-view, the "
+                                 "motion-aware wrapper and the replanned cover in a short tour "
+                                 "(Table VIII-b)")
     """Also compare the arm's path (Table VIII-b) on the same episodes: greedy next-best-view
     (``planner``), the motion-aware wrapper around it, and the replanned cover of its belief
     visited in a short tour (its registered ``cover_variant``): by the angles
@@ -112,7 +125,19 @@ def default_config(quick: bool) -> RobotConfig:
     return RobotConfig()
 
 
-def pick_shoes(dataset) -> list[dict]:
+@dataclass(frozen=True)
+class Shoe:
+    """One of the paper's six shoes: a dataset shoe of its type, or a generated one."""
+
+    type: str
+    split: str
+    object_id: str
+    source: ObjectSource | None
+    """The dataset shoe's source; None: generated from ``generated_seed``."""
+    generated_seed: int | None
+
+
+def pick_shoes(dataset) -> list[Shoe]:
     """One shoe per type: the first dataset shoe of that type in its split, else generated."""
     found = {}
     for oid in dataset.object_ids(classes=("shoe",)):
@@ -125,133 +150,168 @@ def pick_shoes(dataset) -> list[dict]:
         if kind in found:
             src = next(s for s in dataset_sources(dataset, split, ("shoe",))
                        if s.object_id == found[kind])
-            shoes.append({"type": kind, "split": split, "object_id": found[kind],
-                          "source": source_dict(src), "generated_seed": None})
+            shoes.append(Shoe(kind, split, found[kind], src, None))
         else:
-            shoes.append({"type": kind, "split": split, "object_id": f"{kind}-generated",
-                          "source": None, "generated_seed": GENERATED_SEED})
+            shoes.append(Shoe(kind, split, f"{kind}-generated", None, GENERATED_SEED))
     return shoes
 
 
-def shoe_mesh(shoe: dict):
+def shoe_mesh(shoe: Shoe):
     """The shoe's mesh: its dataset mesh, or the procedural shoe of its type."""
-    if shoe["source"] is not None:
-        return source_from_dict(shoe["source"]).make_mesh()
+    if shoe.source is not None:
+        return shoe.source.make_mesh()
     from activehof.objects.mesh import normalize_mesh
     from activehof.objects.procedural import generate
 
-    return normalize_mesh(generate("shoe", shoe["generated_seed"], type=shoe["type"]))
+    return normalize_mesh(generate("shoe", shoe.generated_seed or GENERATED_SEED,
+                                   type=shoe.type))
 
 
-class SegmentationAudit:
-    """A Sensor wrapping the cell that records each view's segmentation IoU (vs the render)."""
+@dataclass(frozen=True)
+class RobotEpisode:
+    """The settings of :class:`RobotConfig` a robot episode reads (its digest is made of
+    them, so more yaws, seeds or variants reuse every cached episode)."""
 
-    def __init__(self, cell: RobotCell) -> None:
-        self.cell, self.intrinsics = cell, cell.intrinsics
-        self.ious: list[float] = []
+    alpha: float
+    max_views: int
+    stop: StopRule
+    candidates: int | None
+    size: int
+    noise: bool
+    gt_points: int
+    gt_reference: int
+    resolution: int
 
-    def capture(self, camera_to_world: np.ndarray) -> Observation:
-        from activehof.robot import mask_iou
+    @classmethod
+    def of(cls, cfg: RobotConfig) -> RobotEpisode:
+        if cfg.size is None:
+            raise ValueError("experiment robot: the image size must be resolved first")
+        return cls(cfg.alpha, cfg.max_views, cfg.stop, cfg.candidates, cfg.size, cfg.noise,
+                   cfg.gt_points, cfg.gt_reference, cfg.resolution)
 
-        obs = self.cell.capture(camera_to_world)
-        true_mask = self.cell.last_true_mask
-        if true_mask is None:  # every capture of the cell renders its true mask
-            raise RuntimeError("the robot cell kept no true mask of its capture")
-        self.ious.append(mask_iou(obs.mask, true_mask))
-        return obs
+
+@dataclass(frozen=True)
+class RobotRun:
+    """The planner settings of one variant (Table VIII's planner, or one of VIII-b's)."""
+
+    planner: str
+    motion_weight: float = 0.0
+    cover_order: str = "gain"
+    cover_alternatives: int = 1
+    """The cover-plus-tour variant: the shortest arm tour of this many minimum covers."""
 
 
 @dataclass(frozen=True)
 class RobotParams:
-    """The params of one robot unit, typed; the unit holds them as plain data (:meth:`to_dict`),
-    which its digest and cache file are made of."""
+    """The params of one robot unit (its digest and cache file are made of them)."""
 
-    shoe: dict
-    """:func:`pick_shoes`' entry: type, split, object id, source or generated seed."""
+    shoe: Shoe
     yaw_deg: float
     seed: int
-    config: dict
-    """``asdict(RobotConfig)`` less :data:`RUN_FIELDS`."""
-    run: dict
-    """The planner settings of the variant: planner, motion_weight, cover_order and, for the
-    cover-plus-tour variant, cover_alternatives."""
+    config: RobotEpisode
+    run: RobotRun
     model: str
     model_sha256: str | None
     device: str
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+
+@dataclass(frozen=True)
+class RobotResult:
+    """One robot episode: views, the cell's counters and the poses it drove to."""
+
+    views: int
+    stopped_by: str
+    reached: bool
+    """The planner's stopping rule fired (not the view cap)."""
+    coverage_pred: tuple[float, ...]
+    coverage_true: tuple[float, ...] | None
+    unreachable: int
+    """Candidates the arm could not reach, over the episode."""
+    offered: int
+    """Candidates offered before the reachability filter."""
+    steps: int
+    motion_cost: float
+    """L1 joint rotation over the episode, radians."""
+    step_costs: tuple[float, ...]
+    seg_iou: tuple[float, ...]
+    """Segmentation IoU of each view against the rendered mask."""
+    joints: tuple[tuple[float, ...], ...]
+    poses: tuple[tuple[tuple[float, ...], ...], ...]
+    """(V, 4, 4) camera poses."""
+    seconds: float
+    surface: tuple[tuple[float, ...], ...]
+    """400 surface points of the shoe (the figure)."""
 
 
-def robot_unit(params: dict) -> dict:
+def robot_unit(params: RobotParams) -> RobotResult:
     """One episode (:class:`RobotParams`): a shoe at one yaw, one first view / candidate seed."""
     from activehof.geometry.camera import Intrinsics
     from activehof.objects.mesh import sample_surface, viewspace_around
     from activehof.planning import EpisodeSettings, GroundTruth
     from activehof.planning.scene import PlanningScene, episode_views, plan
-    from activehof.robot import CellConfig, RobotCell
+    from activehof.robot import CellConfig, RobotCell, RobotEpisodeLog
     from activehof.robot.cell import REALSENSE_NOISE
 
-    p = RobotParams(**params)
+    p = params
     cfg, run, seed = p.config, p.run, p.seed
-    spec = planner_spec(run["planner"])
+    spec = planner_spec(run.planner).configured(
+        resolution=cfg.resolution, cover_order=run.cover_order,
+        cover_alternatives=run.cover_alternatives, motion_weight=run.motion_weight)
     mesh = shoe_mesh(p.shoe)
-    intr = Intrinsics.square(cfg["size"])
+    intr = Intrinsics.square(cfg.size)
     space = viewspace_around(mesh, intr)
     cell = RobotCell(mesh, CellConfig(object_yaw_deg=p.yaw_deg), intrinsics=intr,
-                     depth_noise=REALSENSE_NOISE if cfg["noise"] else None, seed=seed)
-    sensor = SegmentationAudit(cell)
-    truth = GroundTruth(mesh, space, intr, cfg["gt_points"], cfg["gt_reference"], 0)
-    scene = PlanningScene(mesh, intr, space, sensor, truth, reach=cell)
-    settings = EpisodeSettings(alpha=cfg["alpha"], max_views=cfg["max_views"], stop=cfg["stop"],
-                               seed=seed, candidates=cfg["candidates"],
-                               resolution=cfg["resolution"], cover_order=run["cover_order"],
-                               cover_alternatives=run.get("cover_alternatives", 1),
-                               motion_weight=run["motion_weight"])
+                     depth_noise=REALSENSE_NOISE if cfg.noise else None, seed=seed)
+    truth = GroundTruth(mesh, space, intr, cfg.gt_points, cfg.gt_reference, 0)
+    scene = PlanningScene(mesh, intr, space, cell, truth)  # the cell is the sensor and the reach
+    settings = EpisodeSettings(alpha=cfg.alpha, max_views=cfg.max_views, stop=cfg.stop,
+                               seed=seed, candidates=cfg.candidates)
     views = episode_views(scene, spec, settings)
-    candidates = views.candidates
-    assert isinstance(candidates, ReachableCandidates)  # the scene has a reach
+    assert isinstance(views.candidates, ReachableCandidates)  # the scene has a reach
+    log = RobotEpisodeLog(cell, views.candidates)  # the robot's results, step by step
     net = predictor(p.model, p.device) if spec.needs_predictor else None
-    cell.reset_motion()
-    record, _ = plan(scene, run["planner"], settings, net, views)
-    offered = sum(e.candidates for e in candidates.log)
-    return {"views": record.views, "stopped_by": record.stopped_by,
-            "reached": record.stopped_by != "cap", "coverage_pred": record.coverage_pred,
-            "coverage_true": record.coverage_true, "unreachable": candidates.unreachable,
-            "offered": offered, "steps": len(candidates.log),
-            "motion_cost": cell.motion_cost(), "step_costs": cell.step_costs().tolist(),
-            "seg_iou": sensor.ious, "joints": [q.tolist() for q in cell.view_joints],
-            "poses": record.poses.tolist(), "seconds": record.seconds,
-            "surface": sample_surface(mesh, 400, seed=0)[0].tolist()}
+    record, _ = plan(scene, spec, settings, net, replace(views, observers=(log,)))
+    return RobotResult(
+        views=record.views, stopped_by=record.stopped_by,
+        reached=record.stopped_by != "cap", coverage_pred=tuple(record.coverage_pred or ()),
+        coverage_true=None if record.coverage_true is None else tuple(record.coverage_true),
+        unreachable=log.unreachable, offered=log.offered, steps=log.steps,
+        motion_cost=log.motion_cost(), step_costs=tuple(log.step_costs().tolist()),
+        seg_iou=tuple(log.segmentation_ious), joints=to_nested(log.joints),
+        poses=to_nested(record.poses), seconds=record.seconds,
+        surface=to_nested(sample_surface(mesh, 400, seed=0)[0]))
 
 
-def summarize(units: list[Unit], results: list[dict]) -> dict:
+def to_nested(array: np.ndarray):
+    """An array as nested tuples of floats (a result field)."""
+    return tuple(to_nested(a) for a in array) if array.ndim > 1 else tuple(
+        float(v) for v in array)
+
+
+def summarize(units: list[Unit[RobotParams]], results: list) -> dict:
     out = {}
+    done = succeeded(units, results)
     for kind in SHOE_TYPES:
-        pairs = [(u, r) for u, r in zip(units, results, strict=True)
-                 if u.params["shoe"]["type"] == kind and "error" not in r]
+        pairs = [(u, r) for u, r in done if u.params.shoe.type == kind]
         rs = [r for _, r in pairs]
         # An episode capped before 80 % counts with its views (the cap), as in Table II.
-        views = mean_std(r["views"] for r in rs)
+        views = mean_std(r.views for r in rs)
         out[kind] = {
             "n": len(rs), "mean": views[0], "std": views[1],
-            "reached": sum(r["reached"] for r in rs),
-            "unreachable_per_step": mean_std(r["unreachable"] / max(1, r["steps"])
+            "reached": sum(r.reached for r in rs),
+            "unreachable_per_step": mean_std(r.unreachable / max(1, r.steps) for r in rs)[0],
+            "unreachable_fraction": mean_std(r.unreachable / max(1, r.offered) for r in rs)[0],
+            "motion_cost": mean_std(r.motion_cost for r in rs)[0],
+            "motion_cost_per_move": mean_std(r.motion_cost / max(1, r.views - 1)
                                              for r in rs)[0],
-            "unreachable_fraction": mean_std(r["unreachable"] / max(1, r["offered"])
-                                             for r in rs)[0],
-            "motion_cost": mean_std(r["motion_cost"] for r in rs)[0],
-            "motion_cost_per_move": mean_std(r["motion_cost"] / max(1, r["views"] - 1)
-                                             for r in rs)[0],
-            "seg_iou": mean_std(v for r in rs for v in r["seg_iou"])[0],
-            "true_coverage": mean_std(r["coverage_true"][-1] for r in rs
-                                      if r.get("coverage_true"))[0],
-            "true_reached": sum(r["coverage_true"][-1] >= u.params["config"]["alpha"] - 1e-12
-                                for u, r in pairs if r.get("coverage_true"))}
+            "seg_iou": mean_std(v for r in rs for v in r.seg_iou)[0],
+            "true_coverage": mean_std(r.coverage_true[-1] for r in rs if r.coverage_true)[0],
+            "true_reached": sum(r.coverage_true[-1] >= u.params.config.alpha - 1e-12
+                                for u, r in pairs if r.coverage_true)}
     return out
 
 
-def make_table(summary: dict, shoes: list[dict], cfg: RobotConfig) -> Table:
+def make_table(summary: dict, shoes: list[Shoe], cfg: RobotConfig) -> Table:
     kinds = list(SHOE_TYPES)
     s = [summary[k] for k in kinds]
 
@@ -268,7 +328,7 @@ def make_table(summary: dict, shoes: list[dict], cfg: RobotConfig) -> Table:
             row("segmentation IoU", [fmt(x["seg_iou"]) for x in s]),
             row("true cov. at stop", [fmt(x["true_coverage"]) for x in s]),
             row("stopped at true >= target", [f"{x['true_reached']}/{x['n']}" for x in s])]
-    origin = ", ".join(f"{sh['type']}: {sh['object_id']}" for sh in shoes)
+    origin = ", ".join(f"{sh.type}: {sh.object_id}" for sh in shoes)
     return Table("VIII", "Views to cover 80 % of the reconstruction for each type of shoe "
                          "(first three: train split, last three: test split)",
                  ["", *[k.capitalize() for k in kinds]], rows,
@@ -291,7 +351,7 @@ def findings(summary: dict) -> list[str]:
     return lines
 
 
-def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[str]:
+def draw_figure(ctx: Context, units: list[Unit[RobotParams]], results: list) -> list[str]:
     """The arm's camera poses around each shoe (first episode per type), world frame."""
     from activehof.robot import ArmModel, CellConfig
 
@@ -300,20 +360,20 @@ def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[st
     for i, kind in enumerate(SHOE_TYPES):
         ax = fig.add_subplot(2, 3, i + 1, projection="3d")
         ax.set_title(kind, fontsize=9)
-        hit = next(((u, r) for u, r in zip(units, results, strict=True)
-                    if u.params["shoe"]["type"] == kind and "error" not in r), None)
+        hit = next(((u, r) for u, r in succeeded(units, results)
+                    if u.params.shoe.type == kind), None)
         if hit is None:
             ax.set_axis_off()
             continue
         u, r = hit
-        cell = CellConfig(object_yaw_deg=u.params["yaw_deg"])
+        cell = CellConfig(object_yaw_deg=u.params.yaw_deg)
         arm, base_to_world = ArmModel.jaco2(cell.hand_eye()), cell.base_to_world()
-        surface = np.asarray(r["surface"])
+        surface = np.asarray(r.surface)
         ax.scatter(*surface.T, s=1, c="0.5")
         drawn = [surface, base_to_world[None, :3, 3]]
-        for j, q in enumerate(r["joints"]):
+        for j, q in enumerate(r.joints):
             chain = arm.chain_points(np.asarray(q)) @ base_to_world[:3, :3].T + base_to_world[:3, 3]
-            color = plt.cm.viridis(j / max(1, len(r["joints"]) - 1))
+            color = plt.cm.viridis(j / max(1, len(r.joints) - 1))
             ax.plot(*chain.T, color=color, lw=1, alpha=0.7)
             pose = base_to_world @ arm.fk(np.asarray(q))
             c, z = pose[:3, 3], pose[:3, 2]  # camera centre and optical axis
@@ -328,11 +388,10 @@ def draw_figure(ctx: Context, units: list[Unit], results: list[dict]) -> list[st
     return ["robot_poses.png"]
 
 
-def planner_runs(cfg: RobotConfig) -> dict[str, dict]:
+def planner_runs(cfg: RobotConfig) -> dict[str, RobotRun]:
     """{label: the planner settings of a unit}: the configured planner (Table VIII) and, with
     ``cfg.motion``, the variants of the motion comparison (Table VIII-b)."""
-    runs = {"configured": {"planner": cfg.planner, "motion_weight": cfg.motion_weight,
-                           "cover_order": "gain"}}
+    runs = {"configured": RobotRun(cfg.planner, cfg.motion_weight)}
     if not cfg.motion:
         return runs
     cover = planner_spec(cfg.planner).cover_variant
@@ -340,45 +399,42 @@ def planner_runs(cfg: RobotConfig) -> dict[str, dict]:
         with_cover = ", ".join(s.name for s in REGISTRY.values() if s.cover_variant)
         raise ValueError(f"the motion comparison needs a planner with a cover variant "
                          f"({with_cover}), got {cfg.planner!r}")
-    runs["greedy next-best-view"] = {**runs["configured"], "motion_weight": 0.0}
-    runs["motion-aware greedy"] = {**runs["configured"],
-                                   "motion_weight": cfg.motion_weight or MOTION_WEIGHT}
-    runs["cover, short tour"] = {"planner": cover, "motion_weight": 0.0, "cover_order": "tour"}
-    runs["cover, arm tour"] = {"planner": cover, "motion_weight": 0.0, "cover_order": "arm-tour"}
+    runs["greedy next-best-view"] = replace(runs["configured"], motion_weight=0.0)
+    runs["motion-aware greedy"] = replace(runs["configured"],
+                                          motion_weight=cfg.motion_weight or MOTION_WEIGHT)
+    runs["cover, short tour"] = RobotRun(cover, cover_order="tour")
+    runs["cover, arm tour"] = RobotRun(cover, cover_order="arm-tour")
     for count in cfg.cover_alternatives:
-        runs[f"cover, shortest arm tour of {count} covers"] = {
-            "planner": cover, "motion_weight": 0.0, "cover_order": "arm-tour",
-            "cover_alternatives": count}
+        runs[f"cover, shortest arm tour of {count} covers"] = RobotRun(
+            cover, cover_order="arm-tour", cover_alternatives=count)
     return runs
 
 
-def _run_tag(run: dict) -> str:
-    tag = run["planner"]
-    if run["motion_weight"]:
-        tag += f"+w{run['motion_weight']:g}"
-    if run["cover_order"] != "gain":
-        tag += f"+{run['cover_order']}"
-    alternatives = run.get("cover_alternatives", 1)
-    return tag + (f"x{alternatives}" if alternatives > 1 else "")
+def _run_tag(run: RobotRun) -> str:
+    tag = run.planner
+    if run.motion_weight:
+        tag += f"+w{run.motion_weight:g}"
+    if run.cover_order != "gain":
+        tag += f"+{run.cover_order}"
+    return tag + (f"x{run.cover_alternatives}" if run.cover_alternatives > 1 else "")
 
 
-def motion_table(units: list[Unit], results: list[dict], runs: dict[str, dict]) -> Table:
+def motion_table(units: list[Unit[RobotParams]], results: list, runs: dict[str, RobotRun]
+                 ) -> Table:
     """Table VIII-b: views and arm path of each variant over the same episodes."""
     rows = []
     for label, run in runs.items():
         if label == "configured":
             continue
-        rs = [r for u, r in zip(units, results, strict=True)
-              if u.params["run"] == run and "error" not in r]
+        rs = [r for u, r in succeeded(units, results) if u.params.run == run]
         if not rs:
             continue
         rows.append([label, _run_tag(run), str(len(rs)),
-                     fmt(mean_std(r["views"] for r in rs)[0], 2),
-                     fmt(mean_std(r["motion_cost"] for r in rs)[0], 2),
-                     fmt(mean_std(path_length(r["poses"]) for r in rs)[0], 2),
-                     f"{sum(r['reached'] for r in rs)}/{len(rs)}",
-                     fmt(mean_std(r["coverage_true"][-1] for r in rs
-                                  if r.get("coverage_true"))[0])])
+                     fmt(mean_std(r.views for r in rs)[0], 2),
+                     fmt(mean_std(r.motion_cost for r in rs)[0], 2),
+                     fmt(mean_std(path_length(np.asarray(r.poses)) for r in rs)[0], 2),
+                     f"{sum(r.reached for r in rs)}/{len(rs)}",
+                     fmt(mean_std(r.coverage_true[-1] for r in rs if r.coverage_true)[0])])
     return Table("VIII-b", "Arm motion of greedy next-best-view, the motion-aware wrapper and the "
                  "replanned cover visited in a short tour: by view angles, by joint-space "
                  "motion, and the shortest joint-space tour of several minimum covers (same "
@@ -411,33 +467,38 @@ def run(ctx: Context, cfg: RobotConfig | None = None) -> dict:
     cfg = stop_for_model(ctx, cfg)
     runs = planner_runs(cfg)
     sha = (model_identity(ctx.model)
-           if any(planner_spec(r["planner"]).needs_predictor for r in runs.values()) else None)
-    config = {k: v for k, v in asdict(cfg).items() if k not in RUN_FIELDS}
+           if any(planner_spec(r.planner).needs_predictor for r in runs.values()) else None)
+    config = RobotEpisode.of(cfg)
     distinct = list({_run_tag(r): r for r in runs.values()}.values())
-    units = [Unit(f"{sh['type']}__{sh['object_id']}__{_run_tag(run)}__y{int(yaw) % 360:03d}"
+    units = [Unit(f"{sh.type}__{sh.object_id}__{_run_tag(run)}__y{int(yaw) % 360:03d}"
                   f"__s{seed}", RobotParams(sh, yaw, seed, config, run, ctx.model, sha,
-                                             ctx.device).to_dict())
+                                             ctx.device))
              for run in distinct for sh in shoes for yaw in cfg.yaws_deg
              for seed in range(ctx.n_seeds(cfg.seeds))]
     results = ctx.sweep(robot_unit, units, "robot")
-    rows = [{"type": u.params["shoe"]["type"], "object": u.params["shoe"]["object_id"],
-             "split": u.params["shoe"]["split"], "planner": _run_tag(u.params["run"]),
-             "yaw_deg": u.params["yaw_deg"],
-             "seed": u.params["seed"], "views": r.get("views"), "reached": r.get("reached"),
-             "unreachable": r.get("unreachable"), "offered": r.get("offered"),
-             "motion_cost": r.get("motion_cost"),
-             "seg_iou": mean_std(r.get("seg_iou", []))[0],
-             "coverage_true": (r.get("coverage_true") or [None])[-1], "error": r.get("error")}
-            for u, r in zip(units, results, strict=True)]
+    rows = [result_row(u, r) for u, r in zip(units, results, strict=True)]
     main = [(u, r) for u, r in zip(units, results, strict=True)
-            if u.params["run"] == runs["configured"]]
+            if u.params.run == runs["configured"]]
     main_units, main_results = [u for u, _ in main], [r for _, r in main]
     summary = summarize(main_units, main_results)
     tables = [make_table(summary, shoes, cfg)]
     if cfg.motion:
         tables.append(motion_table(units, results, runs))
     return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
-                                     "shoes": shoes},
+                                     "shoes": to_plain(shoes)},
                          rows, summary, tables, findings(summary),
                          draw_figure(ctx, main_units, main_results),
                          failures_of(units, results))
+
+
+def result_row(unit: Unit[RobotParams], result) -> dict:
+    """The results.csv row of one robot unit (a failed one has its error and no figures)."""
+    p = unit.params
+    row = {"type": p.shoe.type, "object": p.shoe.object_id, "split": p.shoe.split,
+           "planner": _run_tag(p.run), "yaw_deg": p.yaw_deg, "seed": p.seed}
+    ok = result if isinstance(result, RobotResult) else None
+    return {**row, **result_fields(result, ("views", "reached", "unreachable", "offered",
+                                            "motion_cost")),
+            "seg_iou": mean_std(ok.seg_iou if ok else [])[0],
+            "coverage_true": last_value(ok.coverage_true if ok else None),
+            "error": error_of(result)}

@@ -1,12 +1,14 @@
 """Sweeps of independent units (object x planner x seed ...): cache, resume, process pool, Ray.
 
-A :class:`Unit` is a file-safe ``key`` and a dict of plain ``params``; a unit function
-``fn(params) -> dict`` is a module-level function (so worker processes and Ray can import it).
-:func:`run_units` runs every unit whose result is not cached yet and returns all results in the
-order of the units. Each result is cached as ``CACHE/<key>.json`` (atomic write) together with
-a digest of its params, so an interrupted sweep resumes where it stopped and a unit whose
-settings changed is recomputed. A unit that raises is reported (``{"error": ...}``) and not
-cached, so the next run retries it.
+A :class:`Unit` is a file-safe ``key`` and its ``params``, a frozen dataclass; a unit function
+``fn(params) -> Result`` (``Result`` another frozen dataclass, named by its return annotation)
+is a module-level function (so worker processes and Ray can import it). :func:`run_units` runs
+every unit whose result is not cached yet and returns all results in the order of the units.
+Each result is cached as ``CACHE/<key>.json`` (atomic write, :mod:`~activehof.experiments.records`
+turns params and results into JSON and back) together with a digest of its params and the
+:data:`CACHE_VERSION`, so an interrupted sweep resumes where it stopped and a unit whose
+settings changed, or that an older version of the code wrote, is recomputed. A unit that
+raises comes back as a :class:`UnitFailure` and is not cached, so the next run retries it.
 
 Executors: in-process (``workers=1``), a local process pool (``workers > 1``, spawned processes,
 one torch thread each), or Ray (``ray_address``: ``"local"`` starts a local instance, anything
@@ -22,27 +24,46 @@ import os
 import sys
 import time
 import traceback
+import typing
 from collections.abc import Callable
 from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Generic, TypeVar
 
 from tqdm import tqdm
 
-from activehof.io import atomic_write_json, to_jsonable
+from activehof.experiments.records import from_plain, round_trip, to_plain
+from activehof.io import atomic_write_json
 from activehof.workers import ignore_interrupts, worker_pool
 
-UnitFn = Callable[[dict], dict]
+CACHE_VERSION = 2
+"""The layout of the cached units. A cache file of another version is recomputed, never read:
+raise it when a params or result type changes shape (version 2: typed params and results; every
+field written, none left out to keep the digests of older caches)."""
+
+P = TypeVar("P")
+R = TypeVar("R")
+UnitFn = Callable[[P], R]
 
 
 @dataclass(frozen=True)
-class Unit:
+class UnitFailure:
+    """The result of a unit that raised: reported in the sweep's failures, never cached."""
+
+    error: str
+    """``"Type: message"``."""
+    traceback: str = ""
+
+
+@dataclass(frozen=True)
+class Unit(Generic[P]):
     """One independent piece of a sweep."""
 
     key: str
     """Unique file-safe name within its cache folder, e.g. ``shoe-0003__oracle__s0``."""
-    params: dict
-    """Plain JSON data: everything ``fn`` needs, and everything its result depends on."""
+    params: P
+    """A frozen dataclass: everything ``fn`` needs, and everything its result depends on."""
 
     def __post_init__(self) -> None:
         bad = set(self.key) - set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -54,8 +75,24 @@ class Unit:
     @property
     def digest(self) -> str:
         """sha256 (16 hex digits) of the params as canonical JSON."""
-        text = json.dumps(to_jsonable(self.params), sort_keys=True)
+        text = json.dumps(to_plain(self.params), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def result_type(fn: Callable[..., Any]) -> Any:
+    """The result type a unit function declares (its return annotation)."""
+    kind = typing.get_type_hints(fn).get("return")
+    if kind is None:
+        raise TypeError(f"unit function {fn.__qualname__} declares no result type (annotate "
+                        "its return with a dataclass)")
+    return kind
+
+
+def succeeded(units: list[Unit[P]], results: list[R | UnitFailure]
+              ) -> list[tuple[Unit[P], R]]:
+    """The (unit, result) pairs of the units that did not fail."""
+    return [(u, r) for u, r in zip(units, results, strict=True)
+            if not isinstance(r, UnitFailure)]
 
 
 def _limit_threads() -> None:
@@ -73,40 +110,41 @@ def _limit_threads() -> None:
     ignore_interrupts()
 
 
-def _call(fn: UnitFn, params: dict) -> tuple[dict, float]:
-    """Run one unit; exceptions become ``{"error": ...}`` so one bad unit does not end a sweep."""
+def _call(fn: UnitFn, params: Any) -> tuple[Any, float]:
+    """Run one unit; an exception becomes a :class:`UnitFailure`, so one bad unit does not end
+    a sweep. The result comes back as the cache would give it (:func:`records.round_trip`)."""
     t0 = time.perf_counter()
     try:
-        result = fn(params)
+        result = round_trip(result_type(fn), fn(params))
     except Exception as exc:  # reported per unit, never cached
-        result = {"error": f"{type(exc).__name__}: {exc}",
-                  "traceback": traceback.format_exc(limit=6)}
-    return to_jsonable(result), time.perf_counter() - t0
+        result = UnitFailure(f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=6))
+    return result, time.perf_counter() - t0
 
 
-def _ray_call(fn: UnitFn, params: dict) -> tuple[dict, float]:
+def _ray_call(fn: UnitFn, params: Any) -> tuple[Any, float]:
     _limit_threads()
     return _call(fn, params)
 
 
-def load_cached(path: Path, unit: Unit) -> dict | None:
-    """The cached result of ``unit`` at ``path``, or None if missing, unreadable or stale."""
+def load_cached(path: Path, unit: Unit, kind: Any) -> Any | None:
+    """The cached result of ``unit`` at ``path`` as a ``kind``, or None if missing, unreadable,
+    stale (another params digest) or of another :data:`CACHE_VERSION`."""
     try:
         data = json.loads(path.read_text())
-    except (OSError, ValueError):
+        if data.get("version") != CACHE_VERSION or data.get("digest") != unit.digest:
+            return None
+        return from_plain(kind, data["result"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
-    if data.get("digest") != unit.digest or "result" not in data:
-        return None
-    return data["result"]
 
 
-def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, workers: int = 1,
-              ray_address: str | None = None, resume: bool = True, progress: bool = True,
-              desc: str = "units") -> list[dict]:
-    """Results (one dict per unit, in order) of ``fn`` over ``units``; see the module docstring.
+def run_units(fn: UnitFn[P, R], units: list[Unit[P]], cache_dir: str | Path | None,
+              workers: int = 1, ray_address: str | None = None, resume: bool = True,
+              progress: bool = True, desc: str = "units") -> list[R | UnitFailure]:
+    """Results (one per unit, in order) of ``fn`` over ``units``; see the module docstring.
 
     cache_dir: None disables caching. resume=False recomputes every unit (and overwrites its
-    cache). A failed unit's result is ``{"error": "Type: message", "traceback": ...}``.
+    cache). A failed unit's result is a :class:`UnitFailure`.
     """
     keys = [u.key for u in units]
     if len(set(keys)) != len(keys):
@@ -115,10 +153,12 @@ def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, worke
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     cache = Path(cache_dir) if cache_dir is not None else None
-    results: list[dict | None] = [None] * len(units)
+    kind = result_type(fn)
+    results: list[Any] = [None] * len(units)
     todo = []
     for i, unit in enumerate(units):
-        cached = load_cached(cache / f"{unit.key}.json", unit) if cache and resume else None
+        cached = load_cached(cache / f"{unit.key}.json", unit, kind) if cache and resume \
+            else None
         if cached is not None:
             results[i] = cached
         else:
@@ -126,13 +166,14 @@ def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, worke
     bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=desc, unit="unit",
                disable=not progress)
 
-    def done(i: int, result: dict, seconds: float) -> None:
+    def done(i: int, result: Any, seconds: float) -> None:
         results[i] = result
-        if cache is not None and "error" not in result:
+        if cache is not None and not isinstance(result, UnitFailure):
             unit = units[i]
             atomic_write_json(cache / f"{unit.key}.json",
-                              {"key": unit.key, "digest": unit.digest, "params": unit.params,
-                               "seconds": round(seconds, 3), "result": result})
+                              {"version": CACHE_VERSION, "key": unit.key, "digest": unit.digest,
+                               "params": to_plain(unit.params), "seconds": round(seconds, 3),
+                               "result": to_plain(result)})
         bar.update(1)
 
     try:
@@ -150,7 +191,7 @@ def run_units(fn: UnitFn, units: list[Unit], cache_dir: str | Path | None, worke
                     done(futures[future], *future.result())
     finally:
         bar.close()
-    return results  # type: ignore[return-value]
+    return results
 
 
 def _run_ray(fn: UnitFn, units: list[Unit], todo: list[int], done, address: str,

@@ -18,30 +18,40 @@ Two sweeps of planning episodes with the simulated camera:
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from activehof.configs import Bounds, option
 from activehof.data.default import RECIPES
 from activehof.data.sources import ObjectSource, procedural_sources, round_robin
 from activehof.experiments.common import (
+    FRACTION,
     Context,
+    EpisodeConfig,
     SweepSettings,
     dataset_sources,
+    error_of,
     failures_of,
     figure_path,
+    last_value,
     model_identity,
     pyplot,
+    result_fields,
     save_figure,
     write_outputs,
 )
-from activehof.experiments.episodes import episode_params, episode_unit
-from activehof.experiments.runner import Unit
+from activehof.experiments.episodes import (
+    EpisodeParams,
+    EpisodeResult,
+    episode_params,
+    episode_unit,
+)
+from activehof.experiments.runner import Unit, succeeded
 from activehof.experiments.tables import Table
 from activehof.model.calibration import (
     CoverageCalibration,
-    Evidence,
     Trajectory,
     calibration_path,
     fit_planner,
@@ -51,8 +61,6 @@ from activehof.planning.episode import StopRule, first_reach
 from activehof.planning.registry import planner_spec
 
 NAME = "stopping"
-NEEDS_DATA = False
-"""Without --data the evaluation recipe's procedural objects are made on the fly (no render)."""
 PLANNERS = ("active-hof", "active-hof-hull", "active-hof-depth")
 REFERENCE = "oracle"
 """The planner whose views to each level the stops are compared with (greedy on the truth)."""
@@ -62,11 +70,13 @@ CALIBRATION_ALPHA = 0.97
 
 @dataclass(frozen=True)
 class StoppingConfig(SweepSettings):
-    planners: tuple[str, ...] = PLANNERS
-    alphas: tuple[float, ...] = (0.7, 0.8, 0.9)
-    size: int | None = 128
+    planners: tuple[str, ...] = option(PLANNERS, "learned planners, comma-separated")
+    alphas: tuple[float, ...] = option((0.7, 0.8, 0.9), "coverage targets", bounds=FRACTION)
+    size: int | None = option(128, "image size in pixels (128: the evaluation dataset's)",
+                              bounds=Bounds(16))
     """Image size (128 px: the evaluation dataset's)."""
-    delta: float = 0.1
+    delta: float = option(0.1, "the bound may fail in at most this share of episodes",
+                          bounds=Bounds(0.0, low_open=True))
     """Calibration: the stop may fire below its target in at most this share of episodes."""
     calibration_seeds: int = 1
     """First views per training object in the calibration episodes."""
@@ -100,15 +110,13 @@ def objects(ctx: Context, split: str) -> list[ObjectSource]:
 
 
 def _units(ctx: Context, sources: list[ObjectSource], seeds: int, planner: str,
-           alpha: float, stop: StopRule, config: dict, sha: str | None, role: str
-           ) -> list[Unit]:
-    """One unit per object and first view. ``role`` names it in its key and, in the evaluation
-    ("reference": the oracle's views to each level; "<stop><level>"), labels its params; the
-    calibration units, alone in their own cache folder, need no label."""
-    labels = {} if role == "calibration" else {"role": role}
+           alpha: float, stop: StopRule, config: EpisodeConfig, sha: str | None, role: str
+           ) -> list[Unit[EpisodeParams]]:
+    """One unit per object and first view. ``role`` names it in its key and labels its params
+    ("calibration", "reference": the oracle's views to each level, "<stop><level>")."""
     return [Unit(f"{s.object_id}__{planner}__s{seed}__{role}",
                  episode_params(ctx, s, "dataset", planner, seed, alpha, stop, config,
-                                ctx.model, sha, **labels))
+                                ctx.model, sha, label=role))
             for s in sources for seed in range(seeds)]
 
 
@@ -130,18 +138,18 @@ def calibrate(ctx: Context, cfg: StoppingConfig | None = None, out: Path | None 
         **asdict(cfg), "objects": [s.object_id for s in sources],
         "alpha": CALIBRATION_ALPHA})
     for planner in cfg.planners:
-        trajectories = [trajectory(u, r) for u, r in zip(units, results, strict=True)
-                        if u.params["planner"] == planner and r.get("evidence")
-                        and None not in r["evidence"]]
+        trajectories = [trajectory(u, r) for u, r in succeeded(units, results)
+                        if u.params.planner == planner and r.evidence
+                        and None not in r.evidence]
         calibration.planners[planner] = fit_planner(trajectories, cfg.delta)
     calibration.save(out or calibration_path(resolve_weights(ctx.model)))
     return calibration
 
 
-def trajectory(unit: Unit, result: dict) -> Trajectory:
+def trajectory(unit: Unit[EpisodeParams], result: EpisodeResult) -> Trajectory:
     """An episode's evidence and true coverage per view, grouped by its object."""
-    return Trajectory([Evidence(**e) for e in result["evidence"]],
-                      list(result["coverage_true"]), unit.params["source"]["object_id"])
+    return Trajectory([e for e in result.evidence if e is not None],
+                      list(result.coverage_true or ()), unit.params.source.object_id)
 
 
 def calibration_for(ctx: Context, cfg: StoppingConfig) -> Path:
@@ -167,8 +175,8 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
     sha = model_identity(ctx.model)
     calibration = calibration_for(ctx, cfg)
     # The calibration's digest enters every unit's, so a refit reruns the episodes.
-    config = {**cfg.planning(), "calibration_file": str(calibration.resolve()),
-              "calibration": hashlib.sha256(calibration.read_bytes()).hexdigest()}
+    config = replace(cfg.planning(), calibration_file=str(calibration.resolve()),
+                     calibration_sha256=hashlib.sha256(calibration.read_bytes()).hexdigest())
     seeds = ctx.n_seeds(cfg.seeds)
     units = _units(ctx, sources, seeds, REFERENCE, max(cfg.alphas), "true", cfg.planning(),
                    None, "reference")
@@ -178,10 +186,11 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
                 units += _units(ctx, sources, seeds, planner, alpha, stop, config, sha,
                                 f"{stop}{round(100 * alpha)}")
     results = ctx.sweep(episode_unit, units, "stopping")
-    rows = [{"object": u.params["source"]["object_id"], "planner": u.params["planner"],
-             "seed": u.params["seed"], "alpha": u.params["alpha"], "stop": u.params["stop"],
-             "views": r.get("views"), "stopped_by": r.get("stopped_by"),
-             "true_at_stop": (r.get("coverage_true") or [None])[-1], "error": r.get("error")}
+    rows = [{"object": u.params.source.object_id, "planner": u.params.planner,
+             "seed": u.params.seed, "alpha": u.params.alpha, "stop": u.params.stop,
+             **result_fields(r, ("views", "stopped_by")),
+             "true_at_stop": last_value(r.coverage_true if isinstance(r, EpisodeResult)
+                                        else None), "error": error_of(r)}
             for u, r in zip(units, results, strict=True)]
     summary = summarize(units, results, cfg)
     tables = [stop_table(summary, cfg)]
@@ -193,13 +202,14 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
                          failures_of(units, results))
 
 
-def summarize(units: list[Unit], results: list[dict], cfg: StoppingConfig) -> dict:
+def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConfig) -> dict:
     """{planner: {alpha: {stop: {n, true_mean, true_p10, reached, views, oracle, ratio}}}}."""
     oracle: dict[tuple[str, int], dict[float, int]] = {}
-    for u, r in zip(units, results, strict=True):
-        if u.params["role"] == "reference" and "error" not in r and not r.get("unreachable"):
-            key = (u.params["source"]["object_id"], u.params["seed"])
-            oracle[key] = {a: first_reach(r["coverage_true"], a) or cfg.max_views
+    done = succeeded(units, results)
+    for u, r in done:
+        if u.params.label == "reference" and not r.unreachable:
+            key = (u.params.source.object_id, u.params.seed)
+            oracle[key] = {a: first_reach(r.coverage_true, a) or cfg.max_views
                            for a in cfg.alphas}
     out: dict = {}
     for planner in cfg.planners:
@@ -207,14 +217,13 @@ def summarize(units: list[Unit], results: list[dict], cfg: StoppingConfig) -> di
         for alpha in cfg.alphas:
             out[planner][str(alpha)] = {}
             for stop in ("calibrated", "own"):
-                eps = [(u, r) for u, r in zip(units, results, strict=True)
-                       if u.params["planner"] == planner and u.params["stop"] == stop
-                       and abs(u.params["alpha"] - alpha) < 1e-9 and "error" not in r
-                       and not r.get("unreachable")]
-                true = np.array([r["coverage_true"][-1] for _, r in eps])
-                views = np.array([r["views"] for _, r in eps], float)
-                best = np.array([oracle.get((u.params["source"]["object_id"],
-                                             u.params["seed"]), {}).get(alpha, np.nan)
+                eps = [(u, r) for u, r in done
+                       if u.params.planner == planner and u.params.stop == stop
+                       and abs(u.params.alpha - alpha) < 1e-9 and not r.unreachable]
+                true = np.array([r.coverage_true[-1] for _, r in eps])
+                views = np.array([r.views for _, r in eps], float)
+                best = np.array([oracle.get((u.params.source.object_id,
+                                             u.params.seed), {}).get(alpha, np.nan)
                                  for u, _ in eps], float)
                 n = len(eps)
                 out[planner][str(alpha)][stop] = {
@@ -223,7 +232,7 @@ def summarize(units: list[Unit], results: list[dict], cfg: StoppingConfig) -> di
                     "true_p10": float(np.percentile(true, 10)) if n else None,
                     "reached": float((true >= alpha - 1e-12).mean()) if n else None,
                     "views": float(views.mean()) if n else None,
-                    "capped": float(np.mean([r["stopped_by"] == "cap" for _, r in eps]))
+                    "capped": float(np.mean([r.stopped_by == "cap" for _, r in eps]))
                     if n else None,
                     "oracle": float(np.nanmean(best)) if n and np.isfinite(best).any() else None,
                 }
@@ -260,7 +269,7 @@ def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
                   "on the same object and first view (mean over mean)."])
 
 
-def reliability_figure(ctx: Context, units: list[Unit], results: list[dict],
+def reliability_figure(ctx: Context, units: list[Unit[EpisodeParams]], results: list,
                        cfg: StoppingConfig) -> str:
     """Mean true coverage per bin of the estimate (own and calibrated), per planner."""
     plt = pyplot()
@@ -270,14 +279,15 @@ def reliability_figure(ctx: Context, units: list[Unit], results: list[dict],
     for ax, planner in zip(axes[0], cfg.planners, strict=True):
         pairs: dict[str, list[tuple[float, float]]] = {"own": [], "calibrated": [],
                                                        "bound": []}
-        for u, r in zip(units, results, strict=True):
-            if (u.params["planner"] != planner or u.params["stop"] != "calibrated"
-                    or "error" in r or r.get("unreachable")):
+        for u, r in succeeded(units, results):
+            if (u.params.planner != planner or u.params.stop != "calibrated"
+                    or r.unreachable):
                 continue
-            for k, true in enumerate(r["coverage_true"]):
-                for name, key in (("own", "coverage_pred"), ("calibrated", "coverage_estimate"),
-                                  ("bound", "coverage_bound")):
-                    values = r.get(key) or []
+            for k, true in enumerate(r.coverage_true or ()):
+                for name, values in (("own", r.coverage_pred), ("calibrated",
+                                                                r.coverage_estimate),
+                                     ("bound", r.coverage_bound)):
+                    values = values or ()
                     if k < len(values) and values[k] is not None:
                         pairs[name].append((values[k], true))
         for name, style in (("own", "o-"), ("calibrated", "s-"), ("bound", "^--")):

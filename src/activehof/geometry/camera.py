@@ -136,16 +136,25 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -
     return poses[0] if single else poses
 
 
-def world_to_camera(camera_to_world: np.ndarray) -> np.ndarray:
-    """Invert rigid pose(s): (..., 4, 4) camera_to_world -> world_to_camera."""
-    r = camera_to_world[..., :3, :3]
-    t = camera_to_world[..., :3, 3:]
-    out = np.zeros_like(camera_to_world)
+def invert_rigid(transform: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transform(s) (..., 4, 4): ``[R^T, -R^T t; 0 0 0 1]``.
+
+    The one rigid inverse of the project (captures, robot and planning call it): exact in R^T,
+    unlike a general ``np.linalg.inv``, and batched. The last row is taken to be 0 0 0 1.
+    """
+    r = transform[..., :3, :3]
+    t = transform[..., :3, 3:]
+    out = np.zeros_like(transform)
     rt = np.swapaxes(r, -1, -2)
     out[..., :3, :3] = rt
     out[..., :3, 3:] = -rt @ t
     out[..., 3, 3] = 1.0
     return out
+
+
+def world_to_camera(camera_to_world: np.ndarray) -> np.ndarray:
+    """Invert rigid pose(s): (..., 4, 4) camera_to_world -> world_to_camera."""
+    return invert_rigid(camera_to_world)
 
 
 def camera_centers(camera_to_world: np.ndarray) -> np.ndarray:

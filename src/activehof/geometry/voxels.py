@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 
 # voxel_keys packs three signed voxel indices into one int64, 21 bits each.
 _KEY_BITS = 21
@@ -158,14 +159,45 @@ def voxelize_labels(points: np.ndarray, labels: np.ndarray, grid: VoxelGrid
     True, so that a voxel half of whose points a camera sees counts as seen.
     """
     labels = np.asarray(labels, dtype=bool).reshape(-1)
+    voxels, inverse = voxel_membership(points, grid)
+    if len(labels) != len(inverse):
+        raise ValueError(f"labels has {len(labels)} entries for {len(inverse)} points")
+    return voxels, majority_visible(labels[None], inverse, len(voxels))[0]
+
+
+def voxel_membership(points: np.ndarray, grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Occupied voxels of points (N, 3) and each point's voxel.
+
+    Returns (voxels (M,) sorted flat ids, inverse (N,) index into ``voxels``, -1 for points
+    outside the grid).
+    """
     flat = grid.flat_index(points)
-    if len(labels) != len(flat):
-        raise ValueError(f"labels has {len(labels)} entries for {len(flat)} points")
     inside = flat >= 0
-    ids, inverse = np.unique(flat[inside], return_inverse=True)
-    total = np.bincount(inverse, minlength=len(ids))
-    true = np.bincount(inverse, weights=labels[inside], minlength=len(ids))
-    return ids.astype(np.int64), 2 * true >= total
+    voxels, inv = np.unique(flat[inside], return_inverse=True)
+    inverse = np.full(len(flat), -1, dtype=np.int64)
+    inverse[inside] = inv
+    return voxels.astype(np.int64), inverse
+
+
+def majority_visible(visible: np.ndarray, inverse: np.ndarray, n_voxels: int) -> np.ndarray:
+    """(V, M) bool: voxel m is seen from view v when at least half of its points are visible.
+
+    The paper's majority rule, the one place it is written: a voxel takes the label of the
+    larger set of its points, and a tie gives True (a voxel half of whose points a camera sees
+    counts as seen). visible: (V, N) bool point labels (e.g. visibility); inverse: (N,) voxel of
+    each point (-1 = none, :func:`voxel_membership`). One sparse product counts the True points
+    of every voxel in every view at once.
+    """
+    visible = np.atleast_2d(np.asarray(visible, dtype=bool))
+    inside = inverse >= 0
+    cols = np.nonzero(inside)[0]
+    # (M, N) membership times the dense (N, V) visibility: converting the dense (V, N) mask to a
+    # sparse matrix instead cost 10x more and grew faster than linearly (benchmarks/planning_step).
+    member = sparse.csr_matrix((np.ones(len(cols), np.float32), (inverse[inside], cols)),
+                               shape=(n_voxels, len(inverse)))
+    seen = np.asarray(member @ visible.T.astype(np.float32)).T
+    total = np.bincount(inverse[inside], minlength=n_voxels)
+    return 2 * seen >= total[None, :]
 
 
 def occupancy(points: np.ndarray, grid: VoxelGrid) -> np.ndarray:

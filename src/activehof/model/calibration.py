@@ -4,13 +4,17 @@ A planner on a robot knows only its own coverage estimate c = |X_V^{1:k}| / |X| 
 and that estimate is off in both directions: too high on open shapes whose prediction has a lid
 (the demo shoe: 0.80 at view 2, true 0.60), too low on closed everyday objects. After each view
 the planner's *evidence* (:class:`Evidence`: its own coverage and how it moved, the views taken,
-how much its belief changed, and how much of its belief the masks taken contradict) is mapped to
+how much its belief changed, how much of its belief the masks taken contradict, how much of the
+view sphere the views have looked from, and how much of the silhouettes the belief leaves
+empty) is mapped to
 
-* an estimate ŷ(x) of the true coverage: least squares on a fixed basis of the evidence;
-* for a target α, a lower bound L_α(x) = ŷ(x) − q_α σ(x): σ(x) a fitted scale of the error,
+* an estimate ŷ(x) of the true coverage: gradient-boosted trees of the evidence
+  (:mod:`activehof.model.regressors`);
+* for a target α, a lower bound L_α(x) = ŷ(x) − q_α σ(x): σ(x) trees of ŷ's absolute error,
   q_α the smallest margin for which stopping at the first view with L_α ≥ α ends below α in
   at most a share δ of the calibration episodes (conformal risk control, Angelopoulos et al.
-  2022: with n episodes, q_α is the smallest q with (failures(q) + 1) / (n + 1) ≤ δ).
+  2022: with n episodes, q_α is the smallest q with (failures(q) + 1) / (n + 1) ≤ δ). ŷ and σ
+  are fitted on half of the objects, q_α on the other half (split conformal).
 
 **The guarantee**: the true coverage never falls as views are added, so a larger margin can
 only stop later (or not at all), and the failure "the stop fired below α" is monotone in q.
@@ -33,7 +37,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +46,11 @@ import numpy as np
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import in_image, project
 from activehof.io import CorruptFileError, atomic_write_json, read_json
+from activehof.model.regressors import Regressor, fit_trees, regressor_from_dict
 
-VERSION = 2
-"""Format version of a calibration file (a file of another version is refused)."""
+VERSION = 3
+"""Format version of a calibration file (a file of another version is refused). 3: the
+evidence of the view sphere and the silhouettes, and regressors named by their features."""
 LEVELS = tuple(round(0.5 + 0.01 * i, 2) for i in range(50))
 """The targets a margin q_α is fitted for: 0.50, 0.51, ..., 0.99."""
 SIGMA_FLOOR = 0.01
@@ -53,7 +59,11 @@ SIGMA_FLOOR = 0.01
 
 @dataclass(frozen=True)
 class Evidence:
-    """What a coverage planner knows after view k, the input of the calibration."""
+    """What a coverage planner knows after view k, the input of the calibration.
+
+    The first five fields describe the belief; the last four the object as the images show it,
+    which the belief cannot be wrong about: how much of the view sphere the views taken have
+    looked from, and how much of the object's silhouettes the belief leaves empty."""
 
     own: float
     """Its own coverage estimate |X_V^{1:k}| / |X| on the current belief."""
@@ -67,16 +77,70 @@ class Evidence:
     outside_masks: float
     """Share of the belief's points that some image taken shows off the object (projected
     inside the image, but off its mask): what the masks contradict."""
+    sphere_near: float
+    """Share of the directions around the object within 45 degrees of some view taken
+    (:func:`sphere_coverage`): how densely the views have looked all round."""
+    sphere_seen: float
+    """Share of the directions within 90 degrees of some view taken: the union of the
+    hemispheres the views face, the normals a convex object shows them."""
+    spread: float
+    """1 - |mean of the unit view directions|: 0 when every view looks from one side."""
+    silhouette_missed: float
+    """Mean over the images taken of the share of the mask's cells that no belief point
+    projects near (:func:`silhouette_missed`): the object the belief lacks."""
 
 
-def _mask_votes(points: np.ndarray, observations: Sequence[Observation], margin: int
-                ) -> tuple[np.ndarray, np.ndarray]:
+SPHERE_DIRECTIONS = 256
+"""Directions of the Fibonacci lattice the view-sphere shares are counted on."""
+SILHOUETTE_CELLS = 32
+"""Cells per image side on which the silhouette agreement is judged (4 px at 128 px): coarse
+enough that a predicted point cloud of a few thousand points fills the object's cells."""
+EVIDENCE_POINTS = 2048
+"""At most this many of the belief's points (an even stride) judge the silhouette cells: a
+share needs no more, and the cell marking is the costly part of the evidence."""
+
+
+def view_directions(poses: np.ndarray) -> np.ndarray:
+    """(V, 3) unit directions from the looked-at centre to each camera of poses (V, 4, 4):
+    minus the optical axis, as every camera looks at the centre of the view space."""
+    axes = -np.asarray(poses, float)[:, :3, 2]
+    out: np.ndarray = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    return out
+
+
+def sphere_coverage(directions: np.ndarray, angle_deg: float,
+                    lattice: int = SPHERE_DIRECTIONS) -> float:
+    """Share of a Fibonacci lattice of unit directions within ``angle_deg`` of some of the
+    unit ``directions`` (V, 3): the solid angle the views taken have covered, up to the
+    lattice's resolution (0 with no direction)."""
+    from activehof.geometry.visibility import fibonacci_sphere
+
+    if len(directions) == 0:
+        return 0.0
+    cosine = fibonacci_sphere(lattice) @ np.asarray(directions, float).T
+    return float(np.mean(cosine.max(axis=1) >= np.cos(np.radians(angle_deg)) - 1e-12))
+
+
+def direction_spread(directions: np.ndarray) -> float:
+    """1 - the length of the mean of unit ``directions`` (V, 3): 0 for one direction (or
+    none), near 1 for directions spread evenly all round."""
+    if len(directions) == 0:
+        return 0.0
+    return float(1.0 - np.linalg.norm(np.asarray(directions, float).mean(axis=0)))
+
+
+def _mask_votes(points: np.ndarray, observations: Sequence[Observation], margin: int,
+                cells: int = 0) -> tuple[np.ndarray, np.ndarray, list[float]]:
     """(judged, held) (N,) counts: the images a point projects into (in front of the camera),
-    and those of them whose mask, grown by ``margin`` pixels, holds it."""
+    and those of them whose mask, grown by ``margin`` pixels, holds it; with ``cells``, also
+    each image's :func:`silhouette_missed` share on those cells (of at most
+    :data:`EVIDENCE_POINTS` of the points, an even stride). One projection per image."""
     from scipy import ndimage
 
+    stride = -(-len(points) // EVIDENCE_POINTS) if len(points) else 1
     judged = np.zeros(len(points), int)
     held = np.zeros(len(points), int)
+    missed = []
     for obs in observations:
         uv, z = project(points, obs.camera_to_world, obs.intrinsics)
         inside = in_image(uv, z, obs.intrinsics)
@@ -85,14 +149,16 @@ def _mask_votes(points: np.ndarray, observations: Sequence[Observation], margin:
         py = np.clip(uv[:, 1].astype(int), 0, obs.intrinsics.height - 1)
         judged += inside
         held += inside & mask[py, px]
-    return judged, held
+        if cells:
+            missed.append(_missed_cells(uv[::stride], inside[::stride], obs.mask, cells))
+    return judged, held, missed
 
 
 def outside_masks(points: np.ndarray, observations: Sequence[Observation],
                   margin: int = 1) -> np.ndarray:
     """(N,) bool: points (N, 3) that project inside some observation's image, in front of it,
     but off its mask grown by ``margin`` pixels (the evidence that the belief is wrong there)."""
-    judged, held = _mask_votes(points, observations, margin)
+    judged, held, _ = _mask_votes(points, observations, margin)
     off: np.ndarray = judged > held
     return off
 
@@ -102,30 +168,78 @@ def mask_confidence(points: np.ndarray, observations: Sequence[Observation],
     """(N,) in [0, 1]: per point of a belief, the share of the images that see its direction
     (it projects into them) whose mask holds it; 1 where no image judges it. 1 = backed by
     every silhouette taken, 0 = contradicted by all of them (the episode page colours by it)."""
-    judged, held = _mask_votes(points, observations, margin)
+    judged, held, _ = _mask_votes(points, observations, margin)
     confidence: np.ndarray = np.where(judged > 0, held / np.maximum(judged, 1), 1.0)
     return confidence
+
+
+def _object_cells(mask: np.ndarray, cells: int) -> np.ndarray:
+    """(cells, cells) bool: the cells of a mask (H, W) at least half of whose pixels are on it."""
+    h, w = mask.shape
+    if h % cells == 0 and w % cells == 0:  # the usual square image: one reshape
+        cell: np.ndarray = 2 * mask.reshape(cells, h // cells, cells, w // cells).sum(
+            axis=(1, 3)) >= (h // cells) * (w // cells)
+        return cell
+    rows = np.arange(cells) * h // cells
+    cols = np.arange(cells) * w // cells
+    on = np.add.reduceat(np.add.reduceat(mask.astype(np.int32), rows, axis=0), cols, axis=1)
+    size = np.diff(np.append(rows, h))[:, None] * np.diff(np.append(cols, w))[None, :]
+    cell = 2 * on >= size
+    return cell
+
+
+def _missed_cells(uv: np.ndarray, inside: np.ndarray, mask: np.ndarray, cells: int) -> float:
+    """Share of a mask's object cells that no projected point (pixel coordinates uv (N, 2),
+    ``inside`` the image and in front) falls into or next to."""
+    h, w = mask.shape
+    obj = _object_cells(mask, cells)
+    if not obj.any():
+        return 0.0
+    hit = np.zeros((cells + 2, cells + 2), bool)
+    hit[1 + np.clip((uv[inside, 1] * cells / h).astype(int), 0, cells - 1),
+        1 + np.clip((uv[inside, 0] * cells / w).astype(int), 0, cells - 1)] = True
+    # Grown by one cell: a 3 x 3 maximum as nine shifted views of the padded grid.
+    near = np.zeros((cells, cells), bool)
+    for dv in range(3):
+        for du in range(3):
+            near |= hit[dv:dv + cells, du:du + cells]
+    return float(np.mean(~near[obj]))
+
+
+def silhouette_missed(points: np.ndarray, observation: Observation,
+                      cells: int = SILHOUETTE_CELLS) -> float:
+    """Share of an observation's object cells (its image cut into ``cells`` x ``cells``; a
+    cell is on the object where half its pixels are on the mask) that no point (N, 3) in
+    front of the camera projects into or next to (one cell around): where the belief lacks
+    the object the image shows. 0 when the mask has no cell."""
+    uv, z = project(points, observation.camera_to_world, observation.intrinsics)
+    return _missed_cells(uv, in_image(uv, z, observation.intrinsics), observation.mask, cells)
 
 
 def evidence_after(own: list[float], targets: list[int], points: np.ndarray,
                    observations: Sequence[Observation]) -> Evidence:
     """The evidence after the last of k views: own estimates and |X| after each view so far,
-    the belief's points now and the observations taken."""
+    the belief's points now and the observations taken (their poses and masks)."""
     k = len(own)
     change = own[-1] - own[-2] if k > 1 else 0.0
     moved = targets[-1] / max(targets[-2], 1) - 1.0 if k > 1 else 0.0
+    directions = view_directions(np.stack([o.camera_to_world for o in observations]))
+    judged, held, missed = _mask_votes(points, observations, 1, SILHOUETTE_CELLS)
+    outside = float(np.mean(judged > held)) if len(points) else 0.0
     return Evidence(float(own[-1]), k, float(change), float(np.clip(moved, -1.0, 1.0)),
-                    float(outside_masks(points, observations).mean()) if len(points) else 0.0)
+                    outside, sphere_coverage(directions, 45.0), sphere_coverage(directions, 90.0),
+                    direction_spread(directions), float(np.mean(missed)))
 
 
-def _basis(e: Evidence) -> np.ndarray:
-    """The regression basis of one step's evidence."""
-    c, m, k = e.own, e.outside_masks, max(int(e.views), 1)
-    return np.array([1.0, c, c * c, 1.0 / k, e.own_change, e.target_change, m, c * m, c / k])
+EVIDENCE_FIELDS = tuple(f.name for f in fields(Evidence))
+FEATURES = EVIDENCE_FIELDS
+"""The evidence fields the shipped kind of fit (:func:`fit_planner`) reads."""
 
 
-def _sigma_basis(e: Evidence) -> np.ndarray:
-    return np.array([1.0, e.own, 1.0 / max(int(e.views), 1), e.outside_masks])
+def features_of(evidence: Sequence[Evidence], names: Sequence[str]) -> np.ndarray:
+    """(n, len(names)) the fields ``names`` of each step's evidence, as floats."""
+    return np.array([[float(getattr(e, name)) for name in names] for e in evidence],
+                    float).reshape(len(evidence), len(names))
 
 
 def _level_index(alpha: float) -> int:
@@ -137,8 +251,10 @@ def _level_index(alpha: float) -> int:
 class PlannerCalibration:
     """The fitted estimate and the margins of one planner (see the module docstring)."""
 
-    coefficients: tuple[float, ...]
-    sigma_coefficients: tuple[float, ...]
+    estimator: Regressor
+    """ŷ: the estimated true coverage (clipped to [0, 1]) from the evidence."""
+    scale: Regressor
+    """σ: the scale of ŷ's error from the evidence (at least :data:`SIGMA_FLOOR`)."""
     quantiles: tuple[float, ...]
     """q_α for each of :data:`LEVELS` (inf: no margin stops safely often enough)."""
     delta: float
@@ -146,13 +262,28 @@ class PlannerCalibration:
     episodes: int
     """Calibration episodes (those the margins were fitted on)."""
 
+    def __post_init__(self) -> None:
+        for model in (self.estimator, self.scale):
+            unknown = [f for f in model.features if f not in EVIDENCE_FIELDS]
+            if unknown:
+                raise ValueError(f"evidence features {unknown} are not fields of Evidence "
+                                 f"({', '.join(EVIDENCE_FIELDS)})")
+
+    def scores(self, evidence: Sequence[Evidence]) -> tuple[np.ndarray, np.ndarray]:
+        """(ŷ (n,), σ (n,)) for each step of ``evidence``."""
+        est = np.clip(self.estimator.predict(features_of(evidence, self.estimator.features)),
+                      0.0, 1.0)
+        sig = np.maximum(self.scale.predict(features_of(evidence, self.scale.features)),
+                         SIGMA_FLOOR)
+        return est, sig
+
     def estimate(self, evidence: Evidence) -> float:
         """ŷ: the estimated true coverage, in [0, 1]."""
-        return float(np.clip(_basis(evidence) @ np.asarray(self.coefficients), 0.0, 1.0))
+        return float(self.scores([evidence])[0][0])
 
     def sigma(self, evidence: Evidence) -> float:
-        return max(float(_sigma_basis(evidence) @ np.asarray(self.sigma_coefficients)),
-                   SIGMA_FLOOR)
+        """σ: the scale of the estimate's error after this step."""
+        return float(self.scores([evidence])[1][0])
 
     def quantile(self, alpha: float) -> float:
         """q_α: the margin of the first level at or above ``alpha`` (inf above 0.99)."""
@@ -167,13 +298,7 @@ class PlannerCalibration:
     def bound(self, evidence: Evidence, alpha: float) -> float:
         """L_α: the lower bound on the true coverage for a stop at target ``alpha``: stop when
         it reaches the level that serves alpha (0 where there is no margin)."""
-        return self._bound(self.estimate(evidence), evidence, alpha)
-
-    def _bound(self, estimate: float, evidence: Evidence, alpha: float) -> float:
-        q = self.quantile(alpha)
-        if not math.isfinite(q):
-            return 0.0
-        return float(np.clip(estimate - q * self.sigma(evidence), 0.0, 1.0))
+        return self.assess(evidence, alpha)[1]
 
     def stops(self, evidence: Evidence, alpha: float) -> bool:
         """Whether the calibrated stop for target ``alpha`` ends the episode now."""
@@ -181,9 +306,10 @@ class PlannerCalibration:
 
     def assess(self, evidence: Evidence, alpha: float) -> tuple[float, float, bool]:
         """(estimate, lower bound for target ``alpha``, whether the calibrated stop fires)."""
-        estimate = self.estimate(evidence)
-        bound = self._bound(estimate, evidence, alpha)
-        return estimate, bound, bound >= self.level(alpha) - 1e-12
+        est, sig = self.scores([evidence])
+        q = self.quantile(alpha)
+        bound = float(np.clip(est[0] - q * sig[0], 0.0, 1.0)) if math.isfinite(q) else 0.0
+        return float(est[0]), bound, bound >= self.level(alpha) - 1e-12
 
 
 @dataclass(frozen=True)
@@ -196,14 +322,14 @@ class Trajectory:
     """What the episode belongs to (its object): fit and calibration halves split by it."""
 
 
-def _lstsq(x: np.ndarray, y: np.ndarray, ridge: float = 1e-4) -> np.ndarray:
-    coef: np.ndarray = np.linalg.solve(x.T @ x + ridge * np.eye(x.shape[1]), x.T @ y)
-    return coef
+def fit_planner(trajectories: Sequence[Trajectory], delta: float = 0.1, seed: int = 0,
+                features: Sequence[str] = FEATURES) -> PlannerCalibration:
+    """Fit ŷ and σ on half of the objects, and the margins on the other half (split
+    conformal: the margins see only episodes the estimate was not fitted on).
 
-
-def fit_planner(trajectories: Sequence[Trajectory], delta: float = 0.1, seed: int = 0
-                ) -> PlannerCalibration:
-    """Fit ŷ and σ on half of the objects, and the margins on the other half."""
+    ŷ: gradient-boosted trees of the true coverage on the evidence ``features``; σ: the same
+    kind of trees of ŷ's absolute error on the fit half (:func:`~activehof.model.regressors.
+    fit_trees`)."""
     if not 0 < delta < 1:
         raise ValueError(f"delta is the share of episodes the stop may end below its target, "
                          f"in (0, 1); got {delta}")
@@ -215,24 +341,15 @@ def fit_planner(trajectories: Sequence[Trajectory], delta: float = 0.1, seed: in
     fit_groups = set(rng.permutation(groups)[: len(groups) // 2].tolist())
     fit = [t for t in trajectories if t.group in fit_groups]
     cal = [t for t in trajectories if t.group not in fit_groups]
-    x = np.stack([_basis(e) for t in fit for e in t.evidence])
+    x = features_of([e for t in fit for e in t.evidence], features)
     y = np.array([v for t in fit for v in t.true])
-    coef = _lstsq(x, y)
-    residual = np.abs(np.clip(x @ coef, 0, 1) - y)
-    sigma_coef = _lstsq(np.stack([_sigma_basis(e) for t in fit for e in t.evidence]), residual)
-    partial = PlannerCalibration(tuple(coef.tolist()), tuple(sigma_coef.tolist()), (), delta,
+    estimator = fit_trees(x, y, features)
+    residual = np.abs(np.clip(estimator.predict(x), 0.0, 1.0) - y)
+    partial = PlannerCalibration(estimator, fit_trees(x, residual, features), (), delta,
                                  len(cal))
-    quantiles = tuple(margin(partial, cal, level, delta) for level in LEVELS)
-    return PlannerCalibration(partial.coefficients, partial.sigma_coefficients, quantiles,
-                              delta, len(cal))
-
-
-def _scores(calibration: PlannerCalibration, trajectory: Trajectory
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """(ŷ, σ) after each view of an episode."""
-    est = np.array([calibration.estimate(e) for e in trajectory.evidence])
-    sig = np.array([calibration.sigma(e) for e in trajectory.evidence])
-    return est, sig
+    scored = [(*partial.scores(t.evidence), np.asarray(t.true, float)) for t in cal]
+    quantiles = tuple(_margin(scored, level, delta) for level in LEVELS)
+    return replace(partial, quantiles=quantiles)
 
 
 def _fires_below(est: np.ndarray, sig: np.ndarray, true: Sequence[float], level: float,
@@ -247,25 +364,38 @@ def stopped_below(calibration: PlannerCalibration, trajectory: Trajectory, level
     """Whether the stop at the first view with ŷ - q σ >= level fires below ``level`` (an
     episode where it never fires runs to the view limit: not a wrong stop, and counted apart,
     as "capped", where the reports show the stops)."""
-    return _fires_below(*_scores(calibration, trajectory), trajectory.true, level, q)
+    return _fires_below(*calibration.scores(trajectory.evidence), trajectory.true, level, q)
 
 
 def margin(calibration: PlannerCalibration, episodes: Sequence[Trajectory], level: float,
            delta: float) -> float:
     """q_level: the smallest margin whose stop ends below ``level`` in few enough episodes,
     (failures + 1) / (n + 1) <= delta (inf: none does)."""
-    n = len(episodes)
-    allowed = math.floor(delta * (n + 1) - 1 + 1e-9)
+    return _margin([(*calibration.scores(t.evidence), np.asarray(t.true, float))
+                    for t in episodes], level, delta)
+
+
+def _margin(scored: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], level: float,
+            delta: float) -> float:
+    """:func:`margin` on each episode's precomputed (ŷ, σ, true coverage) per view."""
+    allowed = math.floor(delta * (len(scored) + 1) - 1 + 1e-9)
     if allowed < 0:
         return math.inf
-    scores = [(*_scores(calibration, t), t.true) for t in episodes]
     # The stop changes only where some step's (ŷ - level) / σ crosses q: try those values.
-    candidates = sorted({float(v) for est, sig, _ in scores for v in (est - level) / sig}
-                        | {0.0})
-    for q in [c for c in candidates if c >= 0.0]:
-        if sum(_fires_below(est, sig, true, level, q) for est, sig, true in scores) <= allowed:
-            return q
-    return math.inf
+    candidates = np.array(sorted({float(v) for est, sig, _ in scored
+                                  for v in (est - level) / sig} | {0.0}))
+    candidates = candidates[candidates >= 0.0]
+    failures = np.zeros(len(candidates), int)
+    for est, sig, true in scored:
+        # With margin q the stop fires at the first view whose score reaches q, which is the
+        # first view whose running maximum of the score reaches it: a sorted search.
+        running = np.maximum.accumulate((est - level) / sig)
+        first = np.searchsorted(running, candidates, side="left")
+        fired = first < len(running)
+        failures += fired & (true[np.minimum(first, len(running) - 1)] < level - 1e-12)
+    # A candidate is one step's own score, so it fires at that step (searchsorted "left").
+    ok = np.flatnonzero(failures <= allowed)
+    return float(candidates[ok[0]]) if len(ok) else math.inf
 
 
 @dataclass
@@ -283,8 +413,10 @@ class CoverageCalibration:
 
     def save(self, path: str | Path) -> None:
         """Write it atomically (a level without a margin, q = inf, is saved as null)."""
-        planners = {k: {**asdict(v), "levels": list(LEVELS),
-                        "quantiles": [q if math.isfinite(q) else None for q in v.quantiles]}
+        planners = {k: {"estimator": v.estimator.to_dict(), "scale": v.scale.to_dict(),
+                        "levels": list(LEVELS),
+                        "quantiles": [q if math.isfinite(q) else None for q in v.quantiles],
+                        "delta": v.delta, "episodes": v.episodes}
                     for k, v in self.planners.items()}
         atomic_write_json(path, {"version": VERSION, "model": self.model,
                                  "settings": self.settings, "planners": planners})
@@ -302,11 +434,13 @@ class CoverageCalibration:
             for name, entry in dict(data["planners"]).items():
                 if [round(float(v), 2) for v in entry["levels"]] != list(LEVELS):
                     raise ValueError("its levels are not this version's")
+                quantiles = tuple(math.inf if q is None else float(q)
+                                  for q in entry["quantiles"])
+                if len(quantiles) != len(LEVELS):
+                    raise ValueError(f"{len(quantiles)} margins for {len(LEVELS)} levels")
                 planners[str(name)] = PlannerCalibration(
-                    tuple(float(v) for v in entry["coefficients"]),
-                    tuple(float(v) for v in entry["sigma_coefficients"]),
-                    tuple(math.inf if q is None else float(q) for q in entry["quantiles"]),
-                    float(entry["delta"]), int(entry["episodes"]))
+                    regressor_from_dict(entry["estimator"]), regressor_from_dict(entry["scale"]),
+                    quantiles, float(entry["delta"]), int(entry["episodes"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise CorruptFileError(f"{path}: a planner entry is damaged ({exc!r}); refit it "
                                    "with `activehof calibrate`") from exc

@@ -6,6 +6,7 @@ built by name from :data:`REGISTRY`; the coverage planners are one
 :class:`CoveragePlanner` on a shape belief (:mod:`activehof.planning.belief`) with a choice rule.
 """
 
+from activehof.geometry.visibility import make_visibility
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import (
     CoverageGains,
@@ -20,14 +21,15 @@ from activehof.planning.base import (
 )
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import (
-    DepthFusedBelief,
+    CarvedBelief,
     MeshBelief,
     PredictionBelief,
     Reconstructing,
     ShapeBelief,
     TrueSurfaceBelief,
 )
-from activehof.planning.coverage import CoverageState, make_visibility
+from activehof.planning.choice import ChoiceContext, ChoiceRule, GreedyChoice
+from activehof.planning.coverage import CoverageState
 from activehof.planning.episode import (
     EpisodeRecord,
     EpisodeSettings,
@@ -36,9 +38,18 @@ from activehof.planning.episode import (
     first_reach,
     run_episode,
 )
-from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
+from activehof.planning.greedy import CoveragePlanner, CoverageSettings
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import METRICS, InfoGainPlanner, LogOddsConfig, LogOddsGrid
+from activehof.planning.options import (
+    ActiveHOFCoverOptions,
+    ActiveHOFOptions,
+    CoverageOptions,
+    CoverOptions,
+    InfoGainOptions,
+    NoOptions,
+    PlannerOptions,
+)
 from activehof.planning.registry import (
     REGISTRY,
     PlannerSpec,
@@ -49,9 +60,12 @@ from activehof.planning.registry import (
 from activehof.planning.set_cover import SetCoverChoice, min_partial_cover
 
 __all__ = [
-    "METRICS", "REGISTRY", "ActiveHOFConfig", "CoverageGains", "CoveragePlanner",
-    "CoverageSettings", "CoverageState", "DepthFusedBelief", "EpisodeRecord", "EpisodeSettings",
-    "EpisodeStep", "EpisodeViews", "FixedCandidates", "GreedyChoice", "GroundTruth",
+    "METRICS", "REGISTRY", "ActiveHOFConfig", "ActiveHOFCoverOptions", "ActiveHOFOptions",
+    "CoverOptions", "CoverageOptions", "InfoGainOptions", "NoOptions", "PlannerOptions",
+    "CarvedBelief", "ChoiceContext", "ChoiceRule",
+    "CoverageGains", "CoveragePlanner", "CoverageSettings", "CoverageState", "EpisodeRecord",
+    "EpisodeSettings", "EpisodeStep", "EpisodeViews", "FixedCandidates", "GreedyChoice",
+    "GroundTruth",
     "InfoGainPlanner", "LogOddsConfig", "LogOddsGrid", "MeshBelief", "Planner", "PlannerSpec",
     "PredictionBelief", "RandomPlanner", "Reconstructing", "ResampledCandidates",
     "ScoresCandidates", "SetCoverChoice", "ShapeBelief", "Snapshots", "TrueSurfaceBelief",

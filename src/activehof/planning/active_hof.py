@@ -15,13 +15,14 @@ from dataclasses import dataclass
 from activehof.configs import check_choices
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.belief import (
-    DepthFusedBelief,
+    CarvedBelief,
     PointVisibility,
     PredictionBelief,
     PredictorLike,
     ShapeBelief,
 )
-from activehof.planning.greedy import ChoiceRule, CoveragePlanner, CoverageSettings, GreedyChoice
+from activehof.planning.choice import ChoiceRule, GreedyChoice
+from activehof.planning.greedy import CoveragePlanner, CoverageSettings
 from activehof.reconstruction.depth_fusion import DepthFusionConfig
 
 
@@ -53,8 +54,9 @@ class ActiveHOFConfig:
     depth_fusion: DepthFusionConfig | None = None
     """Correct P with the measured depth of every image so far
     (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
-    (``DepthFusionConfig(use_depth=False)``, Active-HOF hull); None = Algorithm 1, which plans
-    on the prediction as it is."""
+    (``DepthFusionConfig(carver=SilhouetteCarver())``, Active-HOF hull): a
+    :class:`~activehof.planning.belief.CarvedBelief`; None = Algorithm 1, which plans on the
+    prediction as it is."""
 
     def __post_init__(self) -> None:
         check_choices(self)
@@ -82,7 +84,7 @@ def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,
         config.visibility)
     belief: ShapeBelief = prediction
     if fusion is not None:
-        belief = DepthFusedBelief(prediction, fusion, config.n_points, config.seed)
+        belief = CarvedBelief(prediction, fusion, config.n_points, config.seed)
     choice = choice or GreedyChoice(config.tie_tolerance, config.explore_after)
     return CoveragePlanner(name, belief, choice,
                            CoverageSettings(config.resolution, config.reference_views), viewspace)

@@ -9,8 +9,11 @@ visibility function that says which points of P a camera would see. The greedy c
 * :class:`PredictionBelief`: the Multi-HOF prediction from the masked RGB images, re-predicted
   after every view (dynamic) or kept from the first image (static), with a point-set visibility
   (Algorithm 1);
-* :class:`DepthFusedBelief`: a prediction corrected by the measured depth of every image so far,
-  as a mesh, with exact ray casting against that mesh (Active-HOF with depth).
+* :class:`CarvedBelief`: a prediction carved by every image so far, as a mesh, with exact ray
+  casting against that mesh. Its carver says what of the images carves: the masks and the
+  measured depth (a :class:`~activehof.reconstruction.carving.DepthCarver`, Active-HOF with
+  depth) or the masks alone (a :class:`~activehof.reconstruction.carving.SilhouetteCarver`,
+  Active-HOF hull).
 
 Optional capabilities are protocols of their own: :class:`Reconstructing` (a high-resolution
 reconstruction from every image taken) and :class:`MeshBelief` (the belief is a mesh).
@@ -20,25 +23,24 @@ Shapes: N points (N, 3), world frame, metres.
 
 from __future__ import annotations
 
-from typing import Literal, Protocol, get_args, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import trimesh
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.raycast import MeshRaycaster
+from activehof.geometry.visibility import PointVisibility as PointVisibility  # re-exported
+from activehof.geometry.visibility import Visibility, check_point_method, make_visibility
 from activehof.objects.mesh import sample_surface
-from activehof.planning.coverage import Visibility, make_visibility
 from activehof.planning.ground_truth import GroundTruth
+from activehof.reconstruction.carving import Carver
 from activehof.reconstruction.depth_fusion import (
     DepthFusionConfig,
     fuse_depth,
     fuse_points,
     predicted_draws,
 )
-
-PointVisibility = Literal["fast", "hpr"]
-"""Point-set visibility of a prediction: "fast" (batched z-buffer) or "hpr" (Katz et al.)."""
 
 
 class PredictorLike(Protocol):
@@ -166,9 +168,7 @@ class PredictionBelief(_DerivedBelief):
 
     def __init__(self, predictor: PredictorLike, origin: np.ndarray, dynamic: bool = True,
                  n_points: int = 4096, seed: int = 0, visibility: PointVisibility = "fast"):
-        if visibility not in get_args(PointVisibility):
-            raise ValueError(f"Active-HOF visibility must be 'fast' or 'hpr', got "
-                             f"{visibility!r} (exact needs the true mesh)")
+        check_point_method(visibility)  # refused now, not at the first observation
         if n_points < 16:
             raise ValueError(f"n_points must be >= 16, got {n_points}")
         self.predictor, self.origin, self.dynamic = predictor, origin, bool(dynamic)
@@ -202,14 +202,16 @@ class PredictionBelief(_DerivedBelief):
         return np.asarray(self.predictor.sample(n, seed=seed))
 
 
-class DepthFusedBelief(_DerivedBelief):
-    """A prediction corrected by the measured depth of every image so far (docs/planning.md),
-    or, with ``fusion.use_depth`` False, carved by their masks alone (``active-hof-hull``).
+class CarvedBelief(_DerivedBelief):
+    """A prediction carved by every image so far, as ``fusion.carver`` reads them: corrected
+    by the measured depth (a ``DepthCarver``, ``active-hof-depth``; docs/planning.md) or
+    carved by the masks alone (a ``SilhouetteCarver``, ``active-hof-hull``).
 
-    The wrapped prediction (its own ``n_points`` being ``fusion.predicted_points``) is carved and
-    completed by the depth images into a mesh (:func:`fuse_depth`); P = ``n_points`` points
-    sampled from that mesh, and visibility is exact ray casting against it. The mesh is
-    rebuilt after every image, whether the prediction is dynamic or static.
+    The wrapped prediction (its own ``n_points`` being ``fusion.predicted_points``) is carved
+    (and, with depth, completed by the measured points) into a mesh (:func:`fuse_depth`);
+    P = ``n_points`` points sampled from that mesh, and visibility is exact ray casting
+    against it. The mesh is rebuilt after every image, whether the prediction is dynamic or
+    static.
     """
 
     def __init__(self, prediction: PredictionBelief, fusion: DepthFusionConfig | None = None,
@@ -236,10 +238,16 @@ class DepthFusedBelief(_DerivedBelief):
                                            MeshRaycaster(self._mesh))
         self._points = sample_surface(self._mesh, self.n_points, seed=self.seed)[0]
 
+    @property
+    def carver(self) -> Carver:
+        """What of the images carves the prediction."""
+        return self.fusion.carver
+
     def mesh(self) -> trimesh.Trimesh | None:
         return self._mesh
 
     def reconstruction(self, n: int, seed: int = 0) -> np.ndarray:
-        """The prediction from every image, corrected by their depth (:func:`fuse_points`)."""
+        """The prediction from every image, carved by them (with depth: completed by the
+        measured points; :func:`fuse_points`)."""
         points = self.prediction.reconstruction(predicted_draws(n, self.fusion), seed=seed)
         return fuse_points(points, self._observations, n, seed, self.fusion)

@@ -35,7 +35,7 @@ from activehof.objects.mesh import normalize_mesh, sample_surface
 from activehof.planning.base import FixedCandidates, Planner, ResampledCandidates, first_view
 from activehof.planning.belief import PredictorLike
 from activehof.planning.episode import EpisodeSettings
-from activehof.planning.registry import PlannerInputs, PlannerSpec
+from activehof.planning.registry import PlannerSpec
 from activehof.planning.scene import PlanningScene, plan
 
 GOLDEN_SEEDS = (0, 1)
@@ -128,10 +128,8 @@ def _fail(spec: PlannerSpec, rule: str) -> PlannerCheckError:
 
 def _build(scene: PlanningScene, spec: PlannerSpec, predictor: PredictorFactory | None,
            seed: int = 0) -> Planner:
-    return spec.build(PlannerInputs(spec.name, scene.viewspace,
-                                    EpisodeSettings(alpha=0.9, seed=seed),
-                                    None if predictor is None else predictor(scene),
-                                    scene.ground_truth))
+    return spec.make(scene.viewspace, EpisodeSettings(alpha=0.9, seed=seed),
+                     None if predictor is None else predictor(scene), scene.ground_truth)
 
 
 def _drive(scene: PlanningScene, spec: PlannerSpec, planner: Planner) -> list[int]:

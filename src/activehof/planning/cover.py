@@ -27,7 +27,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from activehof.planning.base import check_alpha
-from activehof.planning.greedy import CoveragePlanner, GreedyChoice
+from activehof.planning.choice import ChoiceContext, GreedyChoice
 from activehof.planning.set_cover import (
     CoverSolution,
     other_covers,
@@ -145,22 +145,19 @@ class ReplannedCoverChoice:
         """Views of the last cover, the one about to be taken included (None: no cover)."""
         return None if self.last is None else len(self.last.views)
 
-    def choose(self, planner: CoveragePlanner, candidates: np.ndarray,
-               gains: np.ndarray) -> int:
-        state, seen = planner.coverage(), planner.last_voxels
-        assert seen is not None  # next_view sets it before choosing
-        open_voxels = state.target & ~state.covered
-        need = required_count(self.alpha, state.num_target) - state.num_covered
+    def choose(self, context: ChoiceContext) -> int:
+        open_voxels = context.open_voxels
+        need = required_count(self.alpha, context.num_target) - context.num_covered
         self.last = None
-        sees = seen[:, open_voxels]
+        sees = context.view_voxels[:, open_voxels]
         # Candidates that cannot reach alpha together: cover what they can reach.
         need = min(need, int(sees.any(axis=0).sum()))
         if need <= 0:
-            return self.fallback.choose(planner, candidates, gains)
+            return self.fallback.choose(context)
         self.last = solve_partial_cover(sees, need, time_limit=self.time_limit)
         if self.order == "gain":
-            return self._greedy_unless_it_costs_a_view(planner, candidates, gains, sees, need)
-        return self._first_of_shortest_tour(planner.poses[-1], candidates, sees, need)
+            return self._greedy_unless_it_costs_a_view(context, sees, need)
+        return self._first_of_shortest_tour(context.current, context.candidates, sees, need)
 
     def _first_of_shortest_tour(self, current: np.ndarray, candidates: np.ndarray,
                                 sees: np.ndarray, need: int) -> int:
@@ -188,8 +185,8 @@ class ReplannedCoverChoice:
                                   self.last.seconds + time.perf_counter() - t0)
         return cover[order[0]]
 
-    def _greedy_unless_it_costs_a_view(self, planner: CoveragePlanner, candidates: np.ndarray,
-                                       gains: np.ndarray, sees: np.ndarray, need: int) -> int:
+    def _greedy_unless_it_costs_a_view(self, context: ChoiceContext, sees: np.ndarray,
+                                       need: int) -> int:
         """The greedy counterpart's view when a minimum cover contains it, else the view of the
         minimum cover with the largest gain.
 
@@ -198,7 +195,7 @@ class ReplannedCoverChoice:
         trading a robust choice for an arbitrary one among equally small covers.
         """
         assert self.last is not None
-        greedy = self.fallback.choose(planner, candidates, gains)
+        greedy = self.fallback.choose(context)
         if greedy in self.last.views:
             return greedy
         with_greedy = solve_partial_cover(sees, need, required=[greedy],
@@ -206,4 +203,4 @@ class ReplannedCoverChoice:
         if len(with_greedy.views) <= len(self.last.views):
             self.last = with_greedy
             return greedy
-        return self.last.views[int(np.argmax(gains[self.last.views]))]
+        return self.last.views[int(np.argmax(context.gains[self.last.views]))]

@@ -15,8 +15,9 @@ Stopping rules, checked after every view:
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from tqdm import tqdm
@@ -35,8 +36,6 @@ from activehof.planning.base import (
     UnreachableCoverageError,
     check_alpha,
 )
-from activehof.planning.belief import PointVisibility
-from activehof.planning.cover import CoverOrder, check_cover_alternatives
 from activehof.planning.field_metrics import (
     POINT_COVERAGE_POINTS,
     POINT_COVERAGE_TAU,
@@ -46,9 +45,7 @@ from activehof.planning.field_metrics import (
     reconstruction_scores,
 )
 from activehof.planning.ground_truth import GroundTruth
-from activehof.planning.info_gain import InfoGainMetric
 from activehof.planning.snapshot import PlannerSnapshot
-from activehof.reconstruction.carving import check_carve_fraction
 
 StopRule = Literal["own", "true", "calibrated"]
 STOP_RULES: tuple[str, ...] = ("own", "true", "calibrated")
@@ -56,10 +53,11 @@ STOP_RULES: tuple[str, ...] = ("own", "true", "calibrated")
 
 @dataclass(frozen=True)
 class EpisodeSettings:
-    """How one planning episode runs: its target, stopping rule, candidates and planner
-    settings. Validated on construction: an alpha outside (0, 1] raises
-    :class:`UnreachableCoverageError`, a string that is not one of its field's ``Literal``
-    values a ValueError naming the field and the values allowed."""
+    """How one planning episode runs: its target, stopping rule, seed, candidates and outputs,
+    whatever the planner (a planner's own options are its spec's:
+    :mod:`activehof.planning.options`). Validated on construction: an alpha outside (0, 1]
+    raises :class:`UnreachableCoverageError`, a string that is not one of its field's
+    ``Literal`` values a ValueError naming the field and the values allowed."""
 
     alpha: float = 0.9
     """Coverage target in (0, 1]."""
@@ -78,29 +76,6 @@ class EpisodeSettings:
     """ε-net: smallest visibility region as a fraction of W's area (None: 0.05, 60 views)."""
     fixed_candidates: bool = False
     """One candidate set for the whole episode (always so for planners that need it)."""
-    visibility: PointVisibility = "fast"
-    """Point visibility of Active-HOF: "fast" (z-buffer) or "hpr" (Katz et al.)."""
-    resolution: int = 24
-    """Coverage voxels per edge (Active-HOF, oracle, set-cover)."""
-    ig_metric: InfoGainMetric = "rear-side-entropy"
-    """Information metric of the info-gain planner."""
-    cover_order: CoverOrder = "gain"
-    """Which view of their cover the cover planners visit next: "gain" (the largest new
-    coverage), "tour" (the first of a short tour from the current camera, by the angles between
-    views) or "arm-tour" (the same in joint space: needs a robot scene)."""
-    cover_alternatives: int = 1
-    """With a tour order: minimum covers compared by the length of their tour (the shortest is
-    visited); 1 = the first one solved."""
-    cover_time_limit: float = 1.0
-    """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
-    carve_fraction: float = 0.0
-    """Planners whose belief is carved by the images (``active-hof-hull``, ``active-hof-depth``
-    and their covers): a voxel is carved when more than this share of the images that see it
-    show it empty; 0 = any single image (exact masks); about 0.2 for real photographs, whose
-    masks miss shadowed parts (docs/captures.md)."""
-    motion_weight: float = 0.0
-    """Trade coverage against motion: utility = gain / |X| - weight * the move's cost (radians
-    of joint motion on a robot); 0 = coverage only. Needs a scene whose reach prices moves."""
     progress: bool = False
     """A progress bar per episode."""
     snapshots: bool = False
@@ -120,22 +95,41 @@ class EpisodeSettings:
                              f"{self.point_coverage_tau}")
         if self.max_views < 1:
             raise ValueError(f"max_views must be >= 1, got {self.max_views}")
-        if self.motion_weight < 0:
-            raise ValueError(f"the motion weight must be >= 0, got {self.motion_weight}")
-        check_cover_alternatives(self.cover_order, self.cover_alternatives)
-        check_carve_fraction(self.carve_fraction)
+
+
+@runtime_checkable
+class StepObserver(Protocol):
+    """Watches an episode of :func:`run_episode`: told when it starts, after every view (the
+    step, with its observation and the candidates it was chosen from) and when it ends. The
+    episode record, the snapshots and a robot's episode log
+    (:class:`activehof.robot.RobotEpisodeLog`) are observers; an observer reads, it does not
+    steer the episode."""
+
+    def on_start(self, planner: Planner) -> None:
+        """Before the first view."""
+        ...
+
+    def on_step(self, step: EpisodeStep) -> None:
+        """After each view, the first one included, before the stopping rule is checked."""
+        ...
+
+    def on_end(self, record: EpisodeRecord) -> None:
+        """After the last view, with the finished record."""
+        ...
 
 
 @dataclass(frozen=True)
 class EpisodeViews:
     """Where an episode's views come from: the given first pose (4, 4) and the candidate
-    source asked for the candidates (n, 4, 4) of the k-th chosen view (k = 1, 2, ...)."""
+    source asked for the candidates (n, 4, 4) of the k-th chosen view (k = 1, 2, ...); and who
+    watches them: ``observers`` are told of every step (:class:`StepObserver`)."""
 
     first: np.ndarray
     candidates: CandidateSource
+    observers: tuple[StepObserver, ...] = ()
 
 
-def first_reach(curve: list[float] | None, alpha: float) -> int | None:
+def first_reach(curve: Sequence[float | None] | None, alpha: float) -> int | None:
     """Number of views after which a per-view coverage ``curve`` first reaches ``alpha``
     (None: never)."""
     for k, value in enumerate(curve or [], start=1):
@@ -183,11 +177,17 @@ class EpisodeStep:
     point_coverage_seen: float | None = None
     """The same with the true samples the views see as the observed points (what a planner
     that reads only RGB observes; None without a ground truth)."""
+    observation: Observation | None = field(default=None, repr=False, compare=False)
+    """The image taken (kept, not serialised)."""
+    candidates: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """(n, 4, 4) the candidates the view was chosen from (None for the first view; kept, not
+    serialised)."""
 
 
 @dataclass
 class EpisodeRecord:
-    """Everything an episode did, in order; ``observations`` are kept but not serialised."""
+    """Everything an episode did, in order; the observations are kept but not serialised.
+    The record is the episode's first :class:`StepObserver`: it keeps every step."""
 
     planner: str
     alpha: float
@@ -196,7 +196,6 @@ class EpisodeRecord:
     stopped_by: str = "cap"
     """Which rule ended the episode: "own", "true", "calibrated" or "cap"."""
     steps: list[EpisodeStep] = field(default_factory=list)
-    observations: list[Observation] = field(default_factory=list, repr=False)
     reconstruction: dict[str, float] | None = None
     """Chamfer-L1 (m) and F-score (with precision, recall, tau) of the planner's final
     reconstruction against the true-mesh samples (None: no ground truth, or the planner makes
@@ -205,6 +204,21 @@ class EpisodeRecord:
     @property
     def views(self) -> int:
         return len(self.steps)
+
+    @property
+    def observations(self) -> list[Observation]:
+        """The images taken, in order (the steps' observations)."""
+        return [s.observation for s in self.steps if s.observation is not None]
+
+    def on_start(self, planner: Planner) -> None:
+        """A record starts empty."""
+
+    def on_step(self, step: EpisodeStep) -> None:
+        """Keep the step."""
+        self.steps.append(step)
+
+    def on_end(self, record: EpisodeRecord) -> None:
+        """Nothing left to keep."""
 
     @property
     def poses(self) -> np.ndarray:
@@ -314,14 +328,28 @@ def _check_reachable(views: EpisodeViews, settings: EpisodeSettings,
                 f"cover {best:.3f} of the visible surface; lower alpha or use more candidates")
 
 
-def _snapshot(planner: Planner, cands: np.ndarray | None) -> PlannerSnapshot | None:
-    """The planner's belief now, with the candidates and scores it chose from."""
-    snap = planner.snapshot() if isinstance(planner, Snapshots) else None
-    if snap is not None and cands is not None:
-        gains = planner.last_gains if isinstance(planner, ScoresCandidates) else None
-        snap.candidates = cands[:, :3, 3].copy()
-        snap.gains = None if gains is None else np.asarray(gains, float).copy()
-    return snap
+class SnapshotTaker:
+    """The observer that keeps the planner's belief of each step (``EpisodeStep.snapshot``,
+    with the candidates and scores it chose from), for the episode viewers
+    (``EpisodeSettings.snapshots``)."""
+
+    def __init__(self) -> None:
+        self.planner: Planner | None = None
+
+    def on_start(self, planner: Planner) -> None:
+        self.planner = planner
+
+    def on_step(self, step: EpisodeStep) -> None:
+        planner, cands = self.planner, step.candidates
+        snap = planner.snapshot() if isinstance(planner, Snapshots) else None
+        if snap is not None and cands is not None:
+            gains = planner.last_gains if isinstance(planner, ScoresCandidates) else None
+            snap.candidates = cands[:, :3, 3].copy()
+            snap.gains = None if gains is None else np.asarray(gains, float).copy()
+        step.snapshot = snap
+
+    def on_end(self, record: EpisodeRecord) -> None:
+        self.planner = None
 
 
 class _TrueCoverage:
@@ -360,6 +388,8 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
 
     A planner that ``ReportsEvidence`` has its evidence recorded after each view and, with a
     calibration, the calibrated estimate and lower bound (what ``stop="calibrated"`` stops on).
+    Every step goes to the record, then (``settings.snapshots``) to a :class:`SnapshotTaker`,
+    then to ``views.observers``.
 
     Raises UnreachableCoverageError when, with fixed candidates, the true stopping rule and a
     ground truth, not even all candidates together reach alpha; EmptyMaskError when an image
@@ -368,6 +398,10 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
     settings = settings or EpisodeSettings()
     _check_reachable(views, settings, ground_truth)
     record = EpisodeRecord(planner.name, settings.alpha, int(settings.max_views), settings.stop)
+    observers: list[StepObserver] = [record, *([SnapshotTaker()] if settings.snapshots else []),
+                                     *views.observers]
+    for observer in observers:
+        observer.on_start(planner)
     truth = _TrueCoverage(ground_truth)
     points = (PointCoverage(ground_truth, settings.point_coverage_points,
                             settings.point_coverage_tau)
@@ -385,16 +419,16 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
         planner.reset(obs) if cands is None else planner.update(obs)
         plan_s = time.perf_counter() - t0 + choose_seconds
         true = truth.add(pose)
-        snap = _snapshot(planner, cands) if settings.snapshots else None
-        record.observations.append(obs)
         field_cov: dict[str, Any] = {} if points is None else dict(
             zip(("point_coverage", "point_coverage_seen"), points.add(obs), strict=True))
-        record.steps.append(EpisodeStep(np.asarray(pose, float), index,
-                                        planner.predicted_coverage(), true, plan_s, capture_s,
-                                        views_left, snap, **step_evidence(planner, settings.alpha),
-                                        **field_cov))
+        step = EpisodeStep(np.asarray(pose, float), index, planner.predicted_coverage(), true,
+                           plan_s, capture_s, views_left, None, observation=obs,
+                           candidates=cands, **step_evidence(planner, settings.alpha),
+                           **field_cov)
+        for observer in observers:
+            observer.on_step(step)
         bar.update(1)
-        return stop_reason(record, record.steps[-1].coverage_pred is not None)
+        return stop_reason(record, step.coverage_pred is not None)
 
     try:
         reason = take(np.asarray(views.first, float), -1, 0.0)
@@ -411,4 +445,6 @@ def run_episode(planner: Planner, sensor: Sensor, views: EpisodeViews,
         recon = final_reconstruction(planner)
         record.reconstruction = None if recon is None else reconstruction_scores(recon,
                                                                                  points.points)
+    for observer in observers:
+        observer.on_end(record)
     return record

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from activehof.capture.sensor import Observation
-from activehof.model.network import MultiHOF
+from activehof.model.network import MultiHOF, rotation_z
 from activehof.model.predictor import Predictor
 from activehof.planning.belief import PointVisibility, PredictionBelief, PredictorLike
 from activehof.reconstruction.fitting import FitConfig, FitResult, ViewTargets, fit, view_targets
@@ -37,20 +37,27 @@ from activehof.reconstruction.fitting import FitConfig, FitResult, ViewTargets, 
 
 @dataclass
 class FitRecord:
-    """One fit: after how many views, its loss before and after, and its cost."""
+    """One fit: after how many views, its loss before and after, its cost, the Adam steps it
+    took and whether it was warm-started from the last fit's offset."""
 
     views: int
     loss_before: float
     loss_after: float
     seconds: float
+    steps: int = 0
+    warm: bool = False
+    cpu_seconds: float = 0.0
 
 
 class FittedPredictor:
     """A predictor whose samples come from the prediction fitted to every image so far.
 
-    The fit runs once per new image (on the first :meth:`sample` after :meth:`add`) and always
-    starts from the network's output for all the images, so it does not depend on the order of
-    earlier fits. ``records`` lists every fit made since :meth:`reset` (the benchmark reads it).
+    The fit runs once per new image (on the first :meth:`sample` after :meth:`add`) from the
+    network's output for all the images. The first fit after :meth:`reset` is cold (a zero
+    offset, ``FitConfig.steps`` steps); with ``FitConfig.warm_steps`` each later one starts from
+    the last fit's offset (turned with the frame f_theta predicts in, whose yaw follows the
+    views) and takes that many steps: what the masks showed before is not fitted again from
+    nothing. ``records`` lists every fit made since :meth:`reset` (the benchmark reads it).
     """
 
     def __init__(self, predictor: PredictorLike, config: FitConfig | None = None):
@@ -59,10 +66,18 @@ class FittedPredictor:
         self._views: list[ViewTargets] = []
         self._observations: list[Observation] = []
         self._fitted: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._offset: tuple[torch.Tensor, torch.Tensor] | None = None  # last (delta, yaw)
+        self._moments: dict[str, torch.Tensor] = {}  # Adam's state at the end of the last fit
 
     @property
     def num_views(self) -> int:
         return self.predictor.num_views
+
+    @property
+    def offset(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """(the offset of the moved parameters, the yaw (1,) of the frame it was fitted in) of
+        the last fit (None: no fit since :meth:`reset`); the next fit starts from it."""
+        return self._offset
 
     @property
     def fits(self) -> bool:
@@ -72,6 +87,7 @@ class FittedPredictor:
     def reset(self, origin: np.ndarray | None = None) -> None:
         self.predictor.reset(origin=origin)
         self.records, self._views, self._observations, self._fitted = [], [], [], None
+        self._offset, self._moments = None, {}
 
     def add(self, observation: Observation) -> None:
         self.predictor.add(observation)
@@ -84,9 +100,16 @@ class FittedPredictor:
             return self.predictor.sample(n, seed=seed)
         if n < 1:
             raise ValueError(f"n must be a positive number of points, got {n}")
+        return self.predictor.sample_theta(*self.fitted(), n, seed)
+
+    def fitted(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(theta (1, |theta|), yaw (1,)) of the prediction fitted to every image so far,
+        fitted now if an image came since the last fit (:meth:`sample` calls it)."""
+        if not isinstance(self.predictor, Predictor):
+            raise TypeError("only a Multi-HOF Predictor's prediction can be fitted")
         if self._fitted is None:
             self._fitted = self._fit(self.predictor)
-        return self.predictor.sample_theta(*self._fitted, n, seed)
+        return self._fitted
 
     def _targets(self, predictor: Predictor) -> list[ViewTargets]:
         """The targets of every observation, computed once each (the distance transforms)."""
@@ -108,11 +131,20 @@ class FittedPredictor:
             theta = model.theta(pooled)
         start, to_theta, decode = _parametrisation(self.config.target, pooled, theta, model,
                                                    x, yaw, self.config.points)
-        result: FitResult = fit(decode, start, views, self.config)
+        warm = self.config.warm_steps is not None and self._offset is not None
+        init, moments = None, None
+        if self._offset is not None and warm:
+            angle = self._offset[1] - yaw
+            init = turned_offset(self._offset[0], self.config.target, model, angle)
+            moments = turned_moments(self._moments, self.config.target, model, angle)
+        result: FitResult = fit(decode, start, views, self.config, init,
+                                self.config.warm_steps if warm else None, moments)
+        self._offset, self._moments = (result.delta, yaw), result.moments
         with torch.no_grad():
             fitted = to_theta(start + result.delta)
         self.records.append(FitRecord(len(views), result.loss_before, result.loss_after,
-                                      time.perf_counter() - t0))
+                                      time.perf_counter() - t0, result.steps, warm,
+                                      result.cpu_seconds))
         return fitted.detach(), yaw
 
 
@@ -159,6 +191,46 @@ def _parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mod
 
 def _same(params: torch.Tensor) -> torch.Tensor:
     return params
+
+
+def turned_offset(delta: torch.Tensor, target: str, model: MultiHOF, angle: torch.Tensor
+                  ) -> torch.Tensor:
+    """An offset of the fit ``target`` whose output-layer part moves the world points as that of
+    ``delta`` did in a frame turned by ``angle`` (1,) about z from the new one.
+
+    f_theta's outputs are rotated by the yaw of the frame it predicts in, which follows the
+    views (``reference_yaw``): to carry a correction of the surface into the next fit, the 3
+    output columns of the output layer's offset (weights and bias) are turned. Exact for
+    ``"output"``; for ``"theta"`` the hidden layers' offset is kept as it is (it moves the
+    features, not the frame); a code offset (``"code"``) cannot be turned and is kept."""
+    if target == "code":
+        return delta
+    fan_in, fan_out = model.f_shapes[-1]
+    head = fan_in * fan_out + fan_out
+    turn = rotation_z(angle.to(delta.dtype))[0]  # new-frame outputs = turn @ old-frame outputs
+    out = delta.clone()
+    w = delta[0, -head:-fan_out].view(fan_in, fan_out)  # row i: feature i's 3 outputs
+    out[0, -head:-fan_out] = (w @ turn.T).reshape(-1)
+    out[0, -fan_out:] = delta[0, -fan_out:] @ turn.T
+    return out
+
+
+def turned_moments(moments: dict[str, torch.Tensor], target: str, model: MultiHOF,
+                   angle: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Adam's state of a fit carried into a frame turned by ``angle`` like
+    :func:`turned_offset`: the first moment turns as the offset does; the second (squares, which
+    do not turn) takes the mean of each x and y output column pair, the same either way."""
+    if target == "code" or not moments:
+        return moments
+    fan_in, fan_out = model.f_shapes[-1]
+    head = fan_in * fan_out + fan_out
+    out = dict(moments)
+    out["exp_avg"] = turned_offset(moments["exp_avg"], target, model, angle)
+    square = moments["exp_avg_sq"].clone()
+    part = square[0, -head:].view(fan_in + 1, fan_out)  # weight rows, then the bias
+    part[:, :2] = part[:, :2].mean(1, keepdim=True)
+    out["exp_avg_sq"] = square
+    return out
 
 
 class FittedBelief(PredictionBelief):

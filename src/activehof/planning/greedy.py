@@ -5,10 +5,12 @@ parts it is built from (:mod:`activehof.planning.registry`):
 
 * a :class:`~activehof.planning.belief.ShapeBelief` gives P and its visibility;
 * :class:`CoverageSettings` say how P is voxelized and what counts in X;
-* a :class:`ChoiceRule` picks a candidate from the newly covered voxels it would add:
-  :class:`GreedyChoice` (Algorithm 1: the largest gain, ties broken by spread) or
-  :class:`~activehof.planning.set_cover.SetCoverChoice` (play back the exact minimum cover,
-  then greedy).
+* a :class:`~activehof.planning.choice.ChoiceRule` picks a candidate from a
+  :class:`~activehof.planning.choice.ChoiceContext` (the newly covered voxels each would add,
+  X, X_V^{1:k} and the views taken), never from the planner itself:
+  :class:`~activehof.planning.choice.GreedyChoice` (Algorithm 1: the largest gain, ties broken
+  by spread), :class:`~activehof.planning.set_cover.SetCoverChoice` (play back the exact
+  minimum cover, then greedy) or :class:`~activehof.planning.cover.ReplannedCoverChoice`.
 
 Each step: voxelize P (majority rule); X_V^{1:k} = voxels seen from every past view; score each
 candidate V' by |X_V' ∩ (X − X_V^{1:k})|; stop when |X_V^{1:k}| >= alpha |X|. When the belief
@@ -18,7 +20,6 @@ changes P, X changes, so X_V^{1:k} is recomputed from all past views on the new 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -27,8 +28,9 @@ from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.visibility import PointSet
 from activehof.geometry.voxels import VoxelGrid
 from activehof.model.calibration import Evidence, PlannerCalibration, evidence_after
-from activehof.planning.base import EstimatesViewsLeft, check_candidates, least_crowded
+from activehof.planning.base import EstimatesViewsLeft, check_candidates
 from activehof.planning.belief import ShapeBelief
+from activehof.planning.choice import ChoiceContext, ChoiceRule, GreedyChoice
 from activehof.planning.coverage import CoverageState
 from activehof.planning.snapshot import PlannerSnapshot
 
@@ -51,56 +53,6 @@ class CoverageSettings:
             raise ValueError(f"reference_views must be >= 0, got {self.reference_views}")
 
 
-class ChoiceRule(Protocol):
-    """Picks the next view of a coverage planner from its candidates' gains."""
-
-    def reset(self) -> None:
-        """Forget the last episode."""
-        ...
-
-    def choose(self, planner: CoveragePlanner, candidates: np.ndarray,
-               gains: np.ndarray) -> int:
-        """Index into candidates (n, 4, 4); gains (n,) newly covered voxels of each."""
-        ...
-
-
-@dataclass(frozen=True)
-class GreedyChoice:
-    """argmax of the gain; ties go to the candidate farthest in angle from every view taken.
-
-    Once the planner's own coverage estimate has reached ``explore_after`` (it believes it is
-    done, yet the episode goes on: `--stop true`), gains within ``tie_tolerance`` x |X| of the
-    best count as ties too. Algorithm 1 is unchanged up to its own stopping point; past it,
-    chasing the last few predicted voxels re-picks near-duplicate views of an object whose
-    prediction is wrong, while spreading keeps exploring W (measured: docs/planning.md).
-    """
-
-    tie_tolerance: float = 0.0
-    explore_after: float = 1.0
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.tie_tolerance < 1.0:
-            raise ValueError(f"tie_tolerance is a fraction of |X| in [0, 1), got "
-                             f"{self.tie_tolerance}")
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def choose(self, planner: CoveragePlanner, candidates: np.ndarray,
-               gains: np.ndarray) -> int:
-        state = planner.coverage()
-        tolerance = 0.0
-        if self.tie_tolerance and state.fraction >= self.explore_after:
-            tolerance = self.tie_tolerance * max(state.num_target, 1)
-        tied = np.flatnonzero(gains >= gains.max() - tolerance)
-        if len(tied) == 1 or not planner.poses:
-            return int(tied[0])
-        # Every camera looks at W's centre, so the angle between optical axes (+z columns) is the
-        # angle between the views' directions from the centre.
-        return int(tied[least_crowded(candidates[tied, :3, 2],
-                                      np.stack([p[:3, 2] for p in planner.poses]))])
-
-
 class CoveragePlanner:
     """Greedy-family coverage planning on a shape belief (see the module docstring).
 
@@ -119,7 +71,6 @@ class CoveragePlanner:
         if self.settings.reference_views and viewspace is None:
             raise ValueError("reference views need the view space they are drawn from")
         self.viewspace = viewspace
-        self.poses: list[np.ndarray] = []
         self.point_set: PointSet | None = None
         """P with its visibility geometry, shared by the visibility calls of one P."""
         self.state: CoverageState | None = None
@@ -131,8 +82,16 @@ class CoveragePlanner:
         """Maps the evidence to a calibrated estimate of the true coverage (set by
         :func:`activehof.planning.scene.plan` from the model's calibration)."""
         self._observations: list[Observation] = []
+        """The views taken, in order: the one home of their poses (:attr:`poses`)."""
+        self._taken_voxels: np.ndarray | None = None
+        """(k, M) bool: the voxels each view taken sees on the current P."""
         self._own: list[float] = []
         self._targets: list[int] = []
+
+    @property
+    def poses(self) -> list[np.ndarray]:
+        """(4, 4) camera_to_world of each view taken, in order (from the observations)."""
+        return [np.asarray(o.camera_to_world, dtype=np.float64) for o in self._observations]
 
     @property
     def points(self) -> np.ndarray:
@@ -155,28 +114,30 @@ class CoveragePlanner:
         require_object_in_view(observation)
         self.belief.reset(observation)
         self.choice.reset()
-        self.poses = [np.asarray(observation.camera_to_world, dtype=np.float64)]
+        self._observations = [observation]
         self.last_gains = None
         self._set_points(self.belief.points())
-        self._observations, self._own, self._targets = [], [], []
-        self._log(observation)
+        self._own, self._targets = [], []
+        self._log()
 
     def update(self, observation: Observation) -> None:
         require_object_in_view(observation)
-        if self.state is None:
+        if self.state is None or self._taken_voxels is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before update")
-        pose = np.asarray(observation.camera_to_world, dtype=np.float64)
-        self.poses.append(pose)
+        self._observations.append(observation)
         if self.belief.update(observation):
             self._set_points(self.belief.points())
         else:
-            self.state.add(self.belief.visibility()(self.current_point_set(), pose[None]))
-        self._log(observation)
+            pose = np.asarray(observation.camera_to_world, dtype=np.float64)
+            seen = self.state.view_voxels(self.belief.visibility()(self.current_point_set(),
+                                                                   pose[None]))
+            self.state.add_voxels(seen)
+            self._taken_voxels = np.concatenate([self._taken_voxels, seen])
+        self._log()
 
-    def _log(self, observation: Observation) -> None:
-        """Keep what the evidence after this view is made of."""
+    def _log(self) -> None:
+        """Keep what the evidence after this view is made of (with the observations)."""
         state = self.coverage()
-        self._observations.append(observation)
         self._own.append(state.fraction)
         self._targets.append(state.num_target)
 
@@ -207,7 +168,9 @@ class CoveragePlanner:
             reference = visibility(point_set, space.poses(space.fibonacci(
                 self.settings.reference_views)))
         self.point_set = point_set
-        self.state = CoverageState.build(points, grid, past, reference)
+        self.state = CoverageState.build(points, grid, None, reference)
+        self._taken_voxels = self.state.view_voxels(past)
+        self.state.add_voxels(self._taken_voxels)
 
     def next_view(self, candidates: np.ndarray) -> int:
         """The choice rule's pick among candidates (n, 4, 4), from their newly covered voxels."""
@@ -217,7 +180,16 @@ class CoveragePlanner:
         self.last_voxels = self.state.view_voxels(self.belief.visibility()(self.current_point_set(),
                                                                           candidates))
         self.last_gains = self.state.gains_of(self.last_voxels)
-        return self.choice.choose(self, candidates, self.last_gains)
+        return self.choice.choose(self._choice_context(candidates))
+
+    def _choice_context(self, candidates: np.ndarray) -> ChoiceContext:
+        """What the choice rule may read for candidates (n, 4, 4) scored by the last
+        ``next_view`` (read-only copies of the planner's state)."""
+        state, taken = self.coverage(), self._taken_voxels
+        if self.last_voxels is None or self.last_gains is None or taken is None:
+            raise RuntimeError(f"{self.name}: no candidates scored yet; call next_view first")
+        return ChoiceContext.build(candidates, self.last_gains, self.last_voxels, state.target,
+                                   state.covered, np.stack(self.poses), taken)
 
     def predicted_coverage(self) -> float | None:
         """|X_V^{1:k}| / |X| on the current P."""

@@ -220,7 +220,8 @@ class InfoGainPlanner:
 
     def __init__(self, viewspace: ViewSpace, metric: str = "rear-side-entropy",
                  resolution: int = 32, config: LogOddsConfig | None = None,
-                 ray_stride: int = 4, integrate_stride: int = 1, floor_z: float | None = 0.0):
+                 ray_stride: int = 4, integrate_stride: int = 1, floor_z: float | None = 0.0,
+                 name: str = "info-gain"):
         if metric not in METRICS:
             raise ValueError(f"unknown information metric {metric!r}; use one of {METRICS}")
         if ray_stride < 1 or integrate_stride < 1:
@@ -228,8 +229,9 @@ class InfoGainPlanner:
         self.viewspace, self.metric, self.resolution = viewspace, metric, int(resolution)
         self.config, self.floor_z = config, floor_z
         self.ray_stride, self.integrate_stride = int(ray_stride), int(integrate_stride)
-        self.name = "info-gain" if metric == "rear-side-entropy" else f"info-gain:{metric}"
-        """The registry's name with the default metric (records match ``--planner``)."""
+        self.name = name
+        """The registry's name, whatever the metric (records match ``--planner``; the metric
+        is the episode settings' ``ig_metric``)."""
         self.map: LogOddsGrid | None = None
         self.last_gains: np.ndarray | None = None
         self._ray_intrinsics: Intrinsics | None = None

@@ -15,7 +15,13 @@ import numpy as np
 
 from activehof.capture.sensor import Observation
 from activehof.model.calibration import Evidence, PlannerCalibration
-from activehof.planning.base import CoverageGains, Planner, ReportsEvidence, Snapshots
+from activehof.planning.base import (
+    CoverageGains,
+    EstimatesViewsLeft,
+    Planner,
+    ReportsEvidence,
+    Snapshots,
+)
 from activehof.planning.belief import HoldsBelief, ShapeBelief
 from activehof.planning.snapshot import PlannerSnapshot
 
@@ -65,8 +71,9 @@ class CoveragePlannerLike(Planner, CoverageGains, Protocol):
 class MotionAwarePlanner:
     """Wrap a coverage planner (one whose candidate scores are :class:`CoverageGains`).
 
-    Its belief, snapshots, gains, evidence and calibration are the wrapped planner's, so that
-    the episode records, pages and reconstructions of a wrapped planner are complete.
+    Its belief, snapshots, gains, views left, evidence and calibration are the wrapped
+    planner's, so that the episode records, pages and reconstructions of a wrapped planner are
+    complete (``tests/test_motion_planner.py`` checks each against the planner alone).
     """
 
     def __init__(self, planner: CoveragePlannerLike, sensor: PricesMoves, weight: float):
@@ -99,6 +106,11 @@ class MotionAwarePlanner:
 
     def predicted_coverage(self) -> float | None:
         return self.planner.predicted_coverage()
+
+    def views_left(self) -> int | None:
+        """The wrapped planner's estimate of the views still needed (None: it has none)."""
+        inner = self.planner
+        return inner.views_left() if isinstance(inner, EstimatesViewsLeft) else None
 
     @property
     def belief(self) -> ShapeBelief | None:

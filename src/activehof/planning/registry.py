@@ -3,30 +3,45 @@
 The CLI's ``--planner`` choices and help, :func:`make_planner`, the experiments (labels, which
 episodes need the model and its digest, which are solved per coverage level) and the docs'
 planner table all read :data:`REGISTRY`. Adding a planner = a module that builds it + one
-:class:`PlannerSpec` passed to :func:`register_planner`.
+:class:`PlannerSpec` passed to :func:`register_planner`. Each spec names its options
+(:mod:`activehof.planning.options`) by a default instance; the CLI's planner flags are derived
+from the options types of the registered specs.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any, TypeVar
 
+from activehof.configs import flat_options, flat_values, with_flat_values
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import Planner
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
+from activehof.planning.choice import GreedyChoice
 from activehof.planning.cover import ReplannedCoverChoice, TourCosts
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.fitted_belief import FittedPredictor
-from activehof.planning.greedy import CoveragePlanner, CoverageSettings, GreedyChoice
+from activehof.planning.greedy import CoveragePlanner, CoverageSettings
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.motion import PricesTours
+from activehof.planning.options import (
+    ActiveHOFCoverOptions,
+    ActiveHOFOptions,
+    CoverageOptions,
+    InfoGainOptions,
+    NoOptions,
+    PlannerOptions,
+)
 from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
 from activehof.planning.set_cover import SetCoverChoice
 from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
 from activehof.reconstruction.fitting import FitConfig
+
+_Options = TypeVar("_Options", bound=PlannerOptions)
 
 
 @dataclass(frozen=True)
@@ -40,6 +55,8 @@ class PlannerInputs:
     ground_truth: GroundTruth | None = None
     mover: PricesTours | None = None
     """What prices the moves of a tour (a robot), for the "arm-tour" cover order."""
+    options: PlannerOptions = field(default_factory=NoOptions)
+    """The planner's options (its spec's, or those given by :meth:`PlannerSpec.with_options`)."""
 
     def require_predictor(self) -> PredictorLike:
         if self.predictor is None:
@@ -51,6 +68,13 @@ class PlannerInputs:
             raise ValueError(f"planner {self.name!r} plans on the true surface: give a "
                              "ground_truth")
         return self.ground_truth
+
+    def options_as(self, kind: type[_Options]) -> _Options:
+        """The options, which a builder expects of type ``kind`` (a TypeError names both)."""
+        if not isinstance(self.options, kind):
+            raise TypeError(f"planner {self.name!r} takes {kind.__name__}, got "
+                            f"{type(self.options).__name__}")
+        return self.options
 
 
 @dataclass(frozen=True)
@@ -78,6 +102,37 @@ class PlannerSpec:
     """Candidates per step when the episode's settings give no count (None: the ε-net's)."""
     cover_variant: str | None = None
     """The registered planner that plans the whole cover on the same belief (None: none)."""
+    options: PlannerOptions = NoOptions()
+    """Its options by default; their type is the planner's options type, whose fields the CLI
+    offers as flags (:mod:`activehof.planning.options`)."""
+
+    def with_options(self, options: PlannerOptions) -> PlannerSpec:
+        """The same planner with other options, of the same type as :attr:`options` (a
+        TypeError names the type it takes); pass it to ``plan`` or :func:`make_planner`."""
+        if type(options) is not type(self.options):
+            raise TypeError(f"planner {self.name!r} takes {type(self.options).__name__}, got "
+                            f"{type(options).__name__}")
+        return replace(self, options=options)
+
+    def configured(self, **values: Any) -> PlannerSpec:
+        """The same planner with the options named by flat name changed
+        (``configured(resolution=32, cover_order="tour")``; the CLI's flags without ``--``).
+        Names that only other registered planners have are ignored, so that one set of values
+        serves several planners as the CLI's flags do; a name no planner has raises
+        ValueError."""
+        unknown = sorted(set(values) - {o.name for spec in (self, *REGISTRY.values())
+                                        for o in flat_options(type(spec.options))})
+        if unknown:
+            raise ValueError(f"unknown planner option {', '.join(unknown)} (planner "
+                             f"{self.name!r} takes {', '.join(flat_values(self.options))})")
+        return replace(self, options=with_flat_values(self.options, values))
+
+    def make(self, viewspace: ViewSpace, settings: EpisodeSettings,
+             predictor: PredictorLike | None = None, ground_truth: GroundTruth | None = None,
+             mover: PricesTours | None = None) -> Planner:
+        """The planner, built with this spec's options."""
+        return self.build(PlannerInputs(self.name, viewspace, settings, predictor, ground_truth,
+                                        mover, self.options))
 
 
 REGISTRY: dict[str, PlannerSpec] = {}
@@ -98,43 +153,61 @@ def planner_spec(name: str) -> PlannerSpec:
     return REGISTRY[name]
 
 
-def make_planner(name: str, viewspace: ViewSpace, settings: EpisodeSettings | None = None,
-                 predictor: PredictorLike | None = None,
+def make_planner(planner: str | PlannerSpec, viewspace: ViewSpace,
+                 settings: EpisodeSettings | None = None, predictor: PredictorLike | None = None,
                  ground_truth: GroundTruth | None = None) -> Planner:
-    """The planner called ``name``, built for ``settings`` (its alpha, seed, visibility,
-    resolution and info-gain metric). Learned planners need a ``predictor``, ground-truth
-    baselines a ``ground_truth``; a missing part raises ValueError naming it. (The "arm-tour"
-    cover order also needs a robot to price moves: build it with ``PlannerInputs(mover=...)``,
-    as :func:`activehof.planning.scene.plan` does in a robot scene.)"""
-    spec = planner_spec(name)
-    return spec.build(PlannerInputs(name, viewspace, settings or EpisodeSettings(), predictor,
-                                    ground_truth))
+    """The planner called ``planner`` with its default options, or a spec (with other options:
+    ``planner_spec(name).with_options(...)``), built for ``settings`` (its alpha and seed).
+    Learned planners need a ``predictor``, ground-truth baselines a ``ground_truth``; a missing
+    part raises ValueError naming it. (The "arm-tour" cover order also needs a robot to price
+    moves: build it with :meth:`PlannerSpec.make`'s ``mover``, as
+    :func:`activehof.planning.scene.plan` does in a robot scene.)"""
+    spec = planner if isinstance(planner, PlannerSpec) else planner_spec(planner)
+    return spec.make(viewspace, settings or EpisodeSettings(), predictor, ground_truth)
 
 
-def _active_hof(dynamic: bool, fusion: DepthFusionConfig | None, tie_tolerance: float,
-                cover: bool = False, fit: FitConfig | None = None
-                ) -> Callable[[PlannerInputs], Planner]:
-    def build(inputs: PlannerInputs) -> Planner:
-        s = inputs.settings
-        carved = None if fusion is None else replace(fusion, carve_fraction=s.carve_fraction)
-        config = ActiveHOFConfig(dynamic=dynamic, resolution=s.resolution,
-                                 visibility=s.visibility, seed=s.seed, explore_after=s.alpha,
-                                 tie_tolerance=tie_tolerance, depth_fusion=carved)
-        # Past its own target the cover planner chooses as its greedy counterpart does.
-        choice = (ReplannedCoverChoice(s.alpha, s.cover_time_limit, s.cover_order,
-                                       GreedyChoice(tie_tolerance, s.alpha),
-                                       _arm_tour_costs(inputs), s.cover_alternatives)
-                  if cover else None)
+@dataclass(frozen=True)
+class ActiveHOFRecipe:
+    """How a registered Active-HOF planner is built: what tells the variants apart (fixed per
+    name; what a user may set is in its :class:`~activehof.planning.options.ActiveHOFOptions`).
+    Options with a ``cover`` (:class:`~activehof.planning.options.ActiveHOFCoverOptions`)
+    make it the cover planner on the same belief."""
+
+    dynamic: bool = True
+    """Re-predict from every image (False: from the first only, ``active-hof-static``)."""
+    carving: DepthFusionConfig | None = None
+    """Carve the prediction by the images (depth, or silhouettes for the hull); None: plan on
+    the prediction as it is."""
+    tie_tolerance: float = ActiveHOFConfig.tie_tolerance
+    """Near-ties past the own target, broken by spread (0: exact greedy)."""
+    fit: FitConfig | None = None
+    """Fit the prediction to the masks of every image (:mod:`planning.fitted_belief`)."""
+
+    def __call__(self, inputs: PlannerInputs) -> Planner:
+        s, options = inputs.settings, inputs.options_as(ActiveHOFOptions)
+        carved = (None if self.carving is None
+                  else replace(self.carving, carve_fraction=options.carve_fraction))
+        config = ActiveHOFConfig(dynamic=self.dynamic, resolution=options.resolution,
+                                 visibility=options.visibility, seed=s.seed,
+                                 explore_after=s.alpha, tie_tolerance=self.tie_tolerance,
+                                 depth_fusion=carved)
+        choice = None
+        if isinstance(options, ActiveHOFCoverOptions):
+            cover = options.cover
+            # Past its own target the cover planner chooses as its greedy counterpart does.
+            choice = ReplannedCoverChoice(s.alpha, cover.time_limit, cover.order,
+                                          GreedyChoice(self.tie_tolerance, s.alpha),
+                                          _arm_tour_costs(inputs, cover.order),
+                                          cover.alternatives)
         predictor = inputs.require_predictor()
-        if fit is not None:  # the prediction refined to the images (planning/fitted_belief)
-            predictor = FittedPredictor(predictor, fit)
+        if self.fit is not None:  # the prediction refined to the images (planning/fitted_belief)
+            predictor = FittedPredictor(predictor, self.fit)
         return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
-    return build
 
 
-def _arm_tour_costs(inputs: PlannerInputs) -> TourCosts | None:
+def _arm_tour_costs(inputs: PlannerInputs, order: str) -> TourCosts | None:
     """The joint-space tour costs of the "arm-tour" cover order (None for the other orders)."""
-    if inputs.settings.cover_order != "arm-tour":
+    if order != "arm-tour":
         return None
     mover = inputs.mover
     if mover is None:
@@ -144,13 +217,18 @@ def _arm_tour_costs(inputs: PlannerInputs) -> TourCosts | None:
     return lambda _current, poses: mover.tour_costs(poses)
 
 
-def _on_true_surface(set_cover: bool) -> Callable[[PlannerInputs], Planner]:
-    def build(inputs: PlannerInputs) -> Planner:
-        s = inputs.settings
+@dataclass(frozen=True)
+class TrueSurfaceRecipe:
+    """How the coverage planners on the true surface are built: greedy (the oracle) or the
+    exact minimum cover played back (``set_cover``)."""
+
+    set_cover: bool = False
+
+    def __call__(self, inputs: PlannerInputs) -> Planner:
+        options = inputs.options_as(CoverageOptions)
         return CoveragePlanner(inputs.name, TrueSurfaceBelief(inputs.require_ground_truth()),
-                               SetCoverChoice(s.alpha) if set_cover else None,
-                               CoverageSettings(s.resolution))
-    return build
+                               SetCoverChoice(inputs.settings.alpha) if self.set_cover else None,
+                               CoverageSettings(options.resolution))
 
 
 COVER_CANDIDATES = 256
@@ -163,63 +241,63 @@ the views it was solved over, so the one set must offer what fresh samples would
 register_planner(PlannerSpec(
     "active-hof", "Active-HOF (pred. points)",
     "Algorithm 1 on the prediction from the masked RGB images, re-predicted every view",
-    _active_hof(True, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
-    cover_variant="active-hof-cover"))
+    ActiveHOFRecipe(), needs_predictor=True, cover_variant="active-hof-cover",
+    options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-static", "Active-HOF static",
     "Algorithm 1 on the prediction from the first image only",
-    _active_hof(False, None, ActiveHOFConfig.tie_tolerance), needs_predictor=True))
+    ActiveHOFRecipe(dynamic=False), needs_predictor=True, options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-depth", "Active-HOF + depth",
     "Algorithm 1 on the prediction corrected by the measured depth",
-    _active_hof(True, DepthFusionConfig(), 0.0), needs_predictor=True, reads_depth=True,
-    cover_variant="active-hof-depth-cover"))
+    ActiveHOFRecipe(carving=DepthFusionConfig(), tie_tolerance=0.0), needs_predictor=True,
+    reads_depth=True, cover_variant="active-hof-depth-cover", options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-hull", "Active-HOF hull",
     "Algorithm 1 on the prediction carved by the silhouettes of the masked RGB images",
-    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance), needs_predictor=True,
-    cover_variant="active-hof-hull-cover"))
+    ActiveHOFRecipe(carving=SILHOUETTES), needs_predictor=True,
+    cover_variant="active-hof-hull-cover", options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-fit", "Active-HOF fitted",
     "Algorithm 1 on the prediction fitted to the masks of every image so far",
-    _active_hof(True, None, ActiveHOFConfig.tie_tolerance, fit=FitConfig()),
-    needs_predictor=True))
+    ActiveHOFRecipe(fit=FitConfig()), needs_predictor=True, options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-hull-fit", "Active-HOF hull fitted",
     "Algorithm 1 on the fitted prediction, carved by the silhouettes of the masked RGB images",
-    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance, fit=FitConfig()),
-    needs_predictor=True))
+    ActiveHOFRecipe(carving=SILHOUETTES, fit=FitConfig()), needs_predictor=True,
+    options=ActiveHOFOptions()))
 register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
-    _active_hof(True, None, ActiveHOFConfig.tie_tolerance, cover=True), needs_predictor=True,
-    fixed_candidates=True,
-    alpha_dependent=True, candidates=COVER_CANDIDATES))
+    ActiveHOFRecipe(), needs_predictor=True, fixed_candidates=True, alpha_dependent=True,
+    candidates=COVER_CANDIDATES, options=ActiveHOFCoverOptions()))
 register_planner(PlannerSpec(
     "active-hof-depth-cover", "Active-HOF + depth cover",
     "the minimum set cover of the rest of the depth-corrected prediction, re-solved every view",
-    _active_hof(True, DepthFusionConfig(), 0.0, cover=True), needs_predictor=True,
-    reads_depth=True, fixed_candidates=True, alpha_dependent=True, candidates=COVER_CANDIDATES))
+    ActiveHOFRecipe(carving=DepthFusionConfig(), tie_tolerance=0.0), needs_predictor=True,
+    reads_depth=True, fixed_candidates=True, alpha_dependent=True, candidates=COVER_CANDIDATES,
+    options=ActiveHOFCoverOptions()))
 register_planner(PlannerSpec(
     "active-hof-hull-cover", "Active-HOF hull cover",
     "the minimum set cover of the rest of the silhouette-carved prediction, re-solved every view",
-    _active_hof(True, SILHOUETTES, ActiveHOFConfig.tie_tolerance, cover=True),
-    needs_predictor=True, fixed_candidates=True, alpha_dependent=True,
-    candidates=COVER_CANDIDATES))
+    ActiveHOFRecipe(carving=SILHOUETTES), needs_predictor=True, fixed_candidates=True,
+    alpha_dependent=True, candidates=COVER_CANDIDATES, options=ActiveHOFCoverOptions()))
 register_planner(PlannerSpec(
     "oracle", "Vis. max. (GT points)",
     "the same greedy coverage on the true surface, exact ray casting",
-    _on_true_surface(False), needs_ground_truth=True))
+    TrueSurfaceRecipe(), needs_ground_truth=True, options=CoverageOptions()))
 register_planner(PlannerSpec(
     "set-cover", "Set cover (optimal, GT)",
     "the exact minimum number of views on the true surface (integer program)",
-    _on_true_surface(True), needs_ground_truth=True, fixed_candidates=True,
-    alpha_dependent=True))
+    TrueSurfaceRecipe(set_cover=True), needs_ground_truth=True, fixed_candidates=True,
+    alpha_dependent=True, options=CoverageOptions()))
 register_planner(PlannerSpec(
     "info-gain", "Info. max. (depth)",
     "information gain on a log-odds voxel grid fed with the depth images",
-    lambda inputs: InfoGainPlanner(inputs.viewspace, metric=inputs.settings.ig_metric),
-    reads_depth=True))
+    lambda inputs: InfoGainPlanner(inputs.viewspace,
+                                   metric=inputs.options_as(InfoGainOptions).metric,
+                                   name=inputs.name),
+    reads_depth=True, options=InfoGainOptions()))
 register_planner(PlannerSpec(
     "pb-nbv", "PB-NBV (depth)",
     "PB-NBV (RA-L 2025): voxel states, GMM ellipsoids projected into each view, beta sectors",

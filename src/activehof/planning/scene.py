@@ -41,8 +41,9 @@ from activehof.planning.episode import (
 )
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.motion import MotionAwarePlanner, PricesMoves, PricesTours
+from activehof.planning.options import CoverageOptions
 from activehof.planning.reachable import Reachability, ReachableCandidates, first_reachable_pose
-from activehof.planning.registry import REGISTRY, PlannerInputs, PlannerSpec, planner_spec
+from activehof.planning.registry import REGISTRY, PlannerSpec, planner_spec
 
 
 @dataclass
@@ -56,9 +57,12 @@ class PlanningScene:
     """The simulated camera by default; any :class:`Sensor` (a robot cell, a replayed
     capture). If it is :class:`Reseedable`, every episode restarts its noise from its seed."""
     ground_truth: GroundTruth
-    reach: Reachability | None = None
-    """A sensor that knows which poses it can take (a robot cell): episodes then offer only
-    reachable candidates and start from a reachable view."""
+
+    @property
+    def reach(self) -> Reachability | None:
+        """The sensor, when it knows which poses it can take (a robot cell): episodes then offer
+        only reachable candidates and start from a reachable view (None: any pose)."""
+        return self.sensor if isinstance(self.sensor, Reachability) else None
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, size: int = 128, radius: float | None = None,
@@ -151,8 +155,10 @@ def plan(scene: PlanningScene, planner: str | PlannerSpec,
     registered: :func:`activehof.planning.checks.check_planner`) on the scene; returns the
     record and the planner (for its reconstruction and belief). views: the episode's views (default
     :func:`episode_views`; pass its result to keep the candidate source, or to replay a
-    capture's poses). With ``settings.motion_weight`` the planner is wrapped to trade its gains
-    against the cost of each move, which ``scene.reach`` must price (:class:`PricesMoves`)."""
+    capture's poses). With a ``motion_weight`` in its options (a spec's
+    ``with_options(ActiveHOFOptions(motion_weight=...))``) the planner is wrapped to trade its
+    gains against the cost of each move, which ``scene.reach`` must price
+    (:class:`PricesMoves`)."""
     settings = settings or EpisodeSettings()
     spec = planner if isinstance(planner, PlannerSpec) else planner_spec(planner)
     calibration = planner_calibration(spec, predictor, settings)
@@ -163,11 +169,11 @@ def plan(scene: PlanningScene, planner: str | PlannerSpec,
     if isinstance(scene.sensor, Reseedable):
         scene.sensor.reseed(settings.seed)
     mover = scene.reach if isinstance(scene.reach, PricesTours) else None
-    built = spec.build(PlannerInputs(spec.name, scene.viewspace, settings, predictor,
-                                     scene.ground_truth, mover))
+    built = spec.make(scene.viewspace, settings, predictor, scene.ground_truth, mover)
     if calibration is not None and isinstance(built, ReportsEvidence):
         built.calibration = calibration
-    if settings.motion_weight:
+    weight = spec.options.motion_weight if isinstance(spec.options, CoverageOptions) else 0.0
+    if weight:
         if not isinstance(scene.reach, PricesMoves):
             raise ValueError("a motion weight needs a scene whose reach prices each move "
                              "(candidate_costs), e.g. a robot cell")
@@ -175,7 +181,7 @@ def plan(scene: PlanningScene, planner: str | PlannerSpec,
             raise TypeError(f"a motion weight trades newly covered voxels against motion; the "
                             f"planner {spec.name!r} does not score candidates by coverage "
                             "(CoverageGains)")
-        built = MotionAwarePlanner(built, scene.reach, settings.motion_weight)
+        built = MotionAwarePlanner(built, scene.reach, weight)
     return run_episode(built, scene.sensor, views, settings, scene.ground_truth), built
 
 

@@ -20,7 +20,7 @@ from scipy import sparse
 from scipy.optimize import Bounds, LinearConstraint, milp
 
 from activehof.planning.base import UnreachableCoverageError, check_alpha
-from activehof.planning.greedy import CoveragePlanner, GreedyChoice
+from activehof.planning.choice import ChoiceContext, GreedyChoice
 
 
 def required_count(alpha: float, n_elements: int) -> int:
@@ -199,22 +199,20 @@ class SetCoverChoice:
     def reset(self) -> None:
         self.plan, self._candidates = None, None
 
-    def choose(self, planner: CoveragePlanner, candidates: np.ndarray,
-               gains: np.ndarray) -> int:
+    def choose(self, context: ChoiceContext) -> int:
+        candidates = context.candidates
         if self._candidates is None:
-            self._solve(planner, candidates)
+            self._solve(context)
         elif not np.array_equal(candidates, self._candidates):
             raise ValueError("set-cover plans once over a fixed candidate set; pass the same "
                              "candidates every step (FixedCandidates)")
         if self.plan:
             return self.plan.pop(0)
-        return self.fallback.choose(planner, candidates, gains)
+        return self.fallback.choose(context)
 
-    def _solve(self, planner: CoveragePlanner, candidates: np.ndarray) -> None:
-        state = planner.coverage()
-        poses = np.concatenate([planner.poses[0][None], candidates])
-        sees = (state.view_voxels(planner.belief.visibility()(planner.current_point_set(), poses))
-                & state.target)
+    def _solve(self, context: ChoiceContext) -> None:
+        """The cover over [first view] + candidates, on the voxels each sees."""
+        sees = np.concatenate([context.taken_voxels[:1], context.view_voxels]) & context.target
         chosen = min_partial_cover(sees, self.alpha, required=[0], time_limit=self.time_limit)
         self.plan = [j - 1 for j in greedy_order(sees, chosen, start=[0])]
-        self._candidates = candidates.copy()
+        self._candidates = np.array(context.candidates)

@@ -14,19 +14,26 @@ unknown. This is the silhouette + depth
 form of Kutulakos and Seitz's space carving, applied per voxel centre, which is cheaper than
 marching every pixel's ray (docs/planning.md, "Active-HOF with depth").
 
+Which of the images' contents carve is a strategy, a :class:`Carver`: :class:`DepthCarver`
+(the rules above, and the measured points complete the shape) or :class:`SilhouetteCarver` (the
+masks alone, the depth never read: a centre projecting off the grown mask is free, every centre
+in the image is judged; the RGB-only hull of ``active-hof-hull``).
+
 Shapes: N voxel centres, (H, W) images, (D, D, D) grids.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
 from activehof.capture.sensor import Observation
-from activehof.geometry.camera import in_image, project
+from activehof.geometry.camera import backproject_depth, in_image, project
 
 _SIX_NEIGHBOURS = ndimage.generate_binary_structure(3, 1)
 
@@ -75,18 +82,115 @@ def _free_and_seen(centers: np.ndarray, observation: Observation, tolerance: flo
     return free, seen
 
 
+def _silhouette_free_and_seen(centers: np.ndarray, observation: Observation,
+                              mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """(free, seen) from the mask alone: a centre in front of the camera and in the image is
+    judged, and free when it projects off the mask grown by ``mask_margin`` pixels."""
+    if mask_margin < 0:
+        raise ValueError(f"mask margin must be >= 0 pixels, got {mask_margin}")
+    uv, z = project(centers, observation.camera_to_world, observation.intrinsics)
+    inside = in_image(uv, z, observation.intrinsics)
+    mask = observation.mask
+    if mask_margin:
+        size = 2 * mask_margin + 1
+        mask = ndimage.binary_dilation(mask, np.ones((size, size), bool))
+    free = np.zeros(len(centers), dtype=bool)
+    idx = np.flatnonzero(inside)
+    free[idx] = ~mask[uv[idx, 1].astype(np.int64), uv[idx, 0].astype(np.int64)]
+    return free, inside.copy()
+
+
+class Carver(Protocol):
+    """What of an image carves a shape, and what it adds: a strategy of
+    :func:`carve` and :func:`activehof.reconstruction.depth_fusion.fuse_depth`."""
+
+    reads_depth: ClassVar[bool]
+    """Whether it reads the depth images (else the masks alone)."""
+    oversample: ClassVar[int]
+    """Predicted points drawn per reconstruction point, so that enough survive the carving
+    (:func:`activehof.reconstruction.depth_fusion.predicted_draws`)."""
+    nothing_left: ClassVar[str]
+    """Why nothing may be left after carving (the end of an error message)."""
+
+    def free_and_seen(self, centers: np.ndarray, observation: Observation, tolerance: float,
+                      mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """(N,) bool each: the centres (N, 3) the observation shows to be empty, and those
+        it can judge (the others do not vote)."""
+        ...
+
+    def measured(self, observations: Sequence[Observation]) -> np.ndarray:
+        """(M, 3) world points the images measured on the object (added to the shape)."""
+        ...
+
+
+SILHOUETTE_OVERSAMPLE = 2
+"""Predicted points drawn per reconstruction point when the masks alone carve
+(:class:`SilhouetteCarver`): carving drops some, and redrawing the survivors with replacement
+would leave fewer distinct points than asked (2x raised IoU at k = 4 from 0.566 to 0.594,
+docs/model.md). With depth the measured points make up for them, and drawing more predicted
+ones only dilutes the measurements (IoU 0.691 -> 0.686 at k = 4)."""
+
+
+@dataclass(frozen=True)
+class DepthCarver:
+    """Carve with the masks and the depth readings (the module docstring's rules); the
+    measured object points complete the shape (Active-HOF with depth)."""
+
+    reads_depth: ClassVar[bool] = True
+    oversample: ClassVar[int] = 1
+    nothing_left: ClassVar[str] = ("the images carve away the whole prediction and measured no "
+                                   "object point (check masks and poses)")
+
+    def free_and_seen(self, centers: np.ndarray, observation: Observation, tolerance: float,
+                      mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        return _free_and_seen(centers, observation, tolerance, mask_margin)
+
+    def measured(self, observations: Sequence[Observation]) -> np.ndarray:
+        return measured_points(observations)
+
+
+@dataclass(frozen=True)
+class SilhouetteCarver:
+    """Carve with the masks alone, the depth never read: the visual hull of the masked RGB
+    images (Active-HOF hull); nothing is measured, so nothing is added."""
+
+    reads_depth: ClassVar[bool] = False
+    oversample: ClassVar[int] = SILHOUETTE_OVERSAMPLE
+    nothing_left: ClassVar[str] = (
+        "the masks carve away the whole prediction, which lies outside what they show (check "
+        "masks and poses; with masks that miss parts of the object, raise the carve fraction)")
+
+    def free_and_seen(self, centers: np.ndarray, observation: Observation, tolerance: float,
+                      mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        return _silhouette_free_and_seen(centers, observation, mask_margin)
+
+    def measured(self, observations: Sequence[Observation]) -> np.ndarray:
+        return np.empty((0, 3))
+
+
+def measured_points(observations: Sequence[Observation]) -> np.ndarray:
+    """World points (M, 3) of every object pixel with a depth reading, over all observations."""
+    clouds = [backproject_depth(o.depth, o.camera_to_world, o.intrinsics, o.mask)
+              for o in observations]
+    return np.concatenate(clouds) if clouds else np.empty((0, 3))
+
+
 def carve(points: np.ndarray, observations: Sequence[Observation], tolerance: float,
-          mask_margin: int = 1, carve_fraction: float = 0.0) -> NDArray[np.bool_]:
+          mask_margin: int = 1, carve_fraction: float = 0.0,
+          carver: Carver | None = None) -> NDArray[np.bool_]:
     """(N,) bool: the points (N, 3) that the observations do not show to be empty (the ones
     kept). A point is carved when more than ``carve_fraction`` of the observations that see it
     show it empty: 0 = any single one (exact masks); more tolerates masks that miss parts of
-    the object (shadows in real photographs, docs/captures.md)."""
+    the object (shadows in real photographs, docs/captures.md). carver: what of each image
+    carves (default :class:`DepthCarver`: masks and depth)."""
     check_carve_fraction(carve_fraction)
+    carver = carver or DepthCarver()
     free_votes = np.zeros(len(points), dtype=np.int64)
     seen = np.zeros(len(points), dtype=np.int64)
     active = np.arange(len(points))
     for observation in observations:
-        free, judged = _free_and_seen(points[active], observation, tolerance, mask_margin)
+        free, judged = carver.free_and_seen(points[active], observation, tolerance,
+                                            mask_margin)
         free_votes[active] += free
         seen[active] += judged
         if carve_fraction == 0:  # one vote carves for good: later images skip those points

@@ -19,13 +19,18 @@ opening would reveal. The greedy coverage planner then runs unchanged on points 
 this mesh, with exact ray casting against it as the visibility (a point-set visibility cannot
 tell which inner points a narrow opening lets a camera see; docs/planning.md).
 
+Steps 2 and 3 read the images through the config's carver
+(:class:`~activehof.reconstruction.carving.DepthCarver`, or
+:class:`~activehof.reconstruction.carving.SilhouetteCarver` for the RGB-only hull: the masks
+carve, nothing is measured, so step 3 adds nothing).
+
 Shapes: N points, K observations, (D, D, D) belief grid.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -33,9 +38,15 @@ from scipy import ndimage
 from skimage.measure import marching_cubes
 
 from activehof.capture.sensor import Observation
-from activehof.geometry.camera import backproject_depth
 from activehof.geometry.voxels import VoxelGrid, occupancy
-from activehof.reconstruction.carving import carve, check_carve_fraction, solid_from_surface
+from activehof.reconstruction.carving import (
+    Carver,
+    DepthCarver,
+    SilhouetteCarver,
+    carve,
+    check_carve_fraction,
+    solid_from_surface,
+)
 
 
 @dataclass(frozen=True)
@@ -57,9 +68,11 @@ class DepthFusionConfig:
     floor: float | None = 0.0
     """Height of the table plane (docs/conventions.md: objects rest on z = 0): voxels whose
     centre lies below it are empty. None = no table."""
-    use_depth: bool = True
-    """Carve and complete with the depth readings; False = carve with the silhouettes (masks)
-    alone, so the belief is the prediction inside the visual hull of the masked RGB images."""
+    carver: Carver = DepthCarver()
+    """What of the images carves (:mod:`activehof.reconstruction.carving`): a
+    :class:`DepthCarver` carves and completes with the depth readings; a
+    :class:`SilhouetteCarver` carves with the masks alone, so the belief is the prediction inside
+    the visual hull of the masked RGB images (``active-hof-hull``)."""
     carve_fraction: float = 0.0
     """A voxel is carved when more than this share of the images that see it show it empty:
     0 = any single image (exact masks, as simulated); more keeps what some masks miss
@@ -75,30 +88,6 @@ class DepthFusionConfig:
         check_carve_fraction(self.carve_fraction)
 
 
-def _as_configured(observations: Sequence[Observation], config: DepthFusionConfig
-                   ) -> Sequence[Observation]:
-    """The observations as the fusion may read them: without depth unless ``use_depth``."""
-    if config.use_depth:
-        return observations
-    return [replace(o, depth=np.zeros_like(o.depth)) for o in observations]
-
-
-def _nothing_left(config: DepthFusionConfig) -> str:
-    if config.use_depth:
-        return ("the images carve away the whole prediction and measured no object point "
-                "(check masks and poses)")
-    return ("the masks carve away the whole prediction, which lies outside what they show "
-            "(check masks and poses; with masks that miss parts of the object, raise the "
-            "carve fraction)")
-
-
-def measured_points(observations: Sequence[Observation]) -> np.ndarray:
-    """World points (M, 3) of every object pixel with a depth reading, over all observations."""
-    clouds = [backproject_depth(o.depth, o.camera_to_world, o.intrinsics, o.mask)
-              for o in observations]
-    return np.concatenate(clouds) if clouds else np.empty((0, 3))
-
-
 def _belief_grid(predicted: np.ndarray, measured: np.ndarray, config: DepthFusionConfig
                  ) -> VoxelGrid:
     """The belief grid: a cube around the predicted and the measured points."""
@@ -109,15 +98,15 @@ def _belief_grid(predicted: np.ndarray, measured: np.ndarray, config: DepthFusio
 def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
                config: DepthFusionConfig | None = None) -> trimesh.Trimesh:
     """The surface (a closed mesh, world frame) of the predicted solid carved and completed by
-    the images' depth: what Active-HOF with depth plans on.
+    the images, as ``config.carver`` reads them: what Active-HOF with depth (a
+    :class:`DepthCarver`) and Active-HOF hull (a :class:`SilhouetteCarver`) plan on.
 
-    predicted: (n, 3) world points of the predicted surface; observations: the images so far
-    (with depth). Without any depth reading the prediction is carved by the silhouettes alone.
+    predicted: (n, 3) world points of the predicted surface; observations: the images so far.
+    Without any depth reading a depth carver carves by the silhouettes alone.
     """
     config = config or DepthFusionConfig()
-    observations = _as_configured(observations, config)
     predicted = np.asarray(predicted, dtype=np.float64)
-    measured = measured_points(observations)
+    measured = config.carver.measured(observations)
     grid = _belief_grid(predicted, measured, config)
     solid = solid_from_surface(occupancy(predicted, grid), config.closing).reshape(-1)
     centers = grid.centers()
@@ -126,10 +115,10 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     inside = np.flatnonzero(solid)
     solid[inside] = carve(centers[inside], observations,
                           config.tolerance_voxels * grid.voxel_size, config.mask_margin,
-                          config.carve_fraction)
+                          config.carve_fraction, config.carver)
     belief = ndimage.binary_fill_holes(solid.reshape(grid.dims) | occupancy(measured, grid))
     if not belief.any():
-        raise ValueError(f"depth fusion left no surface: {_nothing_left(config)}")
+        raise ValueError(f"depth fusion left no surface: {config.carver.nothing_left}")
     # Padding closes the surface where the belief touches the grid's edge.
     verts, faces, _, _ = marching_cubes(np.pad(belief, 1).astype(np.float32), level=0.5,
                                         spacing=(grid.voxel_size,) * 3)
@@ -139,21 +128,14 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
     return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
 
-SILHOUETTES = DepthFusionConfig(use_depth=False)
+SILHOUETTES = DepthFusionConfig(carver=SilhouetteCarver())
 """The prediction carved by the masks alone, the depth never read (``active-hof-hull``,
 ``eval recon --hull``)."""
-
-SILHOUETTE_OVERSAMPLE = 2
-"""Predicted points drawn per reconstruction point when the masks alone carve (``use_depth``
-False): carving drops some, and redrawing the survivors with replacement would leave fewer
-distinct points than asked (2x raised IoU at k = 4 from 0.566 to 0.594, docs/model.md). With
-depth the measured points make up for them, and drawing more predicted ones only dilutes the
-measurements (IoU 0.691 -> 0.686 at k = 4)."""
 
 
 def predicted_draws(n: int, config: DepthFusionConfig) -> int:
     """How many predicted points to give :func:`fuse_points` for an n-point reconstruction."""
-    return n if config.use_depth else SILHOUETTE_OVERSAMPLE * n
+    return n * config.carver.oversample
 
 
 def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: int,
@@ -169,16 +151,15 @@ def fuse_points(predicted: np.ndarray, observations: Sequence[Observation], n: i
     config = config or DepthFusionConfig()
     if n < 1:
         raise ValueError(f"n must be a positive number of points, got {n}")
-    observations = _as_configured(observations, config)
     predicted = np.asarray(predicted, dtype=np.float64)
-    measured = measured_points(observations)
+    measured = config.carver.measured(observations)
     tolerance = config.tolerance_voxels * _belief_grid(predicted, measured, config).voxel_size
     kept = predicted[carve(predicted, observations, tolerance, config.mask_margin,
-                           config.carve_fraction)]
+                           config.carve_fraction, config.carver)]
     if config.floor is not None:
         kept = kept[kept[:, 2] >= config.floor]
     points = np.concatenate([kept, measured])
     if len(points) == 0:
-        raise ValueError(f"depth fusion left no points: {_nothing_left(config)}")
+        raise ValueError(f"depth fusion left no points: {config.carver.nothing_left}")
     rng = np.random.default_rng(seed)
     return points[rng.choice(len(points), n, replace=len(points) < n)]

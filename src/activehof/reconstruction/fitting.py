@@ -18,7 +18,9 @@ projected into every image taken,
 What is moved (the pooled code, theta, or an offset of f_theta's output layer) and how the
 points are made from it is the caller's (``planning/fitted_belief.py``: this layer knows no
 network); here are the targets, the loss and the optimiser loop. A prior term keeps the moved
-parameters near the network's output, relative to their own size.
+parameters near the network's output, relative to their own size. A fit may start from an
+earlier fit's offset and Adam state (a warm start: the belief's fit after each new image takes
+``FitConfig.warm_steps`` steps from the last one), and may stop when its loss stops falling.
 
 Shapes: N points, M mask pixels (or measured points) per view, K views, (H, W) images.
 """
@@ -33,6 +35,7 @@ from typing import Literal
 import numpy as np
 import torch
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from activehof.capture.sensor import Observation
 from activehof.geometry.camera import backproject_depth, world_to_camera
@@ -47,7 +50,15 @@ class FitConfig:
     """Settings of the test-time fit (docs/planning.md, "The fitted belief")."""
 
     steps: int = 30
-    """Adam steps after every new image (0: no fit)."""
+    """Adam steps of a cold fit, from the network's output (0: no fit)."""
+    warm_steps: int | None = 20
+    """Adam steps of a fit warm-started from the last fit's offset (the belief's fit after each
+    new image, planning/fitted_belief.py; None: every fit starts cold, from a zero offset)."""
+    patience: int = 0
+    """Stop early when the lowest loss has not fallen by ``tolerance`` (relative) for this many
+    steps (0: always take every step)."""
+    tolerance: float = 0.005
+    """The relative fall of the lowest loss that counts as progress for ``patience``."""
     target: FitTarget = "output"
     """What is moved (:data:`FitTarget`)."""
     lr: float = 1e-3
@@ -84,12 +95,15 @@ class FitConfig:
             raise ValueError("fit steps must be >= 0, points >= 16 and mask pixels / depth "
                              f"points >= 1 (got {self.steps}, {self.points}, {self.mask_pixels}, "
                              f"{self.depth_points})")
+        if (self.warm_steps is not None and self.warm_steps < 0) or self.patience < 0:
+            raise ValueError("fit warm steps and patience must be >= 0, got "
+                             f"{self.warm_steps} and {self.patience}")
         if self.target not in ("code", "theta", "output"):
             raise ValueError(f"fit target must be 'code', 'theta' or 'output', got "
                              f"{self.target!r}")
         if min(self.lr, self.inside_weight, self.cover_weight, self.depth_weight,
-               self.prior_weight) < 0 or self.mask_margin < 0:
-            raise ValueError("fit learning rate, weights and mask margin must be >= 0")
+               self.prior_weight, self.tolerance) < 0 or self.mask_margin < 0:
+            raise ValueError("fit learning rate, weights, tolerance and mask margin must be >= 0")
 
 
 @dataclass
@@ -191,12 +205,23 @@ def stack_views(views: Sequence[ViewTargets]) -> list[ViewBatch]:
     return batches
 
 
+def _nearest_index(queries: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """(K, M) index of the nearest of the points (K, N, D) to each query (K, M, D), by a k-d
+    tree per view: 2-3x faster than torch.cdist + argmin at M = 256, N = 1024 (the full
+    distance matrix and its arg-min were a third of a fit step)."""
+    q = queries.detach().cpu().double().numpy()
+    p = points.detach().cpu().double().numpy()
+    # Each tree answers one query set: an unbalanced one without node shrinking builds faster.
+    index = np.stack([cKDTree(p[k], balanced_tree=False, compact_nodes=False).query(q[k])[1]
+                      for k in range(len(p))])
+    return torch.as_tensor(index, device=points.device)
+
+
 def _nearest_distance(queries: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """(K, M) distance from each query (K, M, D) to its nearest point (K, N, D), differentiable
     in the points. The nearest one is found without gradients: the backward pass of a full
     (M, N) distance matrix cost 3x the rest of the step, and only the nearest pair gets one."""
-    with torch.no_grad():
-        nearest = torch.cdist(queries, points.detach()).argmin(2)
+    nearest = _nearest_index(queries, points)
     picked = torch.gather(points, 1, nearest[..., None].expand(-1, -1, points.shape[2]))
     # + 1e-12: a query on a point would give norm's gradient 0 / 0
     return ((queries - picked).pow(2).sum(2) + 1e-12).sqrt()
@@ -267,39 +292,72 @@ class FitResult:
     """The outcome of :func:`fit`: the moved parameters' offset and how the loss went."""
 
     delta: torch.Tensor
-    """The offset to add to the start parameters (zeros: nothing moved)."""
+    """The offset to add to the start parameters (the initial offset, zeros for a cold fit,
+    when no step lowered the loss: a prediction that already fits is left as it is)."""
     loss_before: float
     loss_after: float
     seconds: float
     history: list[float] = field(default_factory=list)
+    moments: dict[str, torch.Tensor] = field(default_factory=dict)
+    """Adam's state at the end (``step``, ``exp_avg``, ``exp_avg_sq``): a warm-started fit
+    continues from it (:func:`fit`'s ``moments``)."""
+    cpu_seconds: float = 0.0
+    """The process's CPU time the fit took (on a loaded machine a steadier figure than
+    ``seconds``)."""
+
+    @property
+    def steps(self) -> int:
+        """The Adam steps taken (fewer than asked when the loss stopped falling)."""
+        return max(len(self.history) - 1, 0)
 
 
 def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
-        views: Sequence[ViewTargets], config: FitConfig) -> FitResult:
-    """Adam on ``delta`` (shaped like ``start``) for ``config.steps`` steps, minimising
+        views: Sequence[ViewTargets], config: FitConfig, init: torch.Tensor | None = None,
+        steps: int | None = None, moments: dict[str, torch.Tensor] | None = None
+        ) -> FitResult:
+    """Adam on ``delta`` (shaped like ``start``, from ``init``, default zeros) for ``steps``
+    steps (default ``config.steps``; fewer with ``config.patience``), minimising
     :func:`fit_loss` of ``decode(start + delta)`` (object-frame points (N, 3)) plus
     ``prior_weight * |delta|^2 / |start|^2``. Returns the offset with the lowest total loss
-    (zeros when no step lowered it: a prediction that already fits is left as it is)."""
-    t0 = time.perf_counter()
+    (``init`` when no step lowered it: a prediction that already fits is left as it is).
+
+    ``moments``: Adam's state to continue from (a warm start's, :attr:`FitResult.moments` of
+    the last fit). Without it Adam's first steps move every parameter by about ``lr`` (its
+    normalised step), which from an offset that already fits undoes the fit for several
+    steps."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    steps = config.steps if steps is None else steps
     batches = stack_views(views)
     start = start.detach()
-    delta = torch.zeros_like(start, requires_grad=True)
+    first = torch.zeros_like(start) if init is None else init.detach().to(start).clone()
+    delta = first.clone().requires_grad_(True)
     scale = start.pow(2).sum().clamp_min(1e-12)
     optimiser = torch.optim.Adam([delta], lr=config.lr)
-    best, best_loss, history = torch.zeros_like(start), float("inf"), []
+    if moments:
+        optimiser.state[delta] = {name: value.detach().clone() for name, value in moments.items()}
+    best, best_loss, history = first, float("inf"), []
+    progress = float("inf")  # the lowest loss when it last fell by the tolerance
+    since = 0  # steps since then
     with torch.enable_grad():
-        for _ in range(config.steps + 1):
+        for _ in range(steps + 1):
             optimiser.zero_grad()
             data = fit_loss(decode(start + delta), batches).total(config)
             loss = data + config.prior_weight * delta.pow(2).sum() / scale
             history.append(loss.item())
             if history[-1] < best_loss:
                 best, best_loss = delta.detach().clone(), history[-1]
-            if len(history) > config.steps or data.item() == 0.0:
+            since += 1
+            if best_loss < progress * (1 - config.tolerance):
+                progress, since = best_loss, 0
+            if (len(history) > steps or data.item() == 0.0
+                    or (config.patience and since >= config.patience)):
                 break
             # The gradient of the offset alone: the network's own parameters are shared (by
             # every session of `activehof serve`) and must neither gain gradients nor have
             # their requires_grad flags toggled.
             delta.grad = torch.autograd.grad(loss, delta)[0]
             optimiser.step()
-    return FitResult(best, history[0], best_loss, time.perf_counter() - t0, history)
+    state = {name: value.detach().clone() for name, value in optimiser.state[delta].items()} \
+        if delta in optimiser.state else dict(moments or {})
+    return FitResult(best, history[0], best_loss, time.perf_counter() - t0, history, state,
+                     time.process_time() - c0)

@@ -19,7 +19,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from activehof.capture.sensor import Observation
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, invert_rigid
 from activehof.planning.reachable import UnreachablePoseError
 from activehof.robot.arm import ArmModel, IKConfig
 from activehof.robot.motion import candidate_costs, path_cost, step_costs
@@ -82,7 +82,7 @@ class RobotSensor:
         self.base_to_world = np.asarray(base_to_world, float)
         if self.base_to_world.shape != (4, 4):
             raise ValueError("base_to_world must be a 4x4 transform")
-        self.world_to_base = np.linalg.inv(self.base_to_world)
+        self.world_to_base = invert_rigid(self.base_to_world)
         self.workspace = workspace or Workspace()
         self.ik = ik or REACH_IK
         self.segmentation = segmentation or SegmentationConfig()

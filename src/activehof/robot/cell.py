@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.capture.noise import DepthNoise
-from activehof.geometry.camera import Intrinsics
+from activehof.geometry.camera import Intrinsics, invert_rigid
 from activehof.objects.mesh import bounding_radius, object_center
 from activehof.robot.adapter import RobotSensor
 from activehof.robot.arm import ArmModel, IKConfig
@@ -69,7 +69,7 @@ class CellConfig:
         object_to_base = np.eye(4)
         object_to_base[:3, :3] = Rotation.from_euler("z", yaw).as_matrix()
         object_to_base[:3, 3] = self.object_position
-        return np.linalg.inv(object_to_base)
+        return invert_rigid(object_to_base)
 
 
 class SimulatedArm:
@@ -120,7 +120,7 @@ class RobotCell(RobotSensor):
         self.config = config or CellConfig()
         arm = ArmModel.jaco2(self.config.hand_eye())
         base_to_world = self.config.base_to_world()
-        world_to_base = np.linalg.inv(base_to_world)
+        world_to_base = invert_rigid(base_to_world)
         center = object_center(mesh)
         x, y, z = world_to_base[:3, :3] @ center + world_to_base[:3, 3]
         workspace = Workspace(

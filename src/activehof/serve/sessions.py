@@ -37,7 +37,7 @@ from activehof.planning.episode import (
     stop_reason,
 )
 from activehof.planning.field_metrics import final_reconstruction
-from activehof.planning.registry import REGISTRY, PlannerInputs, planner_spec
+from activehof.planning.registry import REGISTRY, PlannerSpec, planner_spec
 from activehof.planning.scene import (
     calibrated_or_own,
     check_candidate_memory,
@@ -126,13 +126,18 @@ class _ViewSpaceOnly:
 
 OPTION_NAMES = ("alpha", "max_views", "stop", "seed", "candidates", "epsilon",
                 "fixed_candidates", "visibility", "resolution", "carve_fraction", "cover_order")
-"""The EpisodeSettings a client may set (EpisodeOptions in planner.proto)."""
+"""What a client may set (EpisodeOptions in planner.proto): EpisodeSettings fields, and the
+planner options of :data:`PLANNER_OPTION_NAMES`."""
+PLANNER_OPTION_NAMES = ("visibility", "resolution", "carve_fraction", "cover_order")
+"""The client's options that are the planner's, by flat name (``activehof plan``'s flags; a
+planner without one ignores it, as ``plan`` does)."""
 
 
 def episode_settings(options: dict[str, Any], spec_name: str,
                      calibration: CoverageCalibration | None) -> EpisodeSettings:
     """EpisodeSettings from the client's options (unknown names and bad values refused); the
-    stop defaults as ``activehof plan``'s: calibrated where the model calibrates the planner."""
+    stop defaults as ``activehof plan``'s: calibrated where the model calibrates the planner.
+    The planner's own options are :func:`configured_planner`'s."""
     unknown = sorted(set(options) - set(OPTION_NAMES))
     if unknown:
         raise invalid(f"options: unknown {', '.join(unknown)} (known: {', '.join(OPTION_NAMES)})")
@@ -144,8 +149,18 @@ def episode_settings(options: dict[str, Any], spec_name: str,
     if options.get("cover_order") == "arm-tour":
         raise invalid("options.cover_order 'arm-tour' needs a robot model on the server; use "
                       "'gain' or 'tour'")
+    episode = {k: v for k, v in options.items() if k not in PLANNER_OPTION_NAMES}
     try:
-        return EpisodeSettings(**{**options, "stop": stop})
+        return EpisodeSettings(**{**episode, "stop": stop})
+    except (ValueError, TypeError) as exc:
+        raise invalid(f"options: {exc}") from None
+
+
+def configured_planner(options: dict[str, Any], spec: PlannerSpec) -> PlannerSpec:
+    """The planner's spec with the client's planner options (bad values refused)."""
+    given = {k: v for k, v in options.items() if k in PLANNER_OPTION_NAMES}
+    try:
+        return spec.configured(**given)
     except (ValueError, TypeError) as exc:
         raise invalid(f"options: {exc}") from None
 
@@ -205,11 +220,11 @@ class Session:
         t0 = time.perf_counter()
         planner.reset(obs) if first else planner.update(obs)
         seconds = time.perf_counter() - t0 + self._choose_s
-        self.record.observations.append(obs)
-        self.record.steps.append(EpisodeStep(
+        step = EpisodeStep(
             np.asarray(obs.camera_to_world, float), self._index, planner.predicted_coverage(),
-            None, seconds, 0.0, self._left, None, **step_evidence(planner, self.settings.alpha)))
-        step = self.record.steps[-1]
+            None, seconds, 0.0, self._left, None, observation=obs,
+            **step_evidence(planner, self.settings.alpha))
+        self.record.on_step(step)
         reason = stop_reason(self.record, step.coverage_pred is not None)
         if reason is None:
             cands = self.views.candidates(self.record.views)
@@ -278,6 +293,7 @@ class SessionManager:
                           f"server's limit of {self.limits.max_pixels}")
         self._require_room()  # before building anything
         settings = episode_settings(options, planner, self.model.calibration)
+        spec = configured_planner(options, spec)
         self._require_memory(settings, intrinsics)
         predictor = self.model.predictor() if spec.needs_predictor else None
         try:
@@ -287,7 +303,7 @@ class SessionManager:
         try:
             views = episode_views(cast("PlanningScene", _ViewSpaceOnly(viewspace)), spec,
                                   settings)
-            built = spec.build(PlannerInputs(spec.name, viewspace, settings, predictor))
+            built = spec.make(viewspace, settings, predictor)
         except ValueError as exc:
             raise invalid(str(exc)) from None
         if calibration is not None and isinstance(built, ReportsEvidence):

@@ -15,11 +15,16 @@ The next view is the best F within the sectors the global partitioning strategy 
 
 What follows this project rather than the paper: the candidates are the episode's (the same
 for every planner: W's hemisphere, each camera looking at W's centre, W's radius sized to frame
-the object, as the paper's R = d_c + d_b does), and the voxel edge is the info-gain map's,
-scaled to the object like every grid of this project: 32 voxels across the cube that holds the
-largest object W frames (:func:`~activehof.planning.info_gain.default_info_grid`), i.e. the
-object's bounding radius / 16 (about 6 mm for a 20 cm object; the paper used 3 cm voxels on
-larger scenes). T_max = 10 and beta = 4 are the paper's.
+the object, as the paper's R = d_c + d_b does; the paper's are 800 on alpha parallels, looking
+at B's centre), and the voxel edge is the info-gain map's, scaled to the object like every grid
+of this project: 32 voxels across the cube that holds the largest object W frames
+(:func:`.voxel_states.map_grid`, whose floor is the table plane), i.e. the object's bounding
+radius / 16 (about 6 mm for a 20 cm object; the paper used 3 cm voxels in simulation and 1 cm
+on its robot). The frontier test uses all 26 neighbours (the paper names none; 6 measured no better:
+docs/benchmark.md). T ranges
+over [1, T_max] (the paper writes [0, T_max]; a mixture of no component fits nothing) and is fit
+on at most ``max_samples`` voxels; one voxel alone is one cluster. T_max = 10 and beta = 4 are
+the paper's.
 """
 
 from __future__ import annotations
@@ -35,10 +40,9 @@ from activehof.geometry.camera import Intrinsics
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.voxels import VoxelGrid
 from activehof.planning.base import check_candidates
-from activehof.planning.info_gain import default_info_grid
 from activehof.planning.pb_nbv.ellipsoids import Ellipsoid, mvee, pixel_grid, projected_pixels
 from activehof.planning.pb_nbv.partition import choose, sectors
-from activehof.planning.pb_nbv.voxel_states import VoxelStates
+from activehof.planning.pb_nbv.voxel_states import VoxelStates, map_grid
 
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=float)
 
@@ -53,6 +57,10 @@ class PBNBVConfig:
     """Longitude sectors of the global partitioning strategy (1 = greedy over all views)."""
     resolution: int = 32
     """Voxels per edge of the map's cube (module docstring)."""
+    neighbourhood: int = 26
+    """Neighbours of the frontier test: 26 (every voxel touching) or 6 (faces only)."""
+    table_z: float | None = 0.0
+    """Height of the table plane the object rests on (the map's floor); None: no table."""
     gamma: int = 2
     """Radius, in voxels, of the ball around each frontier voxel that B grows to hold."""
     ray_stride: int = 2
@@ -85,8 +93,11 @@ def fit_ellipsoids(voxels: np.ndarray, grid: VoxelGrid, t_max: int, seed: int = 
     best_bic = np.inf
     # Fitted in voxel units (the covariance floor is then a fixed share of a voxel), on one
     # BLAS thread: 3x3 solves on many threads of a busy machine were 100x slower.
+    # A mixture needs two distinct voxels; one alone is its own cluster (its cube's MVEE).
+    distinct = len(np.unique(sample, axis=0))
+    t_top = min(t_max, distinct) if distinct > 1 else 0
     with threadpool_limits(1):
-        for t in range(1, min(t_max, len(np.unique(sample, axis=0))) + 1):
+        for t in range(1, t_top + 1):
             gmm = GaussianMixture(t, covariance_type="full", reg_covar=1e-3,
                                   init_params="k-means++", random_state=seed)
             gmm.fit(sample)
@@ -134,8 +145,8 @@ class PBNBVPlanner:
     def reset(self, observation: Observation) -> None:
         require_object_in_view(observation)
         c, k = self.config, observation.intrinsics
-        grid = default_info_grid(self.viewspace, k, c.resolution)
-        self.states = VoxelStates(grid, c.gamma, c.ray_stride)
+        grid = map_grid(self.viewspace, k, c.resolution, c.table_z)
+        self.states = VoxelStates(grid, c.gamma, c.ray_stride, c.neighbourhood)
         self._score_intrinsics = k.resized(max(1, k.width // c.score_stride),
                                            max(1, k.height // c.score_stride))
         self._pixels = pixel_grid(self._score_intrinsics)

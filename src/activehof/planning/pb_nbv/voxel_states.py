@@ -6,8 +6,14 @@ by ray traversal with :func:`activehof.planning.info_gain.march`):
 1. a voxel holding a measured object point becomes *occupied*;
 2. voxels a ray passes behind the first occupied voxel on it become *unknown* (if still none);
 3. voxels a ray passes before any occupied voxel become *empty*;
-4. then an unknown voxel with both an empty and an occupied voxel among its 26 neighbours is
-   a *frontier* voxel.
+4. then an unknown voxel with both an empty and an occupied voxel among its neighbours is a
+   *frontier* voxel.
+
+The paper says "spatial neighbourhood" without naming one; here all 26 voxels that touch (or
+the 6 face neighbours, ``neighbourhood=6``). With 26, unknown voxels inside the object under a
+slanted stretch of surface touch an occupied and, across an edge, an empty voxel and stay
+frontier voxels for good; with 6 there are a fifth as many frontier voxels, but the views chosen
+measured no better (docs/benchmark.md), so 26 is kept.
 
 Two choices the paper leaves open, made here: a voxel seen free (rule 3) in a later image
 leaves *unknown* for *empty* (the back of an object is unknown only until a view sees through
@@ -18,7 +24,13 @@ free it to the grid's edge.
 B starts as the box of the first image's occupied voxels, stretched along that view's direction
 until its diagonal doubles; after every image it grows to hold the occupied and unknown voxels
 and a ball of radius gamma around each frontier voxel. B is kept in whole voxels of one fixed
-grid (the info-gain map's: :func:`activehof.planning.info_gain.default_info_grid`).
+grid (:func:`map_grid`).
+
+The object rests on a table (the plane z = 0, docs/conventions.md), which the paper's turntable
+setting leaves implicit: the grid's bottom face lies on the table plane, so no voxel lies under
+the table or straddles it. Space under the table is never observable (the rays behind the
+object would make it *unknown*, and its voxels next to the object's base frontier voxels that
+draw views towards the object's underside).
 
 Shapes: G grid voxels, R rays, S samples per ray.
 """
@@ -31,11 +43,15 @@ import numpy as np
 from scipy import ndimage
 
 from activehof.capture.sensor import Observation
-from activehof.geometry.camera import backproject_depth, rotate_vectors
+from activehof.geometry.camera import Intrinsics, backproject_depth, rotate_vectors
+from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.voxels import VoxelGrid
-from activehof.planning.info_gain import march
+from activehof.planning.info_gain import default_info_grid, march
 
 _RAY_CHUNK = 4096
+NEIGHBOURHOODS = {6: ndimage.generate_binary_structure(3, 1),
+                  26: np.ones((3, 3, 3), dtype=bool)}
+"""The frontier test's neighbourhoods: face neighbours, or every voxel touching."""
 
 
 class State(IntEnum):
@@ -45,6 +61,24 @@ class State(IntEnum):
     EMPTY = 1
     OCCUPIED = 2
     UNKNOWN = 3
+
+
+def map_grid(viewspace: ViewSpace, intrinsics: Intrinsics, resolution: int = 32,
+             table_z: float | None = 0.0) -> VoxelGrid:
+    """The map's grid: the cube around W's centre holding the largest object W frames,
+    ``resolution`` voxels per edge (the info-gain map's voxel edge), with its bottom face moved
+    up onto the table plane ``table_z`` (None: no table, the whole cube). The layers are kept
+    whole above the table; the top one may reach past the cube."""
+    full = default_info_grid(viewspace, intrinsics, resolution, floor_z=None)
+    if table_z is None or full.origin[2] >= table_z:
+        return full
+    top = full.origin[2] + resolution * full.voxel_size
+    if top <= table_z:
+        raise ValueError(f"pb-nbv: the view space's map lies wholly under the table plane "
+                         f"z = {table_z} m; is the object above the table?")
+    layers = max(1, int(np.ceil((top - table_z) / full.voxel_size - 1e-9)))
+    return VoxelGrid((full.origin[0], full.origin[1], float(table_z)), full.voxel_size,
+                     (resolution, resolution, layers))
 
 
 def stretch_along(lo: np.ndarray, hi: np.ndarray, direction: np.ndarray
@@ -63,11 +97,15 @@ def stretch_along(lo: np.ndarray, hi: np.ndarray, direction: np.ndarray
 class VoxelStates:
     """The five-state voxel map of one episode on a fixed grid, with its bounding box B."""
 
-    def __init__(self, grid: VoxelGrid, gamma: int = 2, ray_stride: int = 2):
+    def __init__(self, grid: VoxelGrid, gamma: int = 2, ray_stride: int = 2,
+                 neighbourhood: int = 26):
         if gamma < 0 or ray_stride < 1:
             raise ValueError(f"need gamma >= 0 voxels and ray_stride >= 1 px, got {gamma}, "
                              f"{ray_stride}")
+        if neighbourhood not in NEIGHBOURHOODS:
+            raise ValueError(f"the frontier neighbourhood is 6 or 26 voxels, got {neighbourhood}")
         self.grid, self.gamma, self.ray_stride = grid, int(gamma), int(ray_stride)
+        self.neighbourhood = int(neighbourhood)
         self.state = np.zeros(grid.dims, dtype=np.int8)
         """(D, D, D) :class:`State` of every voxel."""
         self.box: tuple[np.ndarray, np.ndarray] | None = None
@@ -84,8 +122,8 @@ class VoxelStates:
         return mask
 
     def frontier(self) -> np.ndarray:
-        """(D, D, D) bool: unknown voxels in B with an empty and an occupied 26-neighbour."""
-        ring = np.ones((3, 3, 3), dtype=bool)
+        """(D, D, D) bool: unknown voxels in B with an empty and an occupied neighbour."""
+        ring = NEIGHBOURHOODS[self.neighbourhood]
         near_empty = ndimage.binary_dilation(self.state == State.EMPTY, ring)
         near_occupied = ndimage.binary_dilation(self.state == State.OCCUPIED, ring)
         out: np.ndarray = ((self.state == State.UNKNOWN) & near_empty & near_occupied

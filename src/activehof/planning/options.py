@@ -1,0 +1,122 @@
+"""What a user may set on each planner: one frozen, validated options type per kind of planner.
+
+Every :class:`~activehof.planning.registry.PlannerSpec` names its options by a default instance
+(``spec.options``); :meth:`~activehof.planning.registry.PlannerSpec.with_options` gives the
+spec with other options of the same type, which :func:`~activehof.planning.scene.plan` and
+:func:`~activehof.planning.registry.make_planner` take in place of the name::
+
+    spec = planner_spec("active-hof").with_options(ActiveHOFOptions(visibility="hpr"))
+    record, planner = plan(scene, spec, EpisodeSettings(alpha=0.8), predictor)
+
+The options nest where a planner combines them (a cover planner's options are an Active-HOF
+planner's plus its :class:`CoverOptions`). Each field is a :func:`~activehof.configs.option`:
+a ``Literal`` choice or a bounded number, checked on construction (an unknown string names the
+field and the values allowed), with the help line the CLI shows. The CLI's flags of ``plan``
+and ``replay`` are derived from these fields (``activehof.cli.episode_args``): the flat name
+``cover_order`` (the field ``order`` of ``cover``) is ``--cover-order``. A new option is a
+field here (or on a planner's own options type, registered with its spec); nothing else
+changes. What tells registered planners apart (dynamic or static, the carving, the fitting) is
+not an option: it is how the spec builds its planner (``registry.ActiveHOFRecipe``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from activehof.configs import Bounds, check_config, option
+from activehof.planning.belief import PointVisibility
+from activehof.planning.cover import CoverOrder, check_cover_alternatives
+from activehof.planning.info_gain import InfoGainMetric
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """The base of every planner's options: validated on construction
+    (:func:`~activehof.configs.check_config`)."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+@dataclass(frozen=True)
+class NoOptions(PlannerOptions):
+    """A planner with nothing to set (random, uniform, pb-nbv: their seed is the episode's)."""
+
+
+@dataclass(frozen=True)
+class CoverageOptions(PlannerOptions):
+    """The coverage planners (:class:`~activehof.planning.greedy.CoveragePlanner`): the
+    oracle and set-cover on the true surface, and the base of the Active-HOF planners'."""
+
+    resolution: int = option(24, "coverage voxels per edge", bounds=Bounds(low=1))
+    """Coverage voxels per edge of the point set's bounding cube."""
+    motion_weight: float = option(
+        0.0, "trade coverage against motion: utility = gain / |X| - weight * the move's cost "
+             "(radians of joint motion on a robot); 0 = coverage only. Needs a scene whose reach "
+             "prices moves", bounds=Bounds(low=0), cli=False)
+    """Trade coverage against motion (:class:`~activehof.planning.motion.MotionAwarePlanner`):
+    utility = gain / |X| - weight * the move's cost; 0 = coverage only. Needs a scene whose
+    reach prices moves (a robot cell: the CLI's ``plan`` has none, so no flag)."""
+
+
+@dataclass(frozen=True)
+class ActiveHOFOptions(CoverageOptions):
+    """The Active-HOF planners (greedy, on the prediction, carved or fitted)."""
+
+    visibility: PointVisibility = option(
+        "fast", "point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
+                "active-hof-hull and active-hof-depth (and their covers) ray-cast their carved "
+                "mesh instead")
+    """Point visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper). The
+    carved planners ray-cast their carved mesh instead."""
+    carve_fraction: float = option(
+        0.0, "the hull and depth planners (and their covers): carve a voxel when more than this "
+             "share of the images that see it show it empty (0: any one; about 0.2 for real "
+             "photographs, whose masks miss shadows); the other planners do not carve",
+        bounds=Bounds(0, 1, high_open=True), metavar="F")
+    """The carved planners (``active-hof-hull``, ``active-hof-depth`` and their covers): a
+    voxel is carved when more than this share of the images that see it show it empty; 0 = any
+    single image (exact masks); about 0.2 for real photographs (docs/captures.md)."""
+
+
+@dataclass(frozen=True)
+class CoverOptions(PlannerOptions):
+    """How a cover planner visits its minimum cover (:mod:`activehof.planning.cover`)."""
+
+    order: CoverOrder = option(
+        "gain", "cover planners: visit the view of the cover with the largest new coverage "
+                "(gain) or the first of a short tour from the camera (tour)",
+        cli_choices=("gain", "tour"))
+    """Which view of the cover comes next: "gain" (the largest new coverage), "tour" (the first
+    of a short tour from the current camera, by the angles between views) or "arm-tour" (the
+    same in joint space: needs a robot scene, so the CLI does not offer it)."""
+    alternatives: int = option(
+        1, "with --cover-order tour: compare N minimum covers by the length of their tour and "
+           "visit the shortest (1)", bounds=Bounds(low=1), metavar="N")
+    """With a tour order: minimum covers compared by the length of their tour (the shortest is
+    visited); 1 = the first one solved."""
+    time_limit: float = option(1.0, "seconds per cover solve", bounds=Bounds(0, low_open=True),
+                               cli=False)
+    """Seconds per cover solve (then the best cover found so far, or the greedy one)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_cover_alternatives(self.order, self.alternatives)
+
+
+@dataclass(frozen=True)
+class ActiveHOFCoverOptions(ActiveHOFOptions):
+    """The Active-HOF cover planners: an Active-HOF planner's options and how it visits its
+    cover (flat names ``cover_order``, ``cover_alternatives``, ``cover_time_limit``)."""
+
+    cover: CoverOptions = CoverOptions()
+
+
+@dataclass(frozen=True)
+class InfoGainOptions(PlannerOptions):
+    """The information-gain planner (:mod:`activehof.planning.info_gain`)."""
+
+    metric: InfoGainMetric = option("rear-side-entropy",
+                                    "information metric of the info-gain planner",
+                                    name="ig_metric")
+    """Its information metric (Isler et al. 2016's five; flat name ``ig_metric``)."""
