@@ -1,4 +1,5 @@
-"""A registry: named specs of one kind (experiments, capture formats), in registration order.
+"""A registry: named specs of one kind (planners, experiments, capture formats), in registration
+order.
 
 A :class:`Registry` is a dict (name -> spec) whose :meth:`~Registry.add` refuses a name given
 twice and whose :meth:`~Registry.spec` names the registered ones when asked for another, so that

@@ -40,6 +40,7 @@ from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
 from activehof.planning.set_cover import SetCoverChoice
 from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
 from activehof.reconstruction.fitting import FitConfig
+from activehof.registries import Registry
 
 _Options = TypeVar("_Options", bound=PlannerOptions)
 
@@ -135,22 +136,17 @@ class PlannerSpec:
                                         mover, self.options))
 
 
-REGISTRY: dict[str, PlannerSpec] = {}
+REGISTRY: Registry[PlannerSpec] = Registry("planner")
 
 
 def register_planner(spec: PlannerSpec) -> PlannerSpec:
     """Add a planner to :data:`REGISTRY` (a name may be registered once)."""
-    if spec.name in REGISTRY:
-        raise ValueError(f"a planner called {spec.name!r} is already registered")
-    REGISTRY[spec.name] = spec
-    return spec
+    return REGISTRY.add(spec.name, spec)
 
 
 def planner_spec(name: str) -> PlannerSpec:
     """The spec of a registered planner; a clear error lists the names there are."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown planner {name!r}; choose one of {', '.join(REGISTRY)}")
-    return REGISTRY[name]
+    return REGISTRY.spec(name)
 
 
 def make_planner(planner: str | PlannerSpec, viewspace: ViewSpace,
