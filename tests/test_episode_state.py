@@ -155,3 +155,62 @@ def test_records_name_the_planner_as_the_registry_does(scene):
     spec = planner_spec("info-gain").configured(ig_metric="occlusion-aware")
     planner = spec.make(scene.viewspace, EpisodeSettings())
     assert planner.name == "info-gain" and planner.metric == "occlusion-aware"
+
+
+# --- planning on the belief's confidence ---------------------------------------------------
+
+class PhantomBelief:
+    """The true surface plus a phantom blob beside the object that no mask holds."""
+
+    def __init__(self, scene: PlanningScene) -> None:
+        rng = np.random.default_rng(0)
+        self.phantom = rng.uniform(-0.01, 0.01, (300, 3)) + [0.0, 0.0, 0.1]  # above the box
+        self.all = np.concatenate([scene.ground_truth.points, self.phantom])
+        self._visibility = None
+
+    def reset(self, observation) -> None:
+        from activehof.geometry.visibility import make_visibility
+
+        self._visibility = make_visibility("fast", observation.intrinsics)
+
+    def update(self, observation) -> bool:
+        return False
+
+    def points(self) -> np.ndarray:
+        return self.all
+
+    def visibility(self):
+        return self._visibility
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.5, 1.0])
+def test_the_confidence_weight_discounts_voxels_the_masks_contradict(scene, weight):
+    from activehof.planning.greedy import voxel_confidence
+
+    rule = FewestNewVoxels()
+    belief = PhantomBelief(scene)
+    planner = CoveragePlanner("toy", belief, rule, CoverageSettings(12, confidence_weight=weight))
+    record = run_episode(planner, scene.sensor,
+                         EpisodeViews(first_view(scene.viewspace, 3),
+                                      ResampledCandidates(scene.viewspace, 8, seed=3)),
+                         EpisodeSettings(alpha=1.0, max_views=3))
+    state = planner.coverage()  # P never changes here, so neither do its voxels
+    confidence = voxel_confidence(state, belief.all, record.observations)
+    phantom = np.zeros(len(state.voxels), bool)
+    phantom[state.inverse[len(scene.ground_truth.points):]] = True
+    phantom &= ~np.isin(np.arange(len(state.voxels)),
+                        state.inverse[:len(scene.ground_truth.points)])
+    # The object's own voxels are held by every mask; the blob's by none that sees it.
+    assert phantom.any() and confidence[phantom].mean() < 0.5
+    assert confidence[~phantom].mean() > 0.95
+    # Each choice reads the new voxels weighted by the confidence of the masks taken so far.
+    for k, ((context,), _) in enumerate(rule.calls, start=1):
+        seen = voxel_confidence(state, belief.all, record.observations[:k])
+        value = 1.0 - weight * (1.0 - seen)
+        np.testing.assert_allclose(context.gains, (context.view_voxels & context.open_voxels)
+                                   @ value, atol=1e-9)
+        if weight == 1.0:  # a voxel no mask holds adds nothing
+            only_phantom = context.view_voxels & context.open_voxels & phantom
+            assert np.all(context.gains <= (context.view_voxels & context.open_voxels
+                                            ).sum(axis=1) - (only_phantom & (seen == 0)
+                                                             ).sum(axis=1) + 1e-9)

@@ -206,7 +206,7 @@ TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick run
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
     "robot": {"VIII": (10, 7)},
-    "stopping": {"IX": (6, 11)},  # quick: active-hof x 3 levels x (calibrated, own)
+    "stopping": {"IX": (9, 12)},  # quick: active-hof x 3 levels x (calibrated, own, true)
 }
 
 
@@ -275,6 +275,21 @@ def test_stopping_fits_a_calibration_on_training_objects_and_stops_on_it(
     (model / "model.calibration.json").write_text(json.dumps(broken))
     with pytest.raises(ModelLoadError, match="fitted for other weights"):
         load_predictor(model)
+
+
+def test_stopping_measures_each_rule_against_a_perfect_stop_on_the_same_path(quick_runs):
+    summary = json.loads((quick_runs["stopping"] / "results.json").read_text())["summary"]
+    perfect = [summary["active-hof"][a]["true"] for a in ("0.7", "0.8", "0.9")]
+    for cell in perfect:
+        assert cell["n"] >= 1 and cell["over_path"] == pytest.approx(1.0)
+        # The first view at the target is at the target, unless the episode never got there.
+        assert cell["reached"] == pytest.approx(1.0 - cell["capped"])
+    views = [c["views"] for c in perfect]
+    assert views == sorted(views)  # a higher level is reached no earlier on the same path
+    for a in ("0.7", "0.8", "0.9"):
+        for stop in ("calibrated", "own"):
+            cell = summary["active-hof"][a][stop]
+            assert cell["over_path"] == pytest.approx(cell["views"] / cell["own_path"])
 
 
 def test_calibrate_command_writes_the_file_it_names(tiny_model, exp_data, tmp_path, capsys):

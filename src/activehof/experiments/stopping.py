@@ -11,8 +11,10 @@ Two sweeps of planning episodes with the simulated camera:
   Table II, once per level α with ``stop="calibrated"`` and once with ``stop="own"``, and the
   oracle to the highest level. Table IX: per planner, level and rule, the true coverage at stop
   (mean and 10th percentile), the share of episodes that stopped at true coverage >= α, and the
-  views at stop against the oracle's views to α. Fig. 9: the estimates (own and calibrated)
-  against the true coverage, over every view of the calibrated episodes.
+  views at stop against the oracle's views to α and against the planner's own views to α (its
+  episode run with ``stop="true"``: what a perfect stop would take on the same path). Fig. 9:
+  the estimates (own and calibrated) against the true coverage, over every view of the
+  calibrated episodes.
 """
 
 from __future__ import annotations
@@ -181,6 +183,10 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
     units = _units(ctx, sources, seeds, REFERENCE, max(cfg.alphas), "true", cfg.planning(),
                    None, "reference")
     for planner in cfg.planners:
+        # The planner's own path to the highest level with a perfect stop: its views to each
+        # level are the least any stop rule can take (the choices do not depend on the rule).
+        units += _units(ctx, sources, seeds, planner, max(cfg.alphas), "true", cfg.planning(),
+                        sha, "true")
         for alpha in cfg.alphas:
             for stop in ("calibrated", "own"):
                 units += _units(ctx, sources, seeds, planner, alpha, stop, config, sha,
@@ -203,14 +209,43 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
 
 
 def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConfig) -> dict:
-    """{planner: {alpha: {stop: {n, true_mean, true_p10, reached, views, oracle, ratio}}}}."""
-    oracle: dict[tuple[str, int], dict[float, int]] = {}
+    """{planner: {alpha: {stop: {n, true_mean, true_p10, reached, views, capped, oracle, ratio,
+    own_path, over_path}}}} for the stops "calibrated", "own" and "true" (the planner's first
+    view at true coverage >= alpha, from its ``stop="true"`` episode)."""
     done = succeeded(units, results)
+    # Views to each level of the episodes run with the true stop: the oracle's ("reference")
+    # and each planner's ("true"), by (planner, object, first view).
+    reach: dict[tuple[str, str, int], dict[float, int]] = {}
+    finals: dict[tuple[str, str, int], dict[float, float]] = {}
     for u, r in done:
-        if u.params.label == "reference" and not r.unreachable:
-            key = (u.params.source.object_id, u.params.seed)
-            oracle[key] = {a: first_reach(r.coverage_true, a) or cfg.max_views
-                           for a in cfg.alphas}
+        if u.params.label in ("reference", "true") and not r.unreachable:
+            key = (u.params.planner, u.params.source.object_id, u.params.seed)
+            reach[key] = {a: first_reach(r.coverage_true, a) or cfg.max_views
+                          for a in cfg.alphas}
+            finals[key] = {a: r.coverage_true[reach[key][a] - 1] for a in cfg.alphas}
+
+    def cell(alpha: float, true: np.ndarray, views: np.ndarray, capped: np.ndarray,
+             oracle: np.ndarray, path: np.ndarray) -> dict:
+        n = len(true)
+        if not n:
+            return dict.fromkeys(("true_mean", "true_p10", "reached", "views", "capped",
+                                  "oracle", "ratio", "own_path", "over_path"), None) | {"n": 0}
+
+        def mean(a: np.ndarray) -> float | None:
+            return float(np.nanmean(a)) if np.isfinite(a).any() else None
+
+        at_stop, best, least = float(views.mean()), mean(oracle), mean(path)
+        return {"n": n, "true_mean": float(true.mean()),
+                "true_p10": float(np.percentile(true, 10)),
+                "reached": float((true >= alpha - 1e-12).mean()), "views": at_stop,
+                "capped": float(capped.mean()), "oracle": best, "own_path": least,
+                "ratio": at_stop / best if best else None,
+                "over_path": at_stop / least if least else None}
+
+    def lookup(table: dict, planner: str, u: Unit[EpisodeParams], alpha: float) -> float:
+        return table.get((planner, u.params.source.object_id, u.params.seed),
+                         {}).get(alpha, np.nan)
+
     out: dict = {}
     for planner in cfg.planners:
         out[planner] = {}
@@ -220,25 +255,19 @@ def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConf
                 eps = [(u, r) for u, r in done
                        if u.params.planner == planner and u.params.stop == stop
                        and abs(u.params.alpha - alpha) < 1e-9 and not r.unreachable]
-                true = np.array([r.coverage_true[-1] for _, r in eps])
-                views = np.array([r.views for _, r in eps], float)
-                best = np.array([oracle.get((u.params.source.object_id,
-                                             u.params.seed), {}).get(alpha, np.nan)
-                                 for u, _ in eps], float)
-                n = len(eps)
-                out[planner][str(alpha)][stop] = {
-                    "n": n,
-                    "true_mean": float(true.mean()) if n else None,
-                    "true_p10": float(np.percentile(true, 10)) if n else None,
-                    "reached": float((true >= alpha - 1e-12).mean()) if n else None,
-                    "views": float(views.mean()) if n else None,
-                    "capped": float(np.mean([r.stopped_by == "cap" for _, r in eps]))
-                    if n else None,
-                    "oracle": float(np.nanmean(best)) if n and np.isfinite(best).any() else None,
-                }
-                cell = out[planner][str(alpha)][stop]
-                cell["ratio"] = (cell["views"] / cell["oracle"]
-                                 if cell["oracle"] else None)
+                out[planner][str(alpha)][stop] = cell(
+                    alpha, np.array([r.coverage_true[-1] for _, r in eps]),
+                    np.array([r.views for _, r in eps], float),
+                    np.array([r.stopped_by == "cap" for _, r in eps]),
+                    np.array([lookup(reach, REFERENCE, u, alpha) for u, _ in eps], float),
+                    np.array([lookup(reach, planner, u, alpha) for u, _ in eps], float))
+            paths = [(u, r) for u, r in done if u.params.planner == planner
+                     and u.params.label == "true" and not r.unreachable]
+            views = np.array([lookup(reach, planner, u, alpha) for u, _ in paths], float)
+            out[planner][str(alpha)]["true"] = cell(
+                alpha, np.array([lookup(finals, planner, u, alpha) for u, _ in paths], float),
+                views, np.array([first_reach(r.coverage_true, alpha) is None for _, r in paths]),
+                np.array([lookup(reach, REFERENCE, u, alpha) for u, _ in paths], float), views)
     return out
 
 
@@ -249,7 +278,7 @@ def _f(value: float | None, digits: int = 2) -> str:
 def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
     header = ["Planner", "Target", "Stop", "Episodes", "True cov. at stop (mean)",
               "10th percentile", "Stopped at >= target", "Capped", "Views at stop",
-              "Oracle views", "Ratio"]
+              "Oracle views", "Ratio", "Over the true stop"]
     rows = []
     for planner, by_alpha in summary.items():
         for alpha, by_stop in by_alpha.items():
@@ -258,15 +287,20 @@ def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
                              str(c["n"]), _f(c["true_mean"], 3), _f(c["true_p10"], 3),
                              "—" if c["reached"] is None else f"{100 * c['reached']:.0f} %",
                              "—" if c["capped"] is None else f"{100 * c['capped']:.0f} %",
-                             _f(c["views"]), _f(c["oracle"]), _f(c["ratio"])])
+                             _f(c["views"]), _f(c["oracle"]), _f(c["ratio"]),
+                             _f(c["over_path"])])
     return Table("IX", "Stopping at a coverage target: the calibrated lower bound against the "
                  "paper's own estimate", header, rows,
                  [f"the calibrated stop ends an episode when the lower bound on the true "
                   "coverage reaches the target (fitted on training objects so that it fires "
                   f"below the target in at most {cfg.delta:.0%} of such episodes); 'own': "
-                  "when the planner's own estimate does. Capped: the rule never fired within "
-                  f"{cfg.max_views} views. Views at stop over the oracle's views to the target "
-                  "on the same object and first view (mean over mean)."])
+                  "when the planner's own estimate does; 'true': at the planner's first view whose "
+                  "true coverage reaches the target (a perfect stop on the same path: no rule "
+                  "can stop earlier at the target). Capped: the rule never fired within "
+                  f"{cfg.max_views} views. Ratio: views at stop over the oracle's views to the "
+                  "target on the same object and first view; over the true stop: over the "
+                  "planner's own views to the target (the stop rule's own cost; mean over "
+                  "mean)."])
 
 
 def reliability_figure(ctx: Context, units: list[Unit[EpisodeParams]], results: list,
@@ -317,6 +351,7 @@ def findings(summary: dict, cfg: StoppingConfig) -> list[str]:
     for planner, by_alpha in summary.items():
         cal = [by_alpha[str(a)]["calibrated"] for a in cfg.alphas]
         own = [by_alpha[str(a)]["own"] for a in cfg.alphas]
+        true = [by_alpha[str(a)]["true"] for a in cfg.alphas]
         if all(c["reached"] is not None for c in cal + own):
             lines.append(
                 f"{planner_spec(planner).label}: stopped at true coverage >= the target in "
@@ -324,5 +359,9 @@ def findings(summary: dict, cfg: StoppingConfig) -> list[str]:
                 "the calibrated stop (own estimate: "
                 + " / ".join(f"{100 * c['reached']:.0f}" for c in own) + " %), at "
                 + " / ".join(_f(c["ratio"]) for c in cal) + "x the oracle's views "
-                f"(levels {', '.join(f'{round(100 * a)}%' for a in cfg.alphas)}).")
+                f"(levels {', '.join(f'{round(100 * a)}%' for a in cfg.alphas)}); "
+                "a perfect stop on the same path takes "
+                + " / ".join(_f(c["ratio"]) for c in true) + "x, so the calibrated stop "
+                "costs " + " / ".join(_f(c["over_path"]) for c in cal) + "x the views the "
+                "path needs.")
     return lines

@@ -44,7 +44,8 @@ class ChoiceContext(CoverageCounts):
     candidates: np.ndarray
     """(n, 4, 4) camera_to_world of the candidates."""
     gains: np.ndarray
-    """(n,) int: newly covered target voxels of each candidate, |X_V' ∩ (X − X_V^{1:k})|."""
+    """(n,) newly covered target voxels of each candidate, |X_V' ∩ (X − X_V^{1:k})| (int; a
+    float sum of their weights with ``CoverageSettings.confidence_weight``)."""
     view_voxels: np.ndarray
     """(n, M) bool: the voxels X_V' each candidate sees (majority rule)."""
     target: np.ndarray

@@ -1,0 +1,107 @@
+"""Views to 70 / 80 / 90 % true coverage of planners with options set: does an option pay?
+
+One episode per object and planner (``--stop true``, seed 0, like Table II-b), first on the
+real scans of ``--meshes`` (one ``mesh.obj`` per sub-folder), then on the first
+``--procedural`` held-out objects of Table II (one class after another), and a table of the
+mean views to each level and their ratio to the oracle's, per group. A planner is a
+registered name with options by their flat names (the CLI's flags without ``--``) after ``@``::
+
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/planner_options.py --meshes \\
+        ../shared/data/real-dev --procedural 6 --planners \\
+        "active-hof;active-hof@confidence_weight=0.5;active-hof@confidence_weight=1"
+
+The last line printed is the whole result as JSON. docs/planning.md ("Planning on the
+confidence") has the figures that decided ``confidence_weight``'s default.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
+
+from activehof.data.default import RECIPES  # noqa: E402
+from activehof.data.sources import procedural_sources, round_robin  # noqa: E402
+from activehof.model.predictor import load_predictor  # noqa: E402
+from activehof.objects.mesh import load_mesh  # noqa: E402
+from activehof.planning.episode import EpisodeSettings  # noqa: E402
+from activehof.planning.registry import PlannerSpec, planner_spec  # noqa: E402
+from activehof.planning.scene import PlanningScene, plan  # noqa: E402
+
+LEVELS = (0.7, 0.8, 0.9)
+
+
+def parse_planner(text: str) -> PlannerSpec:
+    """``name`` or ``name@option=value,...`` (values as numbers where they parse as one)."""
+    name, _, rest = text.partition("@")
+    values: dict[str, object] = {}
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        try:
+            values[key] = float(value) if "." in value else int(value)
+        except ValueError:
+            values[key] = value
+    return planner_spec(name).configured(**values) if values else planner_spec(name)
+
+
+def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimesh.Trimesh]]:
+    """(group, id, mesh) of the real scans, then of the procedural held-out objects."""
+    out = [("real", p.parent.name, load_mesh(p))
+           for p in sorted(meshes.glob("*/mesh.obj"))] if meshes else []
+    sources = [s for s in procedural_sources(RECIPES["full"][0], 0.2, seed=0)
+               if s.split == "test"]
+    out += [("procedural", s.object_id, s.make_mesh())
+            for s in round_robin(sources, lambda s: s.class_name)[:procedural]]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--planners", required=True,
+                        help="planners separated by ';', each NAME or NAME@option=value,...")
+    parser.add_argument("--meshes", type=Path, default=None)
+    parser.add_argument("--procedural", type=int, default=0)
+    parser.add_argument("--model", default="default")
+    parser.add_argument("--size", type=int, default=128)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    texts = [t for t in args.planners.split(";") if t]
+    specs = {"oracle": planner_spec("oracle"), **{t: parse_planner(t) for t in texts}}
+    predictor = load_predictor(args.model, device="cpu")
+    settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=args.seed)
+    print("CPU:", cpu_model(), flush=True)
+    views: dict[str, dict[str, list[list[int]]]] = {}
+    for group, object_id, mesh in objects(args.meshes, args.procedural):
+        scene = PlanningScene.from_mesh(mesh, args.size, seed=args.seed)
+        row = {}
+        for text, spec in specs.items():
+            record, _ = plan(scene, spec, settings, None if text == "oracle" else predictor)
+            row[text] = [record.views_to(a) or settings.max_views for a in LEVELS]
+            views.setdefault(group, {}).setdefault(text, []).append(row[text])
+        print(group, object_id, row, flush=True)
+    result: dict[str, dict] = {}
+    for group, by_planner in views.items():
+        oracle = np.mean(by_planner["oracle"], axis=0)
+        print(f"\n{group} ({len(by_planner['oracle'])} objects)\n"
+              "| planner | views to 70 / 80 / 90 % | x oracle |\n|---|---|---|")
+        result[group] = {}
+        for text, per_object in by_planner.items():
+            mean = np.mean(per_object, axis=0)
+            result[group][text] = {"views": mean.round(2).tolist(),
+                                   "ratio": (mean / oracle).round(2).tolist(),
+                                   "per_object": per_object}
+            print(f"| {text} | {' / '.join(f'{v:.2f}' for v in mean)} | "
+                  f"{' / '.join(f'{r:.2f}' for r in mean / oracle)} |")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
