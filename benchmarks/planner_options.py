@@ -8,10 +8,11 @@ registered name with options by their flat names (the CLI's flags without ``--``
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/planner_options.py --meshes \\
         ../shared/data/real-dev --procedural 6 --planners \\
-        "active-hof;active-hof@confidence_weight=0.5;active-hof@confidence_weight=1"
+        "active-hof;active-hof@visibility=hpr;active-hof-hull@carve_fraction=0.2"
 
-The last line printed is the whole result as JSON. docs/planning.md ("Planning on the
-confidence") has the figures that decided ``confidence_weight``'s default.
+The last line printed is the whole result as JSON. It decided against planning on the
+belief's mask confidence (docs/planning.md, "Planning on the confidence": measured at commit
+1d928af, whose ``confidence_weight`` option was then removed).
 """
 
 from __future__ import annotations

@@ -51,9 +51,6 @@ class ActiveHOFConfig:
     by spread over W (0 = exact ties only)."""
     explore_after: float = 1.0
     """Own coverage estimate from which near-ties count (the registry sets the target α)."""
-    confidence_weight: float = 0.0
-    """Weigh each new voxel in the gain by its mask confidence
-    (:attr:`~activehof.planning.greedy.CoverageSettings.confidence_weight`); 0 = Algorithm 1."""
     depth_fusion: DepthFusionConfig | None = None
     """Correct P with the measured depth of every image so far
     (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
@@ -90,5 +87,4 @@ def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,
         belief = CarvedBelief(prediction, fusion, config.n_points, config.seed)
     choice = choice or GreedyChoice(config.tie_tolerance, config.explore_after)
     return CoveragePlanner(name, belief, choice,
-                           CoverageSettings(config.resolution, config.reference_views,
-                                            config.confidence_weight), viewspace)
+                           CoverageSettings(config.resolution, config.reference_views), viewspace)

@@ -44,8 +44,7 @@ class ChoiceContext(CoverageCounts):
     candidates: np.ndarray
     """(n, 4, 4) camera_to_world of the candidates."""
     gains: np.ndarray
-    """(n,) newly covered target voxels of each candidate, |X_V' ∩ (X − X_V^{1:k})| (int; a
-    float sum of their weights with ``CoverageSettings.confidence_weight``)."""
+    """(n,) int: newly covered target voxels of each candidate, |X_V' ∩ (X − X_V^{1:k})|."""
     view_voxels: np.ndarray
     """(n, M) bool: the voxels X_V' each candidate sees (majority rule)."""
     target: np.ndarray

@@ -27,12 +27,7 @@ from activehof.capture.sensor import Observation, require_object_in_view
 from activehof.geometry.viewspace import ViewSpace
 from activehof.geometry.visibility import PointSet
 from activehof.geometry.voxels import VoxelGrid
-from activehof.model.calibration import (
-    Evidence,
-    PlannerCalibration,
-    evidence_after,
-    mask_confidence,
-)
+from activehof.model.calibration import Evidence, PlannerCalibration, evidence_after
 from activehof.planning.base import EstimatesViewsLeft, check_candidates
 from activehof.planning.belief import ShapeBelief
 from activehof.planning.choice import ChoiceContext, ChoiceRule, GreedyChoice
@@ -50,30 +45,12 @@ class CoverageSettings:
     """X keeps only voxels seen from one of this many Fibonacci views of W (the paper's
     externally-visible assumption), so the coverage estimate can reach 1. 0 = every voxel of P
     (Algorithm 1 to the letter)."""
-    confidence_weight: float = 0.0
-    """W: a newly covered voxel counts ``1 - W (1 - c)`` in the gain the choice rule reads, c
-    the mean mask confidence of its points (:func:`voxel_confidence`); 0 = each counts 1."""
 
     def __post_init__(self) -> None:
         if self.resolution < 2:
             raise ValueError(f"voxel resolution must be >= 2 per edge, got {self.resolution}")
         if self.reference_views < 0:
             raise ValueError(f"reference_views must be >= 0, got {self.reference_views}")
-        if not 0.0 <= self.confidence_weight <= 1.0:
-            raise ValueError(f"confidence_weight must be in [0, 1], got "
-                             f"{self.confidence_weight}")
-
-
-def voxel_confidence(state: CoverageState, points: np.ndarray,
-                     observations: list[Observation]) -> np.ndarray:
-    """(M,) in [0, 1]: per voxel of X, the mean mask confidence of its points (the share of
-    the images that see a point whose mask holds it; 1 = backed by every silhouette taken)."""
-    confidence = mask_confidence(points, observations)
-    inside = state.inverse >= 0
-    counts = np.bincount(state.inverse[inside], minlength=len(state.voxels))
-    sums = np.bincount(state.inverse[inside], confidence[inside], minlength=len(state.voxels))
-    mean: np.ndarray = np.where(counts > 0, sums / np.maximum(counts, 1), 1.0)
-    return mean
 
 
 class CoveragePlanner:
@@ -203,31 +180,16 @@ class CoveragePlanner:
         self.last_voxels = self.state.view_voxels(self.belief.visibility()(self.current_point_set(),
                                                                           candidates))
         self.last_gains = self.state.gains_of(self.last_voxels)
-        return self.choice.choose(self._choice_context(candidates, self._weighted_gains()))
+        return self.choice.choose(self._choice_context(candidates))
 
-    def _weighted_gains(self) -> np.ndarray | None:
-        """The last candidates' gains with each new voxel weighted by its confidence
-        (``settings.confidence_weight``), or None when every voxel counts 1."""
-        weight = self.settings.confidence_weight
-        if not weight or self.last_voxels is None:
-            return None
-        state = self.coverage()
-        value = 1.0 - weight * (1.0 - voxel_confidence(state, self.points, self._observations))
-        new = self.last_voxels & (state.target & ~state.covered)[None, :]
-        weighted: np.ndarray = new @ value
-        return weighted
-
-    def _choice_context(self, candidates: np.ndarray,
-                        gains: np.ndarray | None = None) -> ChoiceContext:
+    def _choice_context(self, candidates: np.ndarray) -> ChoiceContext:
         """What the choice rule may read for candidates (n, 4, 4) scored by the last
-        ``next_view`` (read-only copies of the planner's state); ``gains``: in place of the
-        voxel counts (the confidence-weighted gains)."""
+        ``next_view`` (read-only copies of the planner's state)."""
         state, taken = self.coverage(), self._taken_voxels
         if self.last_voxels is None or self.last_gains is None or taken is None:
             raise RuntimeError(f"{self.name}: no candidates scored yet; call next_view first")
-        return ChoiceContext.build(candidates, self.last_gains if gains is None else gains,
-                                   self.last_voxels, state.target, state.covered,
-                                   np.stack(self.poses), taken)
+        return ChoiceContext.build(candidates, self.last_gains, self.last_voxels, state.target,
+                                   state.covered, np.stack(self.poses), taken)
 
     def predicted_coverage(self) -> float | None:
         """|X_V^{1:k}| / |X| on the current P."""

@@ -77,14 +77,6 @@ class ActiveHOFOptions(CoverageOptions):
     """The carved planners (``active-hof-hull``, ``active-hof-depth`` and their covers): a
     voxel is carved when more than this share of the images that see it show it empty; 0 = any
     single image (exact masks); about 0.2 for real photographs (docs/captures.md)."""
-    confidence_weight: float = option(
-        0.0, "plan on the belief's confidence: a voxel counts 1 - W (1 - c) in the gain, c = the "
-             "share of the masks that see its points and hold them (0: Algorithm 1, every voxel "
-             "counts 1; 1: a voxel every mask contradicts counts 0)",
-        bounds=Bounds(0, 1), metavar="W")
-    """Weigh each uncovered voxel of X in the greedy gain by ``1 - W (1 - c)``, where c is the
-    mean :func:`~activehof.model.calibration.mask_confidence` of its points; 0 = Algorithm 1.
-    Measured in docs/planning.md ("Planning on the confidence")."""
 
 
 @dataclass(frozen=True)

@@ -186,7 +186,6 @@ class ActiveHOFRecipe:
         config = ActiveHOFConfig(dynamic=self.dynamic, resolution=options.resolution,
                                  visibility=options.visibility, seed=s.seed,
                                  explore_after=s.alpha, tie_tolerance=self.tie_tolerance,
-                                 confidence_weight=options.confidence_weight,
                                  depth_fusion=carved)
         choice = None
         if isinstance(options, ActiveHOFCoverOptions):
