@@ -29,8 +29,8 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
 
-from activehof.data.default import RECIPES  # noqa: E402
-from activehof.data.sources import procedural_sources, round_robin  # noqa: E402
+from activehof.data.default import recipe_sources  # noqa: E402
+from activehof.data.sources import round_robin  # noqa: E402
 from activehof.model.predictor import load_predictor  # noqa: E402
 from activehof.objects.mesh import load_mesh  # noqa: E402
 from activehof.planning.episode import EpisodeSettings  # noqa: E402
@@ -57,8 +57,7 @@ def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimes
     """(group, id, mesh) of the real scans, then of the procedural held-out objects."""
     out = [("real", p.parent.name, load_mesh(p))
            for p in sorted(meshes.glob("*/mesh.obj"))] if meshes else []
-    sources = [s for s in procedural_sources(RECIPES["full"][0], 0.2, seed=0)
-               if s.split == "test"]
+    sources = [s for s in recipe_sources("full") if s.split == "test"]
     out += [("procedural", s.object_id, s.make_mesh())
             for s in round_robin(sources, lambda s: s.class_name)[:procedural]]
     return out

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from activehof.data.build import BuildConfig, build_dataset
 from activehof.data.render import RenderConfig
-from activehof.data.sources import procedural_sources
+from activehof.data.sources import ObjectSource, procedural_sources
 from activehof.data.store import Dataset
 
 CLASSES = ("shoe", "mug", "cup", "bowl", "bottle", "box")
@@ -24,6 +24,12 @@ RECIPES = {
     "full": (dict(zip(CLASSES, (200, 100, 40, 40, 40, 40), strict=True)),
              RenderConfig(views=48, size=128), 10000),
 }
+
+
+def recipe_sources(kind: str) -> list[ObjectSource]:
+    """Every object of the ``kind`` recipe, each with its split (the docs' seed 0 and test
+    share 0.2): what the ``kind`` default dataset holds, with meshes made on the fly."""
+    return procedural_sources(RECIPES[kind][0], 0.2, seed=0)
 
 
 def cache_dir(override: str | Path | None = None) -> Path:
@@ -58,7 +64,7 @@ def default_dataset(kind: str = "quick", cache: str | Path | None = None, worker
     print(f"building the {kind} default dataset into {out} (once; the same as `"
           f"{build_command(kind, out)}`)", file=sys.stderr)
     t0 = time.perf_counter()
-    summary = build_dataset(out, procedural_sources(counts, 0.2, seed=0), config,
+    summary = build_dataset(out, recipe_sources(kind), config,
                             workers=workers, progress=progress)
     size_mb = sum(f.stat().st_size for f in out.rglob("*") if f.is_file()) / 2**20
     print(f"built {summary['objects']} objects in {time.perf_counter() - t0:.0f} s "

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from activehof.configs import Bounds, option
-from activehof.data.default import RECIPES
-from activehof.data.sources import ObjectSource, procedural_sources, round_robin
+from activehof.data.default import recipe_sources
+from activehof.data.sources import ObjectSource, round_robin
 from activehof.experiments.common import (
     FRACTION,
     Context,
@@ -106,8 +106,8 @@ def objects(ctx: Context, split: str) -> list[ObjectSource]:
     if ctx.data is not None:
         sources = dataset_sources(Dataset(ctx.data), split)
     else:
-        counts = RECIPES["quick" if ctx.quick else "full"][0]
-        sources = [s for s in procedural_sources(counts, 0.2, seed=0) if s.split == split]
+        sources = [s for s in recipe_sources("quick" if ctx.quick else "full")
+                   if s.split == split]
     return ctx.limit(round_robin(sources, lambda s: s.class_name), quick_default=2)
 
 
@@ -216,13 +216,10 @@ def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConf
     # Views to each level of the episodes run with the true stop: the oracle's ("reference")
     # and each planner's ("true"), by (planner, object, first view).
     reach: dict[tuple[str, str, int], dict[float, int]] = {}
-    finals: dict[tuple[str, str, int], dict[float, float]] = {}
     for u, r in done:
         if u.params.label in ("reference", "true") and not r.unreachable:
-            key = (u.params.planner, u.params.source.object_id, u.params.seed)
-            reach[key] = {a: first_reach(r.coverage_true, a) or cfg.max_views
-                          for a in cfg.alphas}
-            finals[key] = {a: r.coverage_true[reach[key][a] - 1] for a in cfg.alphas}
+            reach[(u.params.planner, u.params.source.object_id, u.params.seed)] = {
+                a: first_reach(r.coverage_true, a) or cfg.max_views for a in cfg.alphas}
 
     def cell(alpha: float, true: np.ndarray, views: np.ndarray, capped: np.ndarray,
              oracle: np.ndarray, path: np.ndarray) -> dict:
@@ -265,7 +262,8 @@ def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConf
                      and u.params.label == "true" and not r.unreachable]
             views = np.array([lookup(reach, planner, u, alpha) for u, _ in paths], float)
             out[planner][str(alpha)]["true"] = cell(
-                alpha, np.array([lookup(finals, planner, u, alpha) for u, _ in paths], float),
+                alpha, np.array([r.coverage_true[int(k) - 1]
+                                 for (_, r), k in zip(paths, views, strict=True)]),
                 views, np.array([first_reach(r.coverage_true, alpha) is None for _, r in paths]),
                 np.array([lookup(reach, REFERENCE, u, alpha) for u, _ in paths], float), views)
     return out
