@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,9 @@ from activehof.data.render import RenderConfig
 from activehof.data.sources import procedural_sources
 from activehof.data.store import Dataset
 from activehof.experiments import multiview
-from activehof.experiments.common import views_stats
+from activehof.experiments.common import EpisodeConfig, views_stats
 from activehof.experiments.entropy import entropy_maps
+from activehof.experiments.records import to_plain
 from activehof.experiments.registry import EXPERIMENTS
 from activehof.experiments.runner import CACHE_VERSION, Unit, UnitFailure, run_units
 from activehof.experiments.tables import Table
@@ -149,6 +151,24 @@ def test_typed_units_round_trip_through_the_cache_and_another_version_is_recompu
     assert run_units(_cube, units, tmp_path, progress=False) == first
     assert all(p.stat().st_mtime_ns != stamps[p] for p in tmp_path.glob("*.json"))
     assert json.loads((tmp_path / "c1.json").read_text())["version"] == CACHE_VERSION
+
+
+def test_a_calibration_file_s_place_is_not_in_the_digest_but_its_content_is():
+    """Moving the calibration file (or the repository) keeps the cached stopping episodes, a
+    refit (another sha256) reruns them, and a unit without one keeps the digest it had."""
+    config = EpisodeConfig(max_views=6, candidates=None, size=None, gt_points=100,
+                           gt_reference=100, resolution=20)
+
+    def unit(**calibration: str) -> Unit:
+        return Unit("u", replace(config, **calibration))
+
+    here = unit(calibration_file="/a/calibration.json", calibration_sha256="1" * 64)
+    assert unit(calibration_file="/b/moved.json", calibration_sha256="1" * 64).digest \
+        == here.digest
+    assert unit(calibration_file="/a/calibration.json", calibration_sha256="2" * 64).digest \
+        != here.digest
+    assert unit().digest == hashlib.sha256(json.dumps(to_plain(config), sort_keys=True)
+                                           .encode()).hexdigest()[:16]
 
 
 def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):

@@ -21,7 +21,13 @@ from activehof.model.network import MultiHOF
 from activehof.model.predictor import Predictor
 from activehof.objects.mesh import sample_surface
 from activehof.planning.checks import ShrunkSurface
-from activehof.planning.fitted_belief import FittedBelief, FittedPredictor, turned_offset
+from activehof.planning.fitted_belief import (
+    FittedBelief,
+    FittedPredictor,
+    carried_offset,
+    parametrisation,
+    turned_offset,
+)
 from activehof.planning.registry import REGISTRY
 from activehof.reconstruction.fitting import FitConfig, fit, fit_loss, view_targets
 
@@ -201,10 +207,12 @@ def test_fitted_belief_plans_on_the_fitted_prediction(with_handle, no_handle_pre
     assert "active-hof-fit" in REGISTRY and REGISTRY["active-hof-fit"].needs_predictor
 
 
-def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_prediction):
+@pytest.mark.parametrize("carry", ["offset", "points"])
+def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_prediction, carry):
     """Fitting after every view, as a planner's belief does: the first fit is cold, each later
-    one starts from the last offset and takes the warm steps."""
-    config = FitConfig(steps=30, warm_steps=10, lr=1e-2, **FAST)
+    one starts from the last fit (its offset, or its move of the points) and takes the warm
+    steps."""
+    config = FitConfig(steps=30, warm_steps=10, lr=1e-2, warm_carry=carry, **FAST)
     fitted = FittedPredictor(no_handle_prediction, config)
     fitted.reset()
     for observation in with_handle:
@@ -298,9 +306,50 @@ def test_resampled_point_sets_also_regain_the_handle(with_handle, no_handle_pred
     assert in_handle(after).mean() > max(0.04, 4 * in_handle(before).mean())
 
 
+def test_a_points_carry_moves_the_new_prediction_as_the_last_fit_moved_the_old(with_handle):
+    """When the hidden features move (a new view moved theta; here: theta's hidden layers
+    perturbed), the carried offset moves each new point as the last fit moved the nearest old
+    point, closer than the last offset itself does; on unchanged features it gives back
+    the last fit's points."""
+    config = FitConfig(steps=30, lr=1e-2, warm_carry="points", resample=2, **FAST)
+    predictor = predictor_of(cup(False))
+    fitted = FittedPredictor(predictor, config)
+    fitted.reset()
+    for observation in with_handle[:3]:
+        fitted.add(observation)
+    fitted.sample(16)
+    last, moved = fitted.offset, fitted._moved
+    assert last is not None and moved is not None
+    model = predictor.model
+    pooled, yaw = predictor.pooled()
+    x = predictor.unit_ball(config.points * config.resample, config.seed)
+    with torch.no_grad():
+        theta = model.theta(pooled)
+        same = parametrisation("output", pooled, theta, model, x, yaw, config.points)
+        torch.testing.assert_close(
+            same.points(same.start + carried_offset(same, moved, model, yaw, config.carry_ridge)),
+            same.points(same.start + last[0]), atol=2e-4, rtol=0)
+        fan_in, fan_out = model.f_shapes[-1]
+        head = fan_in * fan_out + fan_out  # the output layer's parameters close theta
+        torch.manual_seed(2)
+        moved_theta = theta.clone()
+        moved_theta[:, :-head] *= 1 + 0.3 * torch.randn_like(theta[:, :-head])
+        new = parametrisation("output", pooled, moved_theta, model, x, yaw, config.points)
+        base = new.points(new.start)
+        wanted = moved[1][cKDTree(moved[0].numpy()).query(base.numpy())[1]]
+        carried = carried_offset(new, moved, model, yaw, config.carry_ridge)
+        carry_error = (new.points(new.start + carried) - base - wanted).norm(dim=1).mean()
+        offset_error = (new.points(new.start + last[0]) - base - wanted).norm(dim=1).mean()
+    # measured: 0.29 mm against the offset's 0.59 mm, for moves of 3.9 mm
+    assert float(carry_error) < min(0.75 * float(offset_error),
+                                    0.1 * float(wanted.norm(dim=1).mean()))
+
+
 @pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4), dict(target="z"),
                                  dict(resample=0), dict(warm_steps=-1), dict(patience=-2),
-                                 dict(tolerance=-0.1),
+                                 dict(tolerance=-0.1), dict(warm_carry="both"),
+                                 dict(warm_carry="points", target="code"),
+                                 dict(carry_ridge=-1.0),
                                  dict(lr=-1.0), dict(mask_margin=-1)])
 def test_bad_fit_settings_are_refused(bad):
     with pytest.raises(ValueError, match="fit"):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import functools
 import io
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +18,7 @@ import numpy as np
 
 from activehof.configs import Bounds, option
 from activehof.data.sources import ObjectSource, mesh_folder_sources, round_robin
+from activehof.experiments.records import NOT_IN_DIGEST
 from activehof.experiments.runner import Unit, UnitFailure, UnitFn, run_units
 from activehof.experiments.tables import Table
 from activehof.io import atomic_write_bytes, atomic_write_json
@@ -126,10 +127,11 @@ class EpisodeConfig:
     """RealSense-like depth noise on the simulated camera."""
     fixed_candidates: bool = False
     """One candidate set per episode for every planner."""
-    calibration_file: str | None = None
-    """The calibration the planner's predictor stops on (experiment stopping)."""
+    calibration_file: str | None = field(default=None, metadata=NOT_IN_DIGEST)
+    """The calibration the planner's predictor stops on (experiment stopping). Not in the
+    digest: where the file lies does not change an episode."""
     calibration_sha256: str | None = None
-    """That file's sha256: a refit reruns the episodes."""
+    """That file's sha256, in the digest: a refit reruns the episodes."""
 
 
 def with_dataset_size(cfg, dataset):

@@ -23,14 +23,22 @@ class RecordError(ValueError):
     """Plain data that does not fit the record type it is read as."""
 
 
-def to_plain(value: Any) -> Any:
-    """A dataclass (nested ones too) as JSON data: dicts of field values, lists for tuples."""
+NOT_IN_DIGEST = {"digest": False}
+"""Metadata of a field that only says where something is that another field identifies (a
+file's path beside its sha256): :func:`to_plain` for a digest writes it as None, so that moving
+the file or the repository keeps the cached units."""
+
+
+def to_plain(value: Any, digest: bool = False) -> Any:
+    """A dataclass (nested ones too) as JSON data: dicts of field values, lists for tuples.
+    ``digest``: the data a digest is made of (fields marked :data:`NOT_IN_DIGEST` as None)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: None if digest and f.metadata.get("digest") is False
+                else to_plain(getattr(value, f.name), digest) for f in dataclasses.fields(value)}
     if isinstance(value, (list, tuple)):
-        return [to_plain(v) for v in value]
+        return [to_plain(v, digest) for v in value]
     if isinstance(value, dict):
-        return {str(k): to_plain(v) for k, v in value.items()}
+        return {str(k): to_plain(v, digest) for k, v in value.items()}
     return to_jsonable(value)
 
 

@@ -74,8 +74,9 @@ class Unit(Generic[P]):
 
     @property
     def digest(self) -> str:
-        """sha256 (16 hex digits) of the params as canonical JSON."""
-        text = json.dumps(to_plain(self.params), sort_keys=True)
+        """sha256 (16 hex digits) of the params as canonical JSON (without the fields that only
+        locate a file, ``records.NOT_IN_DIGEST``)."""
+        text = json.dumps(to_plain(self.params, digest=True), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from activehof.capture.sensor import Observation
 from activehof.model.network import MultiHOF, rotation_z
@@ -68,6 +69,9 @@ class FittedPredictor:
         self._fitted: tuple[torch.Tensor, torch.Tensor] | None = None
         self._offset: tuple[torch.Tensor, torch.Tensor] | None = None  # last (delta, yaw)
         self._moments: dict[str, torch.Tensor] = {}  # Adam's state at the end of the last fit
+        # The last fit's move in point space: the network's points then (object frame, N x 3)
+        # and how the fit moved each (the "points" warm carry starts from it).
+        self._moved: tuple[torch.Tensor, torch.Tensor] | None = None
 
     @property
     def num_views(self) -> int:
@@ -87,7 +91,7 @@ class FittedPredictor:
     def reset(self, origin: np.ndarray | None = None) -> None:
         self.predictor.reset(origin=origin)
         self.records, self._views, self._observations, self._fitted = [], [], [], None
-        self._offset, self._moments = None, {}
+        self._offset, self._moments, self._moved = None, {}, None
 
     def add(self, observation: Observation) -> None:
         self.predictor.add(observation)
@@ -129,32 +133,53 @@ class FittedPredictor:
         x = predictor.unit_ball(self.config.points * self.config.resample, self.config.seed)
         with torch.no_grad():
             theta = model.theta(pooled)
-        start, to_theta, decode = _parametrisation(self.config.target, pooled, theta, model,
-                                                   x, yaw, self.config.points)
+        space = parametrisation(self.config.target, pooled, theta, model, x, yaw,
+                                 self.config.points)
         warm = self.config.warm_steps is not None and self._offset is not None
         init, moments = None, None
         if self._offset is not None and warm:
             angle = self._offset[1] - yaw
-            init = turned_offset(self._offset[0], self.config.target, model, angle)
             moments = turned_moments(self._moments, self.config.target, model, angle)
-        result: FitResult = fit(decode, start, views, self.config, init,
+            if self.config.warm_carry == "points" and self._moved is not None:
+                init = carried_offset(space, self._moved, model, yaw, self.config.carry_ridge)
+            else:
+                init = turned_offset(self._offset[0], self.config.target, model, angle)
+        result: FitResult = fit(space.decode, space.start, views, self.config, init,
                                 self.config.warm_steps if warm else None, moments)
         self._offset, self._moments = (result.delta, yaw), result.moments
         with torch.no_grad():
-            fitted = to_theta(start + result.delta)
+            fitted = space.to_theta(space.start + result.delta)
+            if self.config.warm_carry == "points":
+                before = space.points(space.start)
+                self._moved = (before, space.points(space.start + result.delta) - before)
         self.records.append(FitRecord(len(views), result.loss_before, result.loss_after,
                                       time.perf_counter() - t0, result.steps, warm,
                                       result.cpu_seconds))
         return fitted.detach(), yaw
 
 
-def _parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, model: MultiHOF,
-                     x: torch.Tensor, yaw: torch.Tensor, chunk: int
-                     ) -> tuple[torch.Tensor, Callable[[torch.Tensor], torch.Tensor],
-                                Callable[[torch.Tensor], torch.Tensor]]:
-    """(start parameters, their map to theta (1, |theta|), their map to the object-frame
-    points (chunk, 3)) for a fit target. x (1, R * chunk, 3): the unit-ball points; each call
-    of the map takes the next of their R sets of ``chunk`` in turn."""
+@dataclass
+class Parametrisation:
+    """What a fit moves and how it makes points of it (:func:`parametrisation`)."""
+
+    start: torch.Tensor
+    """The network's parameters the fit starts from (its offset is added to them)."""
+    to_theta: Callable[[torch.Tensor], torch.Tensor]
+    """Parameters -> theta (1, |theta|)."""
+    decode: Callable[[torch.Tensor], torch.Tensor]
+    """Parameters -> the object-frame points (chunk, 3) of the next of the R point sets."""
+    points: Callable[[torch.Tensor], torch.Tensor]
+    """Parameters -> the object-frame points (R * chunk, 3) of all the sets."""
+    chunk: int
+    """The points of one set."""
+    features: torch.Tensor | None = None
+    """(hidden, R * chunk) the output layer's input features (target ``"output"`` only)."""
+
+
+def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, model: MultiHOF,
+                     x: torch.Tensor, yaw: torch.Tensor, chunk: int) -> Parametrisation:
+    """The parametrisation of a fit target. x (1, R * chunk, 3): the unit-ball points; each call
+    of ``decode`` takes the next of their R sets of ``chunk`` in turn."""
     calls = [0]
 
     def part() -> slice:
@@ -166,10 +191,11 @@ def _parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mod
     if target in ("code", "theta"):
         to_theta = model.theta if target == "code" else _same
 
-        def decode(params: torch.Tensor) -> torch.Tensor:
-            return model.to_world(model.apply_f(to_theta(params), x[:, part()]), yaw)[0]
+        def points_of(params: torch.Tensor, which: slice = slice(None)) -> torch.Tensor:
+            return model.to_world(model.apply_f(to_theta(params), x[:, which]), yaw)[0]
 
-        return (pooled if target == "code" else theta), to_theta, decode
+        return Parametrisation(pooled if target == "code" else theta, to_theta,
+                               lambda params: points_of(params, part()), points_of, chunk)
     # Only the output layer moves: the features entering it are fixed, computed once, so a
     # step costs one (N, hidden) x (hidden, 3) product instead of f_theta's whole pass.
     fan_in, fan_out = model.f_shapes[-1]
@@ -181,12 +207,44 @@ def _parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mod
     with torch.no_grad():
         features = model.apply_f(theta, x, hidden=True)[0].T.contiguous()
 
-    def output(params: torch.Tensor) -> torch.Tensor:
+    def output(params: torch.Tensor, which: slice = slice(None)) -> torch.Tensor:
         w = params[0, :fan_in * fan_out].view(fan_in, fan_out)
-        out = (w.T @ features[:, part()]).T + params[0, fan_in * fan_out:]
+        out = (w.T @ features[:, which]).T + params[0, fan_in * fan_out:]
         return model.to_world(out[None], yaw)[0]
 
-    return theta[:, -head:], lambda params: torch.cat([body, params], 1), output
+    return Parametrisation(theta[:, -head:], lambda params: torch.cat([body, params], 1),
+                           lambda params: output(params, part()), output, chunk, features)
+
+
+def carried_offset(space: Parametrisation, moved: tuple[torch.Tensor, torch.Tensor],
+                   model: MultiHOF, yaw: torch.Tensor, ridge: float) -> torch.Tensor:
+    """The output-layer offset that moves the new prediction's points as the last fit moved the
+    last prediction's nearest ones (``FitConfig(warm_carry="points")``).
+
+    ``moved``: (the last network points (N, 3), how the last fit moved each (N, 3)), object
+    frame. Each new point takes the move of the nearest last point, turned into the frame and
+    units f_theta predicts in; the offset (weights and bias, (hidden + 1) x 3) is the ridge
+    solution on the first point set's features, solved in the dual (chunk x chunk: 1024 x 1024
+    instead of the features' 1025 x 1025 over all 4096 points)."""
+    if space.features is None:
+        raise ValueError("a points carry needs the fit target 'output'")
+    last, shift = moved
+    new = space.points(space.start)
+    nearest = cKDTree(last.double().cpu().numpy()).query(new.double().cpu().numpy())[1]
+    # to_world maps outputs o to scale * R(yaw) o + offset, so a move d is R(yaw)^T d / scale.
+    turn = rotation_z(yaw.to(shift.dtype))[0]
+    wanted = shift[torch.as_tensor(nearest, device=shift.device)] @ turn \
+        / model.config.output_scale_m
+    chunk = space.chunk
+    h = torch.cat([space.features[:, :chunk].T, space.features.new_ones(chunk, 1)], 1).double()
+    gram = h @ h.T
+    gram.diagonal().add_(ridge * float(gram.diagonal().mean()))
+    delta = (h.T @ torch.linalg.solve(gram, wanted[:chunk].double())).to(space.start.dtype)
+    fan_in, fan_out = model.f_shapes[-1]
+    out = torch.zeros_like(space.start)
+    out[0, :fan_in * fan_out] = delta[:fan_in].reshape(-1)
+    out[0, fan_in * fan_out:] = delta[fan_in]
+    return out
 
 
 def _same(params: torch.Tensor) -> torch.Tensor:

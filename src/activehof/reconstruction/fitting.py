@@ -44,6 +44,10 @@ FitTarget = Literal["code", "theta", "output"]
 """What the fit moves: the pooled code z_* (through g2), all of theta, or only the parameters
 of f_theta's output layer (a small offset of a linear map of fixed hidden features)."""
 
+WarmCarry = Literal["offset", "points"]
+"""What a warm fit carries from the last one: the moved parameters' offset, or the way the last
+fit moved the points (planning/fitted_belief.py)."""
+
 
 @dataclass(frozen=True)
 class FitConfig:
@@ -54,6 +58,15 @@ class FitConfig:
     warm_steps: int | None = 20
     """Adam steps of a fit warm-started from the last fit's offset (the belief's fit after each
     new image, planning/fitted_belief.py; None: every fit starts cold, from a zero offset)."""
+    warm_carry: WarmCarry = "offset"
+    """How a warm fit starts from the last one (:data:`WarmCarry`): ``"offset"`` adds the last
+    fit's offset of the moved parameters (turned with the frame f_theta predicts in);
+    ``"points"`` (target ``"output"`` only) starts from the offset that moves the new
+    prediction's points as the last fit moved the old prediction's nearest points (a ridge
+    solve on the new hidden features: the offset's meaning moves with the features)."""
+    carry_ridge: float = 1e-3
+    """The ridge of the ``"points"`` carry, relative to the mean squared norm of a point's
+    features (larger: a smaller offset that follows the last fit's moves less closely)."""
     patience: int = 0
     """Stop early when the lowest loss has not fallen by ``tolerance`` (relative) for this many
     steps (0: always take every step)."""
@@ -101,9 +114,16 @@ class FitConfig:
         if self.target not in ("code", "theta", "output"):
             raise ValueError(f"fit target must be 'code', 'theta' or 'output', got "
                              f"{self.target!r}")
+        if self.warm_carry not in ("offset", "points"):
+            raise ValueError(f"fit warm carry must be 'offset' or 'points', got "
+                             f"{self.warm_carry!r}")
+        if self.warm_carry == "points" and self.target != "output":
+            raise ValueError("a warm carry of 'points' needs the fit target 'output' (the "
+                             f"offset solved for is the output layer's), got {self.target!r}")
         if min(self.lr, self.inside_weight, self.cover_weight, self.depth_weight,
-               self.prior_weight, self.tolerance) < 0 or self.mask_margin < 0:
-            raise ValueError("fit learning rate, weights, tolerance and mask margin must be >= 0")
+               self.prior_weight, self.tolerance, self.carry_ridge) < 0 or self.mask_margin < 0:
+            raise ValueError("fit learning rate, weights, tolerance, carry ridge and mask margin "
+                             "must be >= 0")
 
 
 @dataclass
