@@ -4,11 +4,12 @@ One episode per object and planner (``--stop true``, seed 0, like Table II-b), f
 real scans of ``--meshes`` (one ``mesh.obj`` per sub-folder), then on the first
 ``--procedural`` held-out objects of Table II (one class after another), and a table of the
 mean views to each level and their ratio to the oracle's, per group. A planner is a
-registered name with options by their flat names (the CLI's flags without ``--``) after ``@``::
+registered name with options by their flat names (the CLI's flags without ``--``), each after
+an ``@`` (``registry.planner_spec``)::
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/planner_options.py --meshes \\
         ../shared/data/real-dev --procedural 6 --planners \\
-        "active-hof;active-hof@visibility=hpr;active-hof-hull@carve_fraction=0.2"
+        "active-hof;active-hof@visibility=hpr@resolution=32;active-hof-hull@carve_fraction=0.2"
 
 The last line printed is the whole result as JSON. It decided against planning on the
 belief's mask confidence (docs/planning.md, "Planning on the confidence": measured at commit
@@ -34,23 +35,10 @@ from activehof.data.sources import round_robin  # noqa: E402
 from activehof.model.predictor import load_predictor  # noqa: E402
 from activehof.objects.mesh import load_mesh  # noqa: E402
 from activehof.planning.episode import EpisodeSettings  # noqa: E402
-from activehof.planning.registry import PlannerSpec, planner_spec  # noqa: E402
+from activehof.planning.registry import planner_spec  # noqa: E402
 from activehof.planning.scene import PlanningScene, plan  # noqa: E402
 
 LEVELS = (0.7, 0.8, 0.9)
-
-
-def parse_planner(text: str) -> PlannerSpec:
-    """``name`` or ``name@option=value,...`` (values as numbers where they parse as one)."""
-    name, _, rest = text.partition("@")
-    values: dict[str, object] = {}
-    for item in filter(None, rest.split(",")):
-        key, _, value = item.partition("=")
-        try:
-            values[key] = float(value) if "." in value else int(value)
-        except ValueError:
-            values[key] = value
-    return planner_spec(name).configured(**values) if values else planner_spec(name)
 
 
 def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimesh.Trimesh]]:
@@ -66,7 +54,7 @@ def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimes
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planners", required=True,
-                        help="planners separated by ';', each NAME or NAME@option=value,...")
+                        help="planners separated by ';', each NAME or NAME@option=value@...")
     parser.add_argument("--meshes", type=Path, default=None)
     parser.add_argument("--procedural", type=int, default=0)
     parser.add_argument("--model", default="default")
@@ -74,7 +62,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     texts = [t for t in args.planners.split(";") if t]
-    specs = {"oracle": planner_spec("oracle"), **{t: parse_planner(t) for t in texts}}
+    specs = {"oracle": planner_spec("oracle"), **{t: planner_spec(t) for t in texts}}
     predictor = load_predictor(args.model, device="cpu")
     settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=args.seed)
     print("CPU:", cpu_model(), flush=True)

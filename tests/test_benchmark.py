@@ -126,7 +126,8 @@ def test_benchmark_writes_a_leaderboard_and_resumes(tmp_path):
     box.export(meshes / "box-a.obj")
     cyl = trimesh.creation.cylinder(radius=0.03, height=0.08)
     cyl.export(meshes / "can-b.obj")
-    cfg = BenchmarkConfig(suite="folder", planners=("random", "uniform", "oracle"),
+    cfg = BenchmarkConfig(suite="folder", planners=("random", "uniform", "oracle",
+                                                    "oracle@resolution=8"),
                           reference="uniform", max_views=3, candidates=4, size=32,
                           gt_points=300, gt_reference=16, budgets=(1, 3))
     ctx = Context(out=tmp_path / "out", meshes=meshes, progress=False, command="test")
@@ -139,7 +140,8 @@ def test_benchmark_writes_a_leaderboard_and_resumes(tmp_path):
     assert board["suite"] == "folder" and board["version"] == 1
     cov = board["summary"]["all"]["oracle"]["cov@3"]
     assert cov["n"] == 2 and 0 < cov["mean"] <= 1 and len(cov["ci95"]) == 2
-    assert set(board["paired"]) == {"random", "oracle"}
+    assert set(board["paired"]) == {"random", "oracle", "oracle@resolution=8"}
+    assert board["summary"]["all"]["oracle@resolution=8"]["cov@3"]["n"] == 2
     assert "Paired differences" in (ctx.out / "leaderboard.md").read_text()
     cached = sorted(p.stat().st_mtime_ns for p in (ctx.out / "units").glob("*.json"))
     run(ctx, cfg)  # resumes: every unit is read back, none recomputed
@@ -169,14 +171,20 @@ def test_a_planner_s_revision_enters_only_its_own_unit_digests(tmp_path, monkeyp
     meshes = tmp_path / "meshes"
     meshes.mkdir()
     trimesh.creation.box(extents=(0.08, 0.06, 0.05)).export(meshes / "box-a.obj")
-    cfg = BenchmarkConfig(suite="folder", planners=("pb-nbv", "random"), max_views=3,
-                          budgets=(1,))
+    cfg = BenchmarkConfig(suite="folder", planners=("pb-nbv", "random", "pb-nbv@sectors=1"),
+                          max_views=3, budgets=(1,))
     ctx = Context(out=tmp_path / "out", meshes=meshes, progress=False)
     objects = suite_objects(get_suite("folder"), meshes)
     before = {u.params.planner: u for u in benchmark.make_units(ctx, cfg, objects, None)}
     assert before["pb-nbv"].params.label == f"revision {benchmark.REVISIONS['pb-nbv']}"
     assert before["random"].params.label == ""
+    # a setting of pb-nbv is its own unit, with pb-nbv's revision and a file-safe key
+    variant = before["pb-nbv@sectors=1"]
+    assert variant.params.label == before["pb-nbv"].params.label
+    assert variant.key == "box-a__pb-nbv+sectors=1__s0"
+    assert variant.digest != before["pb-nbv"].digest
     monkeypatch.setitem(benchmark.REVISIONS, "pb-nbv", benchmark.REVISIONS["pb-nbv"] + 1)
     after = {u.params.planner: u for u in benchmark.make_units(ctx, cfg, objects, None)}
     assert after["pb-nbv"].digest != before["pb-nbv"].digest  # its cached units are stale
     assert after["random"].digest == before["random"].digest
+    assert after["pb-nbv@sectors=1"].digest != variant.digest

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from typing import Literal
 
 import numpy as np
@@ -116,6 +117,32 @@ def test_make_planner_builds_with_the_options_of_the_spec(box_mesh):
     info = make_planner(planner_spec("info-gain").configured(ig_metric="average-entropy"),
                         scene.viewspace)
     assert info.metric == "average-entropy"  # type: ignore[attr-defined]
+
+
+def test_options_written_in_a_planner_s_name_are_read_as_their_types_and_reach_it(box_mesh):
+    scene = PlanningScene.from_mesh(box_mesh, size=32, gt_points=200, gt_reference=16)
+    pb = make_planner(planner_spec("pb-nbv@sectors=2@max_clusters=3"), scene.viewspace)
+    assert (pb.config.beta, pb.config.t_max) == (2, 3)  # type: ignore[attr-defined]
+    assert make_planner("pb-nbv", scene.viewspace).config.beta == 4  # type: ignore[attr-defined]
+    spec = planner_spec("active-hof@visibility=hpr@resolution=32")
+    assert (spec.options.visibility, spec.options.resolution) == ("hpr", 32)  # type: ignore
+    # the name's own settings override the defaults given beside it (an experiment's config)
+    assert planner_spec("oracle@resolution=9", resolution=7).options.resolution == 9  # type: ignore
+    assert planner_spec("oracle", resolution=7).options.resolution == 7  # type: ignore
+
+
+@pytest.mark.parametrize("name, message", [
+    ("pb-nbv@beta=2", "one of its options (sectors, max_clusters)"),
+    ("pb-nbv@sectors", "write pb-nbv@OPTION=VALUE"),
+    ("pb-nbv@sectors=two", "takes a whole number, got 'two'"),
+    ("pb-nbv@sectors=0", "sectors must be at least 1"),
+    ("random@seed=1", "no options"),
+    ("active-hof@visibility=fastest", "choose one of 'fast', 'hpr'"),
+    ("nope@sectors=2", "unknown planner 'nope'"),
+])
+def test_a_bad_option_in_a_planner_s_name_is_refused_naming_it(name, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        planner_spec(name)
 
 
 # --- a toy planner with an option of its own ------------------------------------------------

@@ -67,10 +67,10 @@ class EpisodeParams:
                                fixed_candidates=cfg.fixed_candidates)
 
     def spec(self) -> PlannerSpec:
-        """The planner with the options of the config (the others' defaults)."""
+        """The planner with the options of the config (the others' defaults; options written
+        in the planner's name, ``pb-nbv@sectors=2``, override the config's)."""
         cfg = self.config
-        return planner_spec(self.planner).configured(resolution=cfg.resolution,
-                                                     ig_metric=cfg.ig_metric)
+        return planner_spec(self.planner, resolution=cfg.resolution, ig_metric=cfg.ig_metric)
 
 
 @dataclass(frozen=True)

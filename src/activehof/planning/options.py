@@ -40,7 +40,7 @@ class PlannerOptions:
 
 @dataclass(frozen=True)
 class NoOptions(PlannerOptions):
-    """A planner with nothing to set (random, uniform, pb-nbv: their seed is the episode's)."""
+    """A planner with nothing to set (random, uniform: their seed is the episode's)."""
 
 
 @dataclass(frozen=True)
@@ -120,3 +120,17 @@ class InfoGainOptions(PlannerOptions):
                                     "information metric of the info-gain planner",
                                     name="ig_metric")
     """Its information metric (Isler et al. 2016's five; flat name ``ig_metric``)."""
+
+
+@dataclass(frozen=True)
+class PBNBVOptions(PlannerOptions):
+    """PB-NBV (:mod:`activehof.planning.pb_nbv`): the paper's two parameters (its defaults)."""
+
+    sectors: int = option(4, "PB-NBV's beta: longitude sectors of its global partition (the "
+                             "next view comes from an unscanned sector beside a scanned one "
+                             "until every sector is scanned; 1 = any view)",
+                          bounds=Bounds(low=1))
+    """beta (:mod:`activehof.planning.pb_nbv.partition`)."""
+    max_clusters: int = option(10, "PB-NBV's T_max: the most Gaussian components per voxel "
+                                   "kind (BIC chooses among 1..T_max)", bounds=Bounds(low=1))
+    """T_max (:func:`activehof.planning.pb_nbv.planner.fit_ellipsoids`)."""

@@ -34,6 +34,7 @@ from activehof.planning.options import (
     CoverageOptions,
     InfoGainOptions,
     NoOptions,
+    PBNBVOptions,
     PlannerOptions,
 )
 from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
@@ -144,9 +145,40 @@ def register_planner(spec: PlannerSpec) -> PlannerSpec:
     return REGISTRY.add(spec.name, spec)
 
 
-def planner_spec(name: str) -> PlannerSpec:
-    """The spec of a registered planner; a clear error lists the names there are."""
-    return REGISTRY.spec(name)
+def planner_spec(name: str, **defaults: Any) -> PlannerSpec:
+    """The spec of a registered planner; a clear error lists the names there are.
+
+    ``NAME@option=value@option=value`` is the planner with those of its options set, by flat
+    name (the CLI's flags without ``--``): ``pb-nbv@sectors=2``,
+    ``active-hof@visibility=hpr@resolution=32``. It is how the benchmark and
+    ``benchmarks/planner_options.py`` compare settings of one planner side by side.
+    ``defaults``: flat option values set first (the name's own override them)."""
+    base, *settings = name.split("@")
+    spec = REGISTRY.spec(base.strip())
+    if defaults:
+        spec = spec.configured(**defaults)
+    return spec.configured(**_option_values(spec, settings)) if settings else spec
+
+
+def _option_values(spec: PlannerSpec, settings: list[str]) -> dict[str, Any]:
+    """``["sectors=2", ...]`` as option values of ``spec``, each read as its option's type."""
+    options = {o.name: o for o in flat_options(type(spec.options))}
+    values: dict[str, Any] = {}
+    for setting in settings:
+        key, eq, text = (part.strip() for part in setting.partition("="))
+        if not eq or key not in options:
+            takes = ", ".join(options) or "no options"
+            raise ValueError(f"cannot read {setting!r} of planner {spec.name!r}: write "
+                             f"{spec.name}@OPTION=VALUE with one of its options ({takes})")
+        kind = type(options[key].default)
+        try:
+            values[key] = (text.lower() in ("1", "true", "yes") if kind is bool
+                           else kind(text) if kind in (int, float) else text)
+        except ValueError:
+            raise ValueError(f"planner {spec.name!r}: option {key} takes "
+                             f"{'a whole number' if kind is int else 'a number'}, got "
+                             f"{text!r}") from None
+    return values
 
 
 def make_planner(planner: str | PlannerSpec, viewspace: ViewSpace,
@@ -297,8 +329,10 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "pb-nbv", "PB-NBV (depth)",
     "PB-NBV (RA-L 2025): voxel states, GMM ellipsoids projected into each view, beta sectors",
-    lambda inputs: PBNBVPlanner(inputs.viewspace, PBNBVConfig(seed=inputs.settings.seed)),
-    reads_depth=True))
+    lambda inputs: PBNBVPlanner(inputs.viewspace, PBNBVConfig(
+        t_max=inputs.options_as(PBNBVOptions).max_clusters,
+        beta=inputs.options_as(PBNBVOptions).sectors, seed=inputs.settings.seed)),
+    reads_depth=True, options=PBNBVOptions()))
 register_planner(PlannerSpec(
     "random", "Random", "a uniformly random candidate each step",
     lambda inputs: RandomPlanner(inputs.settings.seed)))
