@@ -181,7 +181,7 @@ def test_a_planner_s_revision_enters_only_its_own_unit_digests(tmp_path, monkeyp
     # a setting of pb-nbv is its own unit, with pb-nbv's revision and a file-safe key
     variant = before["pb-nbv@sectors=1"]
     assert variant.params.label == before["pb-nbv"].params.label
-    assert variant.key == "box-a__pb-nbv+sectors=1__s0"
+    assert variant.key == "box-a__pb-nbv@sectors=1__s0"
     assert variant.digest != before["pb-nbv"].digest
     monkeypatch.setitem(benchmark.REVISIONS, "pb-nbv", benchmark.REVISIONS["pb-nbv"] + 1)
     after = {u.params.planner: u for u in benchmark.make_units(ctx, cfg, objects, None)}

@@ -450,6 +450,20 @@ def test_coverage_with_depth_noise(exp_data, tiny_model, tmp_path, capsys):
     capsys.readouterr()
 
 
+def test_coverage_compares_settings_of_one_planner_side_by_side(exp_data, tmp_path, capsys):
+    """``NAME@option=value`` is a planner of its own: its own units and its own column."""
+    assert main(["experiment", "coverage", "--out", str(tmp_path), "--data", str(exp_data),
+                 "--quick", "--json", "--planners", "oracle,oracle@resolution=8"]) == 0
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["failures"] == []
+    with (tmp_path / "results.csv").open() as f:
+        assert {r["planner"] for r in csv.DictReader(f)} == {"oracle", "oracle@resolution=8"}
+    units = [json.loads(p.read_text()) for p in (tmp_path / "units").glob("*@resolution=8*")]
+    assert units and {u["params"]["planner"] for u in units} == {"oracle@resolution=8"}
+    assert "Vis. max. (GT points) (resolution=8)" in (tmp_path / "tables.md").read_text()
+    capsys.readouterr()
+
+
 def test_quick_experiment_without_data_builds_a_cached_default_dataset(tmp_path, tiny_model,
                                                                        capsys):
     cache = tmp_path / "cache"

@@ -126,6 +126,8 @@ def test_options_written_in_a_planner_s_name_are_read_as_their_types_and_reach_i
     assert make_planner("pb-nbv", scene.viewspace).config.beta == 4  # type: ignore[attr-defined]
     spec = planner_spec("active-hof@visibility=hpr@resolution=32")
     assert (spec.options.visibility, spec.options.resolution) == ("hpr", 32)  # type: ignore
+    assert (spec.name, spec.label) == ("active-hof", "Active-HOF (pred. points) (visibility=hpr, "
+                                                     "resolution=32)")
     # the name's own settings override the defaults given beside it (an experiment's config)
     assert planner_spec("oracle@resolution=9", resolution=7).options.resolution == 9  # type: ignore
     assert planner_spec("oracle", resolution=7).options.resolution == 7  # type: ignore

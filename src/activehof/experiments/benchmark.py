@@ -93,7 +93,7 @@ def make_units(ctx: Context, cfg: BenchmarkConfig, objects: list[SuiteObject],
                 spec = planner_spec(name)
                 revision = f"revision {REVISIONS[spec.name]}" if spec.name in REVISIONS else ""
                 units.append(Unit(
-                    f"{safe_id(obj.source.object_id)}__{name.replace('@', '+')}__s{seed}",
+                    f"{safe_id(obj.source.object_id)}__{name}__s{seed}",
                     episode_params(ctx, obj.source, obj.group, name, seed, 1.0, "true", config,
                                    ctx.model, sha if spec.needs_predictor else None,
                                    label=revision)))

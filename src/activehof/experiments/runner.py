@@ -67,10 +67,10 @@ class Unit(Generic[P]):
 
     def __post_init__(self) -> None:
         bad = set(self.key) - set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
-                                  "0123456789-_.=+")
+                                  "0123456789-_.=+@")
         if not self.key or bad or self.key.startswith("."):
             raise ValueError(f"unit key {self.key!r} must be a non-empty file name of letters, "
-                             f"digits and -_.=+ (bad characters: {sorted(bad)})")
+                             f"digits and -_.=+@ (bad characters: {sorted(bad)})")
 
     @property
     def digest(self) -> str:

@@ -152,12 +152,17 @@ def planner_spec(name: str, **defaults: Any) -> PlannerSpec:
     name (the CLI's flags without ``--``): ``pb-nbv@sectors=2``,
     ``active-hof@visibility=hpr@resolution=32``. It is how the benchmark and
     ``benchmarks/planner_options.py`` compare settings of one planner side by side.
-    ``defaults``: flat option values set first (the name's own override them)."""
+    ``defaults``: flat option values set first (the name's own override them). The label of
+    such a spec names its settings, so that the tables tell the settings apart."""
     base, *settings = name.split("@")
     spec = REGISTRY.spec(base.strip())
     if defaults:
         spec = spec.configured(**defaults)
-    return spec.configured(**_option_values(spec, settings)) if settings else spec
+    if not settings:
+        return spec
+    values = _option_values(spec, settings)
+    written = ", ".join(f"{key}={value}" for key, value in values.items())
+    return replace(spec.configured(**values), label=f"{spec.label} ({written})")
 
 
 def _option_values(spec: PlannerSpec, settings: list[str]) -> dict[str, Any]:
