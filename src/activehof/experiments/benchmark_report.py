@@ -102,7 +102,9 @@ def cell(s: dict, key: str, signed: bool = False) -> str:
 
 
 def _label(planner: str) -> str:
-    return f"{planner_spec(planner).label} (`{planner}`)"
+    """The registered planner's label and the name it was benchmarked by (which holds its
+    settings: ``pb-nbv@sectors=2``)."""
+    return f"{planner_spec(planner_spec(planner).name).label} (`{planner}`)"
 
 
 def leaderboard_tables(summary: dict, pairs: dict, cfg: BenchmarkConfig, suite: Suite,
