@@ -13,13 +13,17 @@ Five measurements, each printed as a table and, last, one JSON line:
   their ratio to the oracle's views;
 * ``cost``: the planning step (update + next view, default candidates) of ``active-hof`` and
   of the fitted planners on one mesh, median over the steps, and the fit's share of it;
-* ``demo``: views to 80 % (``--stop true``) on ``activehof demo``'s shoe.
+* ``demo``: views to 80 % (``--stop true``) on ``activehof demo``'s shoe;
+* ``products``: the output-layer fit's two matrix products a step, (3 x hidden) x (hidden x
+  points) and its gradient (hidden x points) x (points x 3), by torch and by numpy, one thread
+  (torch's BLAS takes a slow path for these thin products on some CPUs; docs/planning.md).
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py recon --data data/real-dev
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py temple --capture runs/temple
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py plan --meshes ../shared/data/real-dev
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py cost --cpu
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py demo
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py products
 
 ``--configs`` lists fit settings separated by ``;``: ``none`` (no fit), ``default`` (the shipped
 :class:`~activehof.reconstruction.fitting.FitConfig`) or ``field=value,...`` changes of it
@@ -312,9 +316,43 @@ def cost_of(name: str, predictor: Predictor, config: FitConfig | None, scene: Pl
     return out
 
 
+def products(args: argparse.Namespace) -> dict:
+    """ms per call of the output-layer fit's forward and gradient products at the fit's sizes
+    (``FitConfig.points`` of 1024, hidden 1024): torch as the fit computes them, and numpy's
+    BLAS, each on one thread, with the CPU and torch's BLAS named."""
+    from determinism import cpu_model  # benchmarks/determinism.py, beside this one
+    from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
+
+    torch.set_num_threads(1)
+    n, hidden = FitConfig().points, 1024
+    rng = np.random.default_rng(0)
+    features = torch.as_tensor(rng.random((hidden, 4 * n), dtype=np.float32))  # (hidden, N)
+    w, grad = torch.rand(hidden, 3), torch.rand(n, 3)
+    chunk = features[:, n:2 * n]
+    rows = np.ascontiguousarray(chunk.T.numpy())  # numpy's layout: (points, hidden)
+
+    def ms(fn) -> float:
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(args.repeats):
+            fn()
+        return round(1e3 * (time.perf_counter() - t0) / args.repeats, 3)
+
+    with threadpool_limits(1):
+        out = {"torch": {"forward": ms(lambda: w.T @ chunk), "gradient": ms(lambda: chunk @ grad)},
+               "numpy": {"forward": ms(lambda: rows @ w.numpy()),
+                         "gradient": ms(lambda: rows.T @ grad.numpy())}}
+    blas = "MKL" if "mkl" in torch.__config__.show().lower() else "other"
+    print(f"CPU: {cpu_model()}; torch's BLAS: {blas}\n| library | forward (ms) | gradient (ms) |"
+          "\n|---|---|---|")
+    for name, row in out.items():
+        print(f"| {name} | {row['forward']:.3f} | {row['gradient']:.3f} |")
+    return {"products": out, "cpu": cpu_model(), "torch_blas": blas}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=("recon", "temple", "plan", "cost", "demo"))
+    parser.add_argument("what", choices=("recon", "temple", "plan", "cost", "demo", "products"))
     parser.add_argument("--model", default="default")
     parser.add_argument("--data", default="data/real-dev", help="recon: dataset folder")
     parser.add_argument("--split", default="test")
@@ -346,6 +384,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--coverage", type=float, default=0.8, help="demo: the target")
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
+    parser.add_argument("--repeats", type=int, default=300, help="products: calls timed")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -354,7 +393,7 @@ def main() -> None:
                          if args.what in ("plan", "demo") else "active-hof,active-hof-fit,"
                          "active-hof-hull,active-hof-hull-fit")
     run = {"recon": recon, "temple": temple, "plan": plan_table, "cost": cost,
-           "demo": demo}[args.what]
+           "demo": demo, "products": products}[args.what]
     print(json.dumps(run(args)))
 
 
