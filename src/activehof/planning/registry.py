@@ -166,7 +166,9 @@ def planner_spec(name: str, **defaults: Any) -> PlannerSpec:
 
 
 def _option_values(spec: PlannerSpec, settings: list[str]) -> dict[str, Any]:
-    """``["sectors=2", ...]`` as option values of ``spec``, each read as its option's type."""
+    """``["sectors=2", ...]`` as option values of ``spec``, each read as its option's type (its
+    annotation, as the CLI's flags read them; choices and bounds are checked when the options
+    are built)."""
     options = {o.name: o for o in flat_options(type(spec.options))}
     values: dict[str, Any] = {}
     for setting in settings:
@@ -175,7 +177,7 @@ def _option_values(spec: PlannerSpec, settings: list[str]) -> dict[str, Any]:
             takes = ", ".join(options) or "no options"
             raise ValueError(f"cannot read {setting!r} of planner {spec.name!r}: write "
                              f"{spec.name}@OPTION=VALUE with one of its options ({takes})")
-        kind = type(options[key].default)
+        kind = options[key].annotation
         try:
             values[key] = (text.lower() in ("1", "true", "yes") if kind is bool
                            else kind(text) if kind in (int, float) else text)
