@@ -12,11 +12,14 @@ Five measurements, each printed as a table and, last, one JSON line:
   mesh, like Table II-b) of the oracle and the listed planners on every mesh of a folder, and
   their ratio to the oracle's views;
 * ``cost``: the planning step (update + next view, default candidates) of ``active-hof`` and
-  of the fitted planners on one mesh, median over the steps, and the fit's share of it;
+  of the fitted planners on one mesh, median over the steps of ``--episodes`` episodes (the
+  planners taking turns), and the fit's share of it;
 * ``demo``: views to 80 % (``--stop true``) on ``activehof demo``'s shoe;
 * ``products``: the output-layer fit's two matrix products a step, (3 x hidden) x (hidden x
-  points) and its gradient (hidden x points) x (points x 3), by torch and by numpy, one thread
-  (torch's BLAS takes a slow path for these thin products on some CPUs; docs/planning.md).
+  points) and its gradient (3 x points) x (points x hidden), by torch in autograd's layout and
+  in the fit's (the gradient made contiguous), and by numpy, one thread, and the layer's whole
+  forward and backward pass both ways (MKL takes a slow path for a transposed thin gradient;
+  docs/planning.md).
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py recon --data data/real-dev
     OMP_WAIT_POLICY=PASSIVE python benchmarks/fit_belief.py temple --capture runs/temple
@@ -47,6 +50,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
 
 from activehof.capture.sensor import Observation  # noqa: E402
 from activehof.captures.replay import (  # noqa: E402
@@ -64,7 +68,7 @@ from activehof.model.predictor import Predictor, load_predictor  # noqa: E402
 from activehof.objects.mesh import load_mesh, sample_surface  # noqa: E402
 from activehof.planning.belief import PredictorLike  # noqa: E402
 from activehof.planning.episode import EpisodeSettings  # noqa: E402
-from activehof.planning.fitted_belief import FittedPredictor  # noqa: E402
+from activehof.planning.fitted_belief import FittedPredictor, OutputLayer  # noqa: E402
 from activehof.planning.registry import planner_spec  # noqa: E402
 from activehof.planning.scene import PlanningScene, episode_views, plan  # noqa: E402
 from activehof.reconstruction.depth_fusion import fuse_points, predicted_draws  # noqa: E402
@@ -279,48 +283,62 @@ def meshes(folder: Path) -> list[Path]:
 
 
 def cost(args: argparse.Namespace) -> dict:
-    """Median planning step (ms) of each planner on one mesh, and the fit's part of it."""
+    """Median planning step (ms) of each planner on one mesh, and the fit's part of it, over
+    ``--episodes`` episodes (the planners take turns, so a machine whose speed drifts slows
+    them alike), with each episode's own median beside it."""
     predictor = load_predictor(args.model, device="cpu")
     config = fit_config(args)
     scene = PlanningScene.from_mesh(load_mesh(args.mesh), args.size)
     settings = EpisodeSettings(alpha=0.99, stop="true", max_views=args.views, seed=args.seed)
-    out = {}
+    names = args.planners.split(",")
+    runs: dict[str, list[dict]] = {name: [] for name in names}
     wall = time.perf_counter
     if args.cpu:  # every timer of the episode reads the process's CPU time (a loaded machine)
         time.perf_counter = time.process_time
     try:
-        for name in args.planners.split(","):
-            out[name] = cost_of(name, predictor, config, scene, settings)
+        for _ in range(args.episodes):
+            for name in names:
+                runs[name].append(episode_cost(name, predictor, config, scene, settings))
     finally:
         time.perf_counter = wall
+    out = {}
+    for name, episodes in runs.items():
+        steps = [s for e in episodes for s in e["steps"]]
+        fits = [f for e in episodes for f in e["fits"]]
+        out[name] = {"step_ms": round(float(np.median(steps)), 1),
+                     "fit_ms": round(float(np.median(fits)), 1) if fits else 0.0,
+                     "episode_step_ms": [round(float(np.median(e["steps"])), 1)
+                                         for e in episodes],
+                     "fit_steps": float(np.median([n for e in episodes for n in e["fit_steps"]]))
+                     if fits else 0.0,
+                     "views": episodes[0]["views"]}
+        print(f"{name}: step {out[name]['step_ms']:.0f} ms (median of {len(steps)} over "
+              f"{len(episodes)} episodes, each {out[name]['episode_step_ms']}), fit "
+              f"{out[name]['fit_ms']:.0f} ms ({out[name]['fit_steps']:.0f} steps)", flush=True)
     return {"cost": out, "mesh": str(args.mesh), "threads": args.threads, "fit": args.fit,
-            "clock": "process CPU" if args.cpu else "wall"}
+            "clock": "process CPU" if args.cpu else "wall", "cpu": cpu_model()}
 
 
-def cost_of(name: str, predictor: Predictor, config: FitConfig | None, scene: PlanningScene,
-            settings: EpisodeSettings) -> dict:
-    """The median step and fit of one planner's episode."""
+def episode_cost(name: str, predictor: Predictor, config: FitConfig | None,
+                 scene: PlanningScene, settings: EpisodeSettings) -> dict:
+    """One episode's planning steps and fits (ms), and the Adam steps of each fit."""
     planner_name, given = planner_with(name, predictor, config)
     record, planner = plan(scene, planner_name, settings, given)
-    step = [s.seconds for s in record.steps[1:]]  # the first view is not planned
     belief = getattr(planner, "belief", None)
     wrapped = getattr(getattr(belief, "prediction", belief), "predictor", None)
     fits = wrapped.records[1:] if isinstance(wrapped, FittedPredictor) else []
-    out = {"step_ms": round(1e3 * float(np.median(step)), 1),
-           "fit_ms": round(1e3 * float(np.median([r.seconds for r in fits])), 1)
-           if fits else 0.0,
-           "fit_steps": float(np.median([r.steps for r in fits])) if fits else 0.0,
-           "views": record.views}
-    print(f"{name}: step {out['step_ms']:.0f} ms (median of {len(step)}), fit "
-          f"{out['fit_ms']:.0f} ms ({out['fit_steps']:.0f} steps)", flush=True)
-    return out
+    return {"steps": [1e3 * s.seconds for s in record.steps[1:]],  # the first is not planned
+            "fits": [1e3 * r.seconds for r in fits], "fit_steps": [r.steps for r in fits],
+            "views": record.views}
 
 
 def products(args: argparse.Namespace) -> dict:
     """ms per call of the output-layer fit's forward and gradient products at the fit's sizes
-    (``FitConfig.points`` of 1024, hidden 1024): torch as the fit computes them, and numpy's
-    BLAS, each on one thread, with the CPU and torch's BLAS named."""
-    from determinism import cpu_model  # benchmarks/determinism.py, beside this one
+    (``FitConfig.points`` of 1024, hidden 1024): torch as autograd would compute them from
+    ``(w.T @ features).T`` (the gradient a transposed view), torch with the gradient made
+    contiguous first (:class:`~activehof.planning.fitted_belief.OutputLayer`, as the fit
+    computes them), and numpy's BLAS, each on one thread; then a whole forward and backward
+    pass of the layer both ways. The CPU and torch's BLAS are named."""
     from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 
     torch.set_num_threads(1)
@@ -330,6 +348,8 @@ def products(args: argparse.Namespace) -> dict:
     w, grad = torch.rand(hidden, 3), torch.rand(n, 3)
     chunk = features[:, n:2 * n]
     rows = np.ascontiguousarray(chunk.T.numpy())  # numpy's layout: (points, hidden)
+    params = torch.rand(hidden, 3, requires_grad=True)
+    bias = torch.rand(3, requires_grad=True)
 
     def ms(fn) -> float:
         fn()
@@ -338,15 +358,28 @@ def products(args: argparse.Namespace) -> dict:
             fn()
         return round(1e3 * (time.perf_counter() - t0) / args.repeats, 3)
 
+    def autograd_pass() -> None:
+        ((params.T @ chunk).T + bias).backward(grad)
+
+    def layer_pass() -> None:
+        OutputLayer.apply(params, bias, chunk).backward(grad)
+
     with threadpool_limits(1):
-        out = {"torch": {"forward": ms(lambda: w.T @ chunk), "gradient": ms(lambda: chunk @ grad)},
+        out = {"torch, autograd's layout": {
+                   "forward": ms(lambda: w.T @ chunk), "gradient": ms(lambda: grad.T @ chunk.T),
+                   "pass": ms(autograd_pass)},
+               "torch, contiguous gradient (the fit's)": {
+                   "forward": ms(lambda: w.T @ chunk),
+                   "gradient": ms(lambda: grad.T.contiguous() @ chunk.T),
+                   "pass": ms(layer_pass)},
                "numpy": {"forward": ms(lambda: rows @ w.numpy()),
-                         "gradient": ms(lambda: rows.T @ grad.numpy())}}
+                         "gradient": ms(lambda: rows.T @ grad.numpy()), "pass": None}}
     blas = "MKL" if "mkl" in torch.__config__.show().lower() else "other"
-    print(f"CPU: {cpu_model()}; torch's BLAS: {blas}\n| library | forward (ms) | gradient (ms) |"
-          "\n|---|---|---|")
+    print(f"CPU: {cpu_model()}; torch's BLAS: {blas}\n| products | forward (ms) | gradient (ms)"
+          " | forward + backward of the layer (ms) |\n|---|---|---|---|")
     for name, row in out.items():
-        print(f"| {name} | {row['forward']:.3f} | {row['gradient']:.3f} |")
+        whole = "—" if row["pass"] is None else f"{row['pass']:.3f}"
+        print(f"| {name} | {row['forward']:.3f} | {row['gradient']:.3f} | {whole} |")
     return {"products": out, "cpu": cpu_model(), "torch_blas": blas}
 
 
@@ -378,6 +411,8 @@ def main() -> None:
     parser.add_argument("--planners", default=None,
                         help="plan / cost: comma-separated planners")
     parser.add_argument("--views", type=int, default=8, help="cost: views per episode")
+    parser.add_argument("--episodes", type=int, default=3,
+                        help="cost: episodes per planner (the planners take turns)")
     parser.add_argument("--cpu", action="store_true",
                         help="cost: time by the process's CPU time instead of the wall clock")
     parser.add_argument("--size", type=int, default=128, help="image side (plan's default)")

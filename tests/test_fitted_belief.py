@@ -24,6 +24,7 @@ from activehof.planning.checks import ShrunkSurface
 from activehof.planning.fitted_belief import (
     FittedBelief,
     FittedPredictor,
+    OutputLayer,
     carried_offset,
     parametrisation,
     turned_offset,
@@ -272,6 +273,38 @@ def test_early_stop_ends_a_fit_whose_loss_stops_falling(with_handle):
     assert fit(decode, start, targets, FitConfig(lr=0.0, steps=20)).steps == 20
 
 
+def test_the_points_prior_is_the_points_relative_squared_move(with_handle):
+    """The loss a fit starts from is the data terms plus the weight times the points' mean
+    squared move from the network's points over the prediction's squared size: the same for a
+    move however it is parametrised (here the points themselves, then ten times smaller
+    parameters of the same points)."""
+    surface = sample_surface(cup(True), 256, seed=0)[0]
+    start = torch.as_tensor(surface, dtype=torch.float32)
+    targets = [view_targets(o, np.zeros(3), FitConfig(), 256) for o in with_handle[:2]]
+    move = 0.003 * torch.randn(256, 3, generator=torch.Generator().manual_seed(1))
+    config = FitConfig(steps=0, prior_weight=0.7)
+    size = (start - start.mean(0)).pow(2).sum(1).mean()
+    expected = (fit_loss(start + move, targets).total(config)
+                + 0.7 * move.pow(2).sum(1).mean() / size)
+    for scale in (1.0, 0.1):
+        result = fit(lambda params, s=scale: params.view(-1, 3) / s, start * scale, targets,
+                     config, init=move * scale)
+        assert result.loss_before == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_a_stronger_points_prior_holds_the_prediction_closer(with_handle, no_handle_prediction):
+    """The handle the masks show is regained under the default prior; a prior a thousand
+    times as strong keeps the points where the network put them."""
+    moves = []
+    for weight in (0.01, 10.0):
+        config = FitConfig(steps=30, lr=1e-2, prior_weight=weight, **FAST)
+        before, after, _ = fitted_points(no_handle_prediction, with_handle, config)
+        moves.append(float(np.linalg.norm(after - before, axis=1).mean()))
+        if weight == 0.01:
+            assert in_handle(after).mean() > max(0.04, 4 * in_handle(before).mean())
+    assert moves[1] < 0.2 * moves[0]
+
+
 @pytest.fixture(scope="module")
 def small_model() -> MultiHOF:
     return MultiHOF(ModelConfig(image_size=32, f_hidden=(16,), g2_hidden=(8,), mode="canonical"))
@@ -300,6 +333,27 @@ def test_a_turned_offset_moves_the_world_points_as_before(small_model, yaw_old, 
     assert turned_offset(delta, "code", model, torch.tensor([1.0])) is delta
 
 
+@settings(max_examples=20, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 70), st.integers(0, 2**16))
+def test_the_output_layer_has_the_plain_products_values_and_gradients(hidden, n, seed):
+    """OutputLayer (its own backward, for BLAS's sake) is ``features.T @ w + b`` with the
+    gradients autograd gives that expression, on any sizes and a strided slice of features as
+    the fit passes them."""
+    gen = torch.Generator().manual_seed(seed)
+    features = torch.randn(hidden, 2 * n, generator=gen, dtype=torch.float64)[:, n:]
+    w = torch.randn(hidden, 3, generator=gen, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(3, generator=gen, dtype=torch.float64, requires_grad=True)
+    weights = torch.randn(n, 3, generator=gen, dtype=torch.float64)
+    out = OutputLayer.apply(w, b, features)
+    plain = features.T @ w + b
+    torch.testing.assert_close(out, plain)
+    grads = torch.autograd.grad((out * weights).sum(), (w, b))
+    expected = torch.autograd.grad((plain * weights).sum(), (w, b))
+    for got, want in zip(grads, expected, strict=True):
+        torch.testing.assert_close(got, want)
+    assert torch.autograd.gradcheck(lambda w_, b_: OutputLayer.apply(w_, b_, features), (w, b))
+
+
 def test_resampled_point_sets_also_regain_the_handle(with_handle, no_handle_prediction):
     config = FitConfig(steps=30, lr=1e-2, resample=3, **FAST)
     before, after, _ = fitted_points(no_handle_prediction, with_handle, config)
@@ -310,8 +364,10 @@ def test_a_points_carry_moves_the_new_prediction_as_the_last_fit_moved_the_old(w
     """When the hidden features move (a new view moved theta; here: theta's hidden layers
     perturbed), the carried offset moves each new point as the last fit moved the nearest old
     point, closer than the last offset itself does; on unchanged features it gives back
-    the last fit's points."""
-    config = FitConfig(steps=30, lr=1e-2, warm_carry="points", resample=2, **FAST)
+    the last fit's points. (The parameter prior keeps this offset small enough for the ridge's
+    shrinkage to stay under the tolerance; the points prior lets the fit move further.)"""
+    config = FitConfig(steps=30, lr=1e-2, warm_carry="points", resample=2,
+                       prior="parameters", prior_weight=0.5, **FAST)
     predictor = predictor_of(cup(False))
     fitted = FittedPredictor(predictor, config)
     fitted.reset()

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -145,7 +146,7 @@ class FittedPredictor:
             else:
                 init = turned_offset(self._offset[0], self.config.target, model, angle)
         result: FitResult = fit(space.decode, space.start, views, self.config, init,
-                                self.config.warm_steps if warm else None, moments)
+                                self.config.warm_steps if warm else None, moments, space.anchor)
         self._offset, self._moments = (result.delta, yaw), result.moments
         with torch.no_grad():
             fitted = space.to_theta(space.start + result.delta)
@@ -172,6 +173,9 @@ class Parametrisation:
     """Parameters -> the object-frame points (R * chunk, 3) of all the sets."""
     chunk: int
     """The points of one set."""
+    anchor: Callable[[], torch.Tensor]
+    """The network's own points (chunk, 3) of the set the last ``decode`` call made (the fit's
+    ``"points"`` prior)."""
     features: torch.Tensor | None = None
     """(hidden, R * chunk) the output layer's input features (target ``"output"`` only)."""
 
@@ -181,12 +185,23 @@ def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mode
     """The parametrisation of a fit target. x (1, R * chunk, 3): the unit-ball points; each call
     of ``decode`` takes the next of their R sets of ``chunk`` in turn."""
     calls = [0]
+    last = [slice(0, chunk)]  # the set the last decode call made
 
     def part() -> slice:
         sets = x.shape[1] // chunk
         i = calls[0] % sets
         calls[0] += 1
-        return slice(i * chunk, (i + 1) * chunk)
+        last[0] = slice(i * chunk, (i + 1) * chunk)
+        return last[0]
+
+    anchors: list[torch.Tensor] = []
+
+    def anchor(points: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor
+               ) -> torch.Tensor:
+        if not anchors:  # the network's points of every set, made once, on first use
+            with torch.no_grad():
+                anchors.append(points(start))
+        return anchors[0][last[0]]
 
     if target in ("code", "theta"):
         to_theta = model.theta if target == "code" else _same
@@ -194,26 +209,50 @@ def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mode
         def points_of(params: torch.Tensor, which: slice = slice(None)) -> torch.Tensor:
             return model.to_world(model.apply_f(to_theta(params), x[:, which]), yaw)[0]
 
-        return Parametrisation(pooled if target == "code" else theta, to_theta,
-                               lambda params: points_of(params, part()), points_of, chunk)
+        start = pooled if target == "code" else theta
+        return Parametrisation(start, to_theta, lambda params: points_of(params, part()),
+                               points_of, chunk, lambda: anchor(points_of, start))
     # Only the output layer moves: the features entering it are fixed, computed once, so a
     # step costs one (N, hidden) x (hidden, 3) product instead of f_theta's whole pass.
     fan_in, fan_out = model.f_shapes[-1]
     head = fan_in * fan_out + fan_out  # the output layer's weights and bias close theta
     body = theta[:, :-head]
-    # Stored (hidden, N): (3, hidden) x (hidden, N) and its gradient (3, N) x (N, hidden) were
-    # 4-8x faster than (N, hidden) x (hidden, 3), whose inner or outer size of 3 BLAS handles
-    # badly (2.1 + 4.7 ms against 0.6 + 0.5 ms at N = 512, one core).
     with torch.no_grad():
         features = model.apply_f(theta, x, hidden=True)[0].T.contiguous()
 
     def output(params: torch.Tensor, which: slice = slice(None)) -> torch.Tensor:
         w = params[0, :fan_in * fan_out].view(fan_in, fan_out)
-        out = (w.T @ features[:, which]).T + params[0, fan_in * fan_out:]
+        out = OutputLayer.apply(w, params[0, fan_in * fan_out:], features[:, which])
         return model.to_world(out[None], yaw)[0]
 
-    return Parametrisation(theta[:, -head:], lambda params: torch.cat([body, params], 1),
-                           lambda params: output(params, part()), output, chunk, features)
+    start = theta[:, -head:]
+    return Parametrisation(start, lambda params: torch.cat([body, params], 1),
+                           lambda params: output(params, part()), output, chunk,
+                           lambda: anchor(output, start), features)
+
+
+class OutputLayer(torch.autograd.Function):
+    """f_theta's output layer on fixed features, ``features.T @ w + b`` ((N, 3) from w
+    (hidden, 3), b (3,) and features (hidden, N)), with its products laid out for BLAS.
+
+    The features are stored (hidden, N): (3, hidden) x (hidden, N) was 4x faster than
+    (N, hidden) x (hidden, 3), whose inner or outer size of 3 BLAS handles badly. Autograd's own
+    backward of ``(w.T @ features).T`` multiplies the *transposed view* of the (N, 3) gradient,
+    for which MKL takes a slow path (2.4 ms against 0.5 ms with the gradient made contiguous
+    first, at N = hidden = 1024, one core: ``python benchmarks/fit_belief.py products``); this
+    backward makes it contiguous. No gradient flows to the features (they are fixed)."""
+
+    @staticmethod
+    def forward(ctx: Any, w: torch.Tensor, b: torch.Tensor, features: torch.Tensor
+                ) -> torch.Tensor:
+        ctx.save_for_backward(features)
+        return (w.T @ features).T + b
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, None]:
+        (features,) = ctx.saved_tensors
+        rows = grad.T.contiguous()  # (3, N)
+        return (rows @ features.T).T, grad.sum(0), None
 
 
 def carried_offset(space: Parametrisation, moved: tuple[torch.Tensor, torch.Tensor],

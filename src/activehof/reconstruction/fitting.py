@@ -17,8 +17,9 @@ projected into every image taken,
 
 What is moved (the pooled code, theta, or an offset of f_theta's output layer) and how the
 points are made from it is the caller's (``planning/fitted_belief.py``: this layer knows no
-network); here are the targets, the loss and the optimiser loop. A prior term keeps the moved
-parameters near the network's output, relative to their own size. A fit may start from an
+network); here are the targets, the loss and the optimiser loop. A prior term keeps the points
+near the network's own (their mean squared move, relative to the prediction's size; or the
+moved parameters near the network's, ``FitConfig.prior``). A fit may start from an
 earlier fit's offset and Adam state (a warm start: the belief's fit after each new image takes
 ``FitConfig.warm_steps`` steps from the last one), and may stop when its loss stops falling.
 
@@ -43,6 +44,11 @@ from activehof.geometry.camera import backproject_depth, world_to_camera
 FitTarget = Literal["code", "theta", "output"]
 """What the fit moves: the pooled code z_* (through g2), all of theta, or only the parameters
 of f_theta's output layer (a small offset of a linear map of fixed hidden features)."""
+
+FitPrior = Literal["parameters", "points"]
+"""What the prior keeps near the network's output: the moved parameters (their relative
+squared change) or the points they make (their mean squared move, relative to the
+prediction's own squared size)."""
 
 WarmCarry = Literal["offset", "points"]
 """What a warm fit carries from the last one: the moved parameters' offset, or the way the last
@@ -92,8 +98,14 @@ class FitConfig:
     """Weight of the cover-the-masks term."""
     depth_weight: float = 1.0
     """Weight of the depth terms (measured surface and free space); used only with depth."""
-    prior_weight: float = 0.5
-    """Weight of ``|delta|^2 / |start|^2``, the relative change of the moved parameters."""
+    prior_weight: float = 0.01
+    """Weight of the prior (:attr:`prior`; with ``"parameters"`` the first default was 0.5)."""
+    prior: FitPrior = "points"
+    """``"parameters"``: ``|delta|^2 / |start|^2``, the relative change of the moved parameters;
+    ``"points"``: ``mean |p - p0|^2 / mean |p0 - mean p0|^2``, how far the points moved from
+    the network's own points p0 of the same unit-ball points, relative to the prediction's
+    squared size (a move the masks do not ask for costs the same in every direction of the
+    parameters)."""
     mask_margin: int = 1
     """Pixels the masks are grown by before the inside term (as in carving)."""
     use_depth: bool = False
@@ -114,6 +126,8 @@ class FitConfig:
         if self.target not in ("code", "theta", "output"):
             raise ValueError(f"fit target must be 'code', 'theta' or 'output', got "
                              f"{self.target!r}")
+        if self.prior not in ("parameters", "points"):
+            raise ValueError(f"fit prior must be 'parameters' or 'points', got {self.prior!r}")
         if self.warm_carry not in ("offset", "points"):
             raise ValueError(f"fit warm carry must be 'offset' or 'points', got "
                              f"{self.warm_carry!r}")
@@ -333,13 +347,19 @@ class FitResult:
 
 def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
         views: Sequence[ViewTargets], config: FitConfig, init: torch.Tensor | None = None,
-        steps: int | None = None, moments: dict[str, torch.Tensor] | None = None
-        ) -> FitResult:
+        steps: int | None = None, moments: dict[str, torch.Tensor] | None = None,
+        anchor: Callable[[], torch.Tensor] | None = None) -> FitResult:
     """Adam on ``delta`` (shaped like ``start``, from ``init``, default zeros) for ``steps``
     steps (default ``config.steps``; fewer with ``config.patience``), minimising
     :func:`fit_loss` of ``decode(start + delta)`` (object-frame points (N, 3)) plus
-    ``prior_weight * |delta|^2 / |start|^2``. Returns the offset with the lowest total loss
-    (``init`` when no step lowered it: a prediction that already fits is left as it is).
+    ``prior_weight`` times the prior (``config.prior``). Returns the offset with the lowest
+    total loss (``init`` when no step lowered it: a prediction that already fits is left as it
+    is).
+
+    ``anchor``: the network's own points (N, 3) for the unit-ball points of the last
+    ``decode`` call (the ``"points"`` prior). Default: ``decode(start)`` after each call, right
+    for a ``decode`` that always makes the same points; one that takes turns with point sets
+    (:func:`~activehof.planning.fitted_belief.parametrisation`) must pass its own.
 
     ``moments``: Adam's state to continue from (a warm start's, :attr:`FitResult.moments` of
     the last fit). Without it Adam's first steps move every parameter by about ``lr`` (its
@@ -355,14 +375,24 @@ def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
     optimiser = torch.optim.Adam([delta], lr=config.lr)
     if moments:
         optimiser.state[delta] = {name: value.detach().clone() for name, value in moments.items()}
+
+    def prior(points: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+        if config.prior == "parameters":
+            return offset.pow(2).sum() / scale
+        with torch.no_grad():
+            base = anchor() if anchor is not None else decode(start)
+            size = (base - base.mean(0)).pow(2).sum(1).mean().clamp_min(1e-12)
+        return (points - base).pow(2).sum(1).mean() / size
+
     best, best_loss, history = first, float("inf"), []
     progress = float("inf")  # the lowest loss when it last fell by the tolerance
     since = 0  # steps since then
     with torch.enable_grad():
         for _ in range(steps + 1):
             optimiser.zero_grad()
-            data = fit_loss(decode(start + delta), batches).total(config)
-            loss = data + config.prior_weight * delta.pow(2).sum() / scale
+            points = decode(start + delta)
+            data = fit_loss(points, batches).total(config)
+            loss = data + config.prior_weight * prior(points, delta)
             history.append(loss.item())
             if history[-1] < best_loss:
                 best, best_loss = delta.detach().clone(), history[-1]
