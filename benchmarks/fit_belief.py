@@ -58,6 +58,7 @@ from activehof.captures.replay import (  # noqa: E402
     CapturedViewsSensor,
     replay_scene,
 )
+from activehof.cli.common import positive_int  # noqa: E402
 from activehof.data.store import Dataset  # noqa: E402
 from activehof.model.evaluate import (  # noqa: E402
     CORRECTIONS,
@@ -411,7 +412,7 @@ def main() -> None:
     parser.add_argument("--planners", default=None,
                         help="plan / cost: comma-separated planners")
     parser.add_argument("--views", type=int, default=8, help="cost: views per episode")
-    parser.add_argument("--episodes", type=int, default=3,
+    parser.add_argument("--episodes", type=positive_int, default=3,
                         help="cost: episodes per planner (the planners take turns)")
     parser.add_argument("--cpu", action="store_true",
                         help="cost: time by the process's CPU time instead of the wall clock")

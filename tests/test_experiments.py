@@ -171,6 +171,41 @@ def test_a_calibration_file_s_place_is_not_in_the_digest_but_its_content_is():
                                            .encode()).hexdigest()[:16]
 
 
+def test_a_fitted_planner_s_units_change_with_its_fit_settings_and_no_others_do():
+    """The fit's settings are in a fitted planner's digest (a changed default reruns its
+    episodes instead of reusing them); every other planner's unit keeps the digest it had
+    before the stamp existed, and the label (the stopping experiment's role) is left alone."""
+    from activehof.data.sources import ObjectSource
+    from activehof.experiments.common import Context
+    from activehof.experiments.episodes import episode_params, planner_stamp
+    from activehof.planning.registry import planner_spec
+    from activehof.reconstruction.fitting import FitConfig
+
+    config = EpisodeConfig(max_views=6, candidates=None, size=None, gt_points=100,
+                           gt_reference=100, resolution=20)
+    source = ObjectSource(object_id="cube", class_name="box", split="test", path="/a/cube.obj")
+
+    def params(planner: str, label: str = ""):
+        return episode_params(Context(out=Path("/tmp"), device="cpu"), source, "mesh folder",
+                              planner, 0, 0.9, "true", config, "default", "sha", label)
+
+    for planner in ("active-hof", "oracle@resolution=8"):
+        unit = Unit("u", params(planner, "true"))
+        assert unit.params.stamp == "" and unit.params.label == "true"
+        plain = to_plain(unit.params)
+        del plain["stamp"]  # the params as they were written before the stamp existed
+        assert unit.digest == hashlib.sha256(json.dumps(plain, sort_keys=True)
+                                             .encode()).hexdigest()[:16]
+    fitted = params("active-hof-fit", "true")
+    assert fitted.label == "true" and fitted.stamp.startswith("fit ")
+    assert fitted.stamp == params("active-hof-hull-fit").stamp
+    spec = planner_spec("active-hof-fit")
+    other = replace(spec, build=replace(spec.build, fit=FitConfig(prior="parameters")))
+    assert "" != planner_stamp(other) != fitted.stamp
+    assert planner_stamp(replace(spec, build=replace(spec.build, fit=FitConfig()))) \
+        == fitted.stamp
+
+
 def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):
     from activehof.data.store import Dataset
     from activehof.experiments.common import Context

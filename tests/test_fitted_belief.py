@@ -292,6 +292,27 @@ def test_the_points_prior_is_the_points_relative_squared_move(with_handle):
         assert result.loss_before == pytest.approx(float(expected), rel=1e-5)
 
 
+@pytest.mark.parametrize("target", ["code", "theta", "output"])
+def test_the_anchor_is_the_network_s_points_of_the_set_just_decoded(with_handle, target):
+    """Taking turns with point sets, each decode call's anchor is the network's own points
+    (no offset) of that same set, for every fit target."""
+    predictor = predictor_of(cup(False))
+    predictor.reset()
+    predictor.add(with_handle[0])
+    pooled, yaw = predictor.pooled()
+    chunk, sets = 64, 3
+    x = predictor.unit_ball(chunk * sets, seed=1)
+    with torch.no_grad():
+        theta = predictor.model.theta(pooled)
+        space = parametrisation(target, pooled, theta, predictor.model, x, yaw, chunk)
+        everything = space.points(space.start)
+        for call in range(7):
+            decoded = space.decode(space.start)
+            which = slice((call % sets) * chunk, (call % sets + 1) * chunk)
+            torch.testing.assert_close(space.anchor(), everything[which])
+            torch.testing.assert_close(decoded, everything[which])
+
+
 def test_a_stronger_points_prior_holds_the_prediction_closer(with_handle, no_handle_prediction):
     """The handle the masks show is regained under the default prior; a prior a thousand
     times as strong keeps the points where the network put them."""

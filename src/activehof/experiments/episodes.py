@@ -3,21 +3,27 @@
 One unit = one registered planner on one object from one first view, with the simulated camera
 (:func:`activehof.planning.scene.plan`). Its params (:class:`EpisodeParams`) are the object
 source, the planner, the seed, the level it runs to, the stopping rule, the episode settings
-(:class:`~activehof.experiments.common.EpisodeConfig`) and the model with its sha256, so that
-the unit's digest changes exactly when its result (:class:`EpisodeResult`) can.
+(:class:`~activehof.experiments.common.EpisodeConfig`), the model with its sha256 and, for a
+fitted planner, its fit settings (:func:`planner_stamp`), so that the unit's digest changes
+when its settings or inputs do (a change of a planner's code does not change it).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
-from dataclasses import dataclass
+import hashlib
+import json
+from dataclasses import dataclass, field
 
 from activehof.data.sources import ObjectSource
 from activehof.experiments.common import Context, EpisodeConfig, predictor
+from activehof.experiments.records import IN_DIGEST_WHEN_SET
 from activehof.experiments.runner import Unit, UnitFailure
 from activehof.model.calibration import Evidence
 from activehof.planning.episode import EpisodeSettings, StopRule, first_reach
 from activehof.planning.registry import PlannerSpec, planner_spec
+from activehof.reconstruction.fitting import FitConfig
 
 
 @functools.lru_cache(maxsize=2)
@@ -59,6 +65,9 @@ class EpisodeParams:
     label: str = ""
     """A name that only labels the unit (stopping: its role; novel-class: the training class
     of its model); it still enters the digest."""
+    stamp: str = field(default="", metadata=IN_DIGEST_WHEN_SET)
+    """What of the planner's behaviour its name does not say (:func:`planner_stamp`); in the
+    digest only when set, so the units of every other planner keep the digests they had."""
 
     def settings(self) -> EpisodeSettings:
         cfg = self.config
@@ -137,13 +146,25 @@ def _floats(values) -> tuple[float, ...] | None:
     return None if values is None else tuple(float(v) for v in values)
 
 
+def planner_stamp(spec: PlannerSpec) -> str:
+    """What of a planner's behaviour its name does not say, for a unit's digest: a fitted
+    planner's ``FitConfig``, every field of it (its defaults may change from one version to the
+    next, and a cache must not hand back the episodes of the old ones; a new field reruns every
+    fitted unit once). Empty for every other planner."""
+    fit = getattr(spec.build, "fit", None)
+    if not isinstance(fit, FitConfig):
+        return ""
+    text = json.dumps(dataclasses.asdict(fit), sort_keys=True)
+    return f"fit {hashlib.sha256(text.encode()).hexdigest()[:12]}"
+
+
 def episode_params(ctx: Context, source: ObjectSource, group: str, planner: str, seed: int,
                    alpha: float, stop: StopRule, config: EpisodeConfig, model: str,
                    sha: str | None, label: str = "") -> EpisodeParams:
     """The params of an episode unit (coverage, multiview, novel-class and stopping share it);
     label: a name that only labels it."""
     return EpisodeParams(source, group, planner, seed, alpha, stop, config, model, sha,
-                         ctx.device, label)
+                         ctx.device, label, planner_stamp(planner_spec(planner)))
 
 
 def levels_run(planner: str, alphas: tuple[float, ...]) -> tuple[float, ...]:

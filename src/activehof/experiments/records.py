@@ -29,12 +29,21 @@ file's path beside its sha256): :func:`to_plain` for a digest writes it as None,
 the file or the repository keeps the cached units."""
 
 
+IN_DIGEST_WHEN_SET = {"digest": "when set"}
+"""Metadata of a field added after caches were written: :func:`to_plain` for a digest leaves it
+out while it holds its default, so that every unit without it keeps the digest it had."""
+
+
 def to_plain(value: Any, digest: bool = False) -> Any:
     """A dataclass (nested ones too) as JSON data: dicts of field values, lists for tuples.
-    ``digest``: the data a digest is made of (fields marked :data:`NOT_IN_DIGEST` as None)."""
+    ``digest``: the data a digest is made of (fields marked :data:`NOT_IN_DIGEST` as None,
+    those marked :data:`IN_DIGEST_WHEN_SET` left out at their default)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        fields = [f for f in dataclasses.fields(value)
+                  if not (digest and f.metadata.get("digest") == "when set"
+                          and getattr(value, f.name) == f.default)]
         return {f.name: None if digest and f.metadata.get("digest") is False
-                else to_plain(getattr(value, f.name), digest) for f in dataclasses.fields(value)}
+                else to_plain(getattr(value, f.name), digest) for f in fields}
     if isinstance(value, (list, tuple)):
         return [to_plain(v, digest) for v in value]
     if isinstance(value, dict):

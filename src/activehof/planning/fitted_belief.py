@@ -238,9 +238,10 @@ class OutputLayer(torch.autograd.Function):
     The features are stored (hidden, N): (3, hidden) x (hidden, N) was 4x faster than
     (N, hidden) x (hidden, 3), whose inner or outer size of 3 BLAS handles badly. Autograd's own
     backward of ``(w.T @ features).T`` multiplies the *transposed view* of the (N, 3) gradient,
-    for which MKL takes a slow path (2.4 ms against 0.5 ms with the gradient made contiguous
-    first, at N = hidden = 1024, one core: ``python benchmarks/fit_belief.py products``); this
-    backward makes it contiguous. No gradient flows to the features (they are fixed)."""
+    for which MKL takes a slow path (the layer's forward and backward pass 2.3 ms against 1.1 ms
+    with the gradient made contiguous first, at N = hidden = 1024, one core, AMD EPYC: ``python
+    benchmarks/fit_belief.py products``); this backward makes it contiguous. No gradient flows
+    to the features (they are fixed)."""
 
     @staticmethod
     def forward(ctx: Any, w: torch.Tensor, b: torch.Tensor, features: torch.Tensor

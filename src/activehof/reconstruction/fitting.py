@@ -50,6 +50,9 @@ FitPrior = Literal["parameters", "points"]
 squared change) or the points they make (their mean squared move, relative to the
 prediction's own squared size)."""
 
+PRIOR_WEIGHTS: dict[str, float] = {"points": 0.01, "parameters": 0.5}
+"""Each prior's default weight (``FitConfig.prior_weight=None``)."""
+
 WarmCarry = Literal["offset", "points"]
 """What a warm fit carries from the last one: the moved parameters' offset, or the way the last
 fit moved the points (planning/fitted_belief.py)."""
@@ -98,8 +101,9 @@ class FitConfig:
     """Weight of the cover-the-masks term."""
     depth_weight: float = 1.0
     """Weight of the depth terms (measured surface and free space); used only with depth."""
-    prior_weight: float = 0.01
-    """Weight of the prior (:attr:`prior`; with ``"parameters"`` the first default was 0.5)."""
+    prior_weight: float | None = None
+    """Weight of the prior (:attr:`prior`; None: its own default, :data:`PRIOR_WEIGHTS`: 0.01
+    on the points, 0.5 on the parameters, each chosen in its round, docs/planning.md)."""
     prior: FitPrior = "points"
     """``"parameters"``: ``|delta|^2 / |start|^2``, the relative change of the moved parameters;
     ``"points"``: ``mean |p - p0|^2 / mean |p0 - mean p0|^2``, how far the points moved from
@@ -114,6 +118,8 @@ class FitConfig:
     """Seeds the mask-pixel and measured-point samples."""
 
     def __post_init__(self) -> None:
+        if self.prior not in ("parameters", "points"):
+            raise ValueError(f"fit prior must be 'parameters' or 'points', got {self.prior!r}")
         if self.resample < 1:
             raise ValueError(f"fit resample must be >= 1 point sets, got {self.resample}")
         if self.steps < 0 or self.points < 16 or self.mask_pixels < 1 or self.depth_points < 1:
@@ -126,8 +132,6 @@ class FitConfig:
         if self.target not in ("code", "theta", "output"):
             raise ValueError(f"fit target must be 'code', 'theta' or 'output', got "
                              f"{self.target!r}")
-        if self.prior not in ("parameters", "points"):
-            raise ValueError(f"fit prior must be 'parameters' or 'points', got {self.prior!r}")
         if self.warm_carry not in ("offset", "points"):
             raise ValueError(f"fit warm carry must be 'offset' or 'points', got "
                              f"{self.warm_carry!r}")
@@ -135,9 +139,15 @@ class FitConfig:
             raise ValueError("a warm carry of 'points' needs the fit target 'output' (the "
                              f"offset solved for is the output layer's), got {self.target!r}")
         if min(self.lr, self.inside_weight, self.cover_weight, self.depth_weight,
-               self.prior_weight, self.tolerance, self.carry_ridge) < 0 or self.mask_margin < 0:
+               self.weight_of_prior, self.tolerance, self.carry_ridge) < 0 or self.mask_margin < 0:
             raise ValueError("fit learning rate, weights, tolerance, carry ridge and mask margin "
                              "must be >= 0")
+
+    @property
+    def weight_of_prior(self) -> float:
+        """:attr:`prior_weight`, or its prior's default weight when None (resolved here, not
+        stored, so that ``replace(config, prior=...)`` takes the other prior's default)."""
+        return PRIOR_WEIGHTS[self.prior] if self.prior_weight is None else self.prior_weight
 
 
 @dataclass
@@ -352,14 +362,15 @@ def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
     """Adam on ``delta`` (shaped like ``start``, from ``init``, default zeros) for ``steps``
     steps (default ``config.steps``; fewer with ``config.patience``), minimising
     :func:`fit_loss` of ``decode(start + delta)`` (object-frame points (N, 3)) plus
-    ``prior_weight`` times the prior (``config.prior``). Returns the offset with the lowest
-    total loss (``init`` when no step lowered it: a prediction that already fits is left as it
-    is).
+    ``config.weight_of_prior`` times the prior (``config.prior``). Returns the offset with the
+    lowest total loss (``init`` when no step lowered it: a prediction that already fits is left
+    as it is).
 
     ``anchor``: the network's own points (N, 3) for the unit-ball points of the last
-    ``decode`` call (the ``"points"`` prior). Default: ``decode(start)`` after each call, right
-    for a ``decode`` that always makes the same points; one that takes turns with point sets
-    (:func:`~activehof.planning.fitted_belief.parametrisation`) must pass its own.
+    ``decode`` call (the ``"points"`` prior). Default: ``decode(start)``, made once before the
+    first step, right for a ``decode`` that always makes the same points; one that takes turns
+    with point sets (:func:`~activehof.planning.fitted_belief.parametrisation`) must pass its
+    own (that first call moves its turn on by one).
 
     ``moments``: Adam's state to continue from (a warm start's, :attr:`FitResult.moments` of
     the last fit). Without it Adam's first steps move every parameter by about ``lr`` (its
@@ -376,11 +387,18 @@ def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
     if moments:
         optimiser.state[delta] = {name: value.detach().clone() for name, value in moments.items()}
 
+    weight = config.weight_of_prior
+    fixed_anchor = None
+    if config.prior == "points" and anchor is None:
+        with torch.no_grad():
+            fixed_anchor = decode(start)
+
     def prior(points: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
         if config.prior == "parameters":
             return offset.pow(2).sum() / scale
         with torch.no_grad():
-            base = anchor() if anchor is not None else decode(start)
+            base = anchor() if anchor is not None else fixed_anchor
+            assert base is not None
             size = (base - base.mean(0)).pow(2).sum(1).mean().clamp_min(1e-12)
         return (points - base).pow(2).sum(1).mean() / size
 
@@ -392,7 +410,7 @@ def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
             optimiser.zero_grad()
             points = decode(start + delta)
             data = fit_loss(points, batches).total(config)
-            loss = data + config.prior_weight * prior(points, delta)
+            loss = data + weight * prior(points, delta)
             history.append(loss.item())
             if history[-1] < best_loss:
                 best, best_loss = delta.detach().clone(), history[-1]
