@@ -200,10 +200,13 @@ def test_a_fitted_planner_s_units_change_with_its_fit_settings_and_no_others_do(
     assert fitted.label == "true" and fitted.stamp.startswith("fit ")
     assert fitted.stamp == params("active-hof-hull-fit").stamp
     spec = planner_spec("active-hof-fit")
-    other = replace(spec, build=replace(spec.build, fit=FitConfig(prior="parameters")))
+    # another default of the fit (a field the planner's options do not set) ...
+    other = replace(spec, build=replace(spec.build, fit=FitConfig(mask_pixels=128)))
     assert "" != planner_stamp(other) != fitted.stamp
     assert planner_stamp(replace(spec, build=replace(spec.build, fit=FitConfig()))) \
         == fitted.stamp
+    # ... or another setting of its options, which acts through the same FitConfig
+    assert planner_stamp(planner_spec("active-hof-fit@fit_prior=parameters")) != fitted.stamp
 
 
 def test_recon_unit_matches_activehof_eval_recon(exp_data, tiny_model):

@@ -208,6 +208,32 @@ def test_fitted_belief_plans_on_the_fitted_prediction(with_handle, no_handle_pre
     assert "active-hof-fit" in REGISTRY and REGISTRY["active-hof-fit"].needs_predictor
 
 
+def test_the_fit_options_reach_the_planner_s_fitted_predictor(no_handle_prediction):
+    """The fitted planners' fit settings by name (and so by the CLI's flags): the defaults are
+    FitConfig's, a changed prior takes its own default weight times the scale, and the
+    planner built plans on a FittedPredictor with exactly that fit."""
+    from activehof.geometry.viewspace import ViewSpace
+    from activehof.planning.registry import make_planner, planner_spec
+
+    def fit_of(name: str) -> FitConfig:
+        planner = make_planner(planner_spec(name), ViewSpace(center=(0, 0, 0.04), radius=0.32),
+                               predictor=no_handle_prediction)
+        belief = planner.belief
+        fitted = getattr(belief, "prediction", belief).predictor
+        assert isinstance(fitted, FittedPredictor)
+        return fitted.config
+
+    default = fit_of("active-hof-fit")
+    assert (default.prior, default.weight_of_prior, default.steps, default.warm_steps,
+            default.warm_carry) == ("points", 0.01, 30, 20, "offset")
+    changed = fit_of("active-hof-hull-fit@fit_prior=parameters@fit_prior_scale=2"
+                     "@fit_carry=points@fit_steps=12@fit_warm_steps=5")
+    assert (changed.prior, changed.weight_of_prior, changed.steps, changed.warm_steps,
+            changed.warm_carry) == ("parameters", 1.0, 12, 5, "points")
+    with pytest.raises(ValueError, match="steps must be at least 0"):
+        planner_spec("active-hof-fit@fit_steps=-1")
+
+
 @pytest.mark.parametrize("carry", ["offset", "points"])
 def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_prediction, carry):
     """Fitting after every view, as a planner's belief does: the first fit is cold, each later

@@ -148,13 +148,16 @@ def _floats(values) -> tuple[float, ...] | None:
 
 def planner_stamp(spec: PlannerSpec) -> str:
     """What of a planner's behaviour its name does not say, for a unit's digest: a fitted
-    planner's ``FitConfig``, every field of it (its defaults may change from one version to the
-    next, and a cache must not hand back the episodes of the old ones; a new field reruns every
-    fitted unit once). Empty for every other planner."""
-    fit = getattr(spec.build, "fit", None)
+    planner's ``FitConfig`` with its options applied, every field of it (its defaults may
+    change from one version to the next, and a cache must not hand back the episodes of the
+    old ones; a new field reruns every fitted unit once). Empty for every other planner."""
+    fit_config = getattr(spec.build, "fit_config", None)
+    fit = fit_config(spec.options) if fit_config is not None else None
     if not isinstance(fit, FitConfig):
         return ""
-    text = json.dumps(dataclasses.asdict(fit), sort_keys=True)
+    # The weight as it acts: an unset one (its prior's default) and the same value set agree.
+    plain = {**dataclasses.asdict(fit), "prior_weight": fit.weight_of_prior}
+    text = json.dumps(plain, sort_keys=True)
     return f"fit {hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 

@@ -16,17 +16,20 @@ and ``replay`` are derived from these fields (``activehof.cli.episode_args``): t
 ``cover_order`` (the field ``order`` of ``cover``) is ``--cover-order``. A new option is a
 field here (or on a planner's own options type, registered with its spec); nothing else
 changes. What tells registered planners apart (dynamic or static, the carving, the fitting) is
-not an option: it is how the spec builds its planner (``registry.ActiveHOFRecipe``).
+not an option: it is how the spec builds its planner (``registry.ActiveHOFRecipe``); how a
+fitted planner fits is (:class:`FitOptions`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from activehof.configs import Bounds, check_config, option
 from activehof.planning.belief import PointVisibility
 from activehof.planning.cover import CoverOrder, check_cover_alternatives
 from activehof.planning.info_gain import InfoGainMetric
+from activehof.reconstruction.fitting import PRIOR_WEIGHTS, FitConfig, FitPrior, WarmCarry
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,51 @@ class ActiveHOFCoverOptions(ActiveHOFOptions):
     cover (flat names ``cover_order``, ``cover_alternatives``, ``cover_time_limit``)."""
 
     cover: CoverOptions = CoverOptions()
+
+
+_FIT = FitConfig()
+
+
+@dataclass(frozen=True)
+class FitOptions(PlannerOptions):
+    """What a user may set of the fitted planners' test-time fit (the rest of
+    :class:`~activehof.reconstruction.fitting.FitConfig` stays at its default; flat names
+    ``fit_prior``, ``fit_prior_scale``, ``fit_carry``, ``fit_steps``, ``fit_warm_steps``)."""
+
+    prior: FitPrior = option(
+        _FIT.prior, "fitted planners: what the fit's prior holds near the network's output, the "
+                    "points (default) or the output layer's parameters (the first default)")
+    """:attr:`FitConfig.prior`."""
+    prior_scale: float = option(
+        1.0, "fitted planners: the prior's weight as a multiple of its own default (0.01 on the "
+             "points, 0.5 on the parameters); smaller lets the masks move the shape further",
+        bounds=Bounds(low=0), metavar="S")
+    """The prior's weight over its default, ``FitConfig.prior_weight = S *
+    fitting.PRIOR_WEIGHTS[prior]`` (so a change of prior keeps a sensible weight)."""
+    carry: WarmCarry = option(
+        _FIT.warm_carry, "fitted planners: what each later fit starts from, the last fit's "
+                         "offset (default) or its moves of the points")
+    """:attr:`FitConfig.warm_carry`."""
+    steps: int = option(_FIT.steps, "fitted planners: Adam steps of the first fit",
+                        bounds=Bounds(low=0), metavar="N")
+    """:attr:`FitConfig.steps` (0: no fit)."""
+    warm_steps: int = option(_FIT.warm_steps or 0,
+                             "fitted planners: Adam steps of each later fit, from the last one",
+                             bounds=Bounds(low=0), metavar="N")
+    """:attr:`FitConfig.warm_steps`."""
+
+    def fit_config(self, base: FitConfig) -> FitConfig:
+        """``base`` with these settings."""
+        return dataclasses.replace(
+            base, prior=self.prior, prior_weight=self.prior_scale * PRIOR_WEIGHTS[self.prior],
+            warm_carry=self.carry, steps=self.steps, warm_steps=self.warm_steps)
+
+
+@dataclass(frozen=True)
+class ActiveHOFFitOptions(ActiveHOFOptions):
+    """The fitted Active-HOF planners: an Active-HOF planner's options and its fit's."""
+
+    fit: FitOptions = FitOptions()
 
 
 @dataclass(frozen=True)

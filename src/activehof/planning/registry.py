@@ -30,6 +30,7 @@ from activehof.planning.info_gain import InfoGainPlanner
 from activehof.planning.motion import PricesTours
 from activehof.planning.options import (
     ActiveHOFCoverOptions,
+    ActiveHOFFitOptions,
     ActiveHOFOptions,
     CoverageOptions,
     InfoGainOptions,
@@ -218,6 +219,13 @@ class ActiveHOFRecipe:
     fit: FitConfig | None = None
     """Fit the prediction to the masks of every image (:mod:`planning.fitted_belief`)."""
 
+    def fit_config(self, options: PlannerOptions) -> FitConfig | None:
+        """The fit this recipe's planner makes with ``options`` (None: it does not fit)."""
+        if self.fit is None:
+            return None
+        return options.fit.fit_config(self.fit) if isinstance(options, ActiveHOFFitOptions) \
+            else self.fit
+
     def __call__(self, inputs: PlannerInputs) -> Planner:
         s, options = inputs.settings, inputs.options_as(ActiveHOFOptions)
         carved = (None if self.carving is None
@@ -235,8 +243,9 @@ class ActiveHOFRecipe:
                                           _arm_tour_costs(inputs, cover.order),
                                           cover.alternatives)
         predictor = inputs.require_predictor()
-        if self.fit is not None:  # the prediction refined to the images (planning/fitted_belief)
-            predictor = FittedPredictor(predictor, self.fit)
+        fit = self.fit_config(options)
+        if fit is not None:  # the prediction refined to the images (planning/fitted_belief)
+            predictor = FittedPredictor(predictor, fit)
         return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
 
 
@@ -295,12 +304,12 @@ register_planner(PlannerSpec(
 register_planner(PlannerSpec(
     "active-hof-fit", "Active-HOF fitted",
     "Algorithm 1 on the prediction fitted to the masks of every image so far",
-    ActiveHOFRecipe(fit=FitConfig()), needs_predictor=True, options=ActiveHOFOptions()))
+    ActiveHOFRecipe(fit=FitConfig()), needs_predictor=True, options=ActiveHOFFitOptions()))
 register_planner(PlannerSpec(
     "active-hof-hull-fit", "Active-HOF hull fitted",
     "Algorithm 1 on the fitted prediction, carved by the silhouettes of the masked RGB images",
     ActiveHOFRecipe(carving=SILHOUETTES, fit=FitConfig()), needs_predictor=True,
-    options=ActiveHOFOptions()))
+    options=ActiveHOFFitOptions()))
 register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
