@@ -388,17 +388,16 @@ def fit(decode: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor,
         optimiser.state[delta] = {name: value.detach().clone() for name, value in moments.items()}
 
     weight = config.weight_of_prior
-    fixed_anchor = None
     if config.prior == "points" and anchor is None:
         with torch.no_grad():
-            fixed_anchor = decode(start)
+            network_points = decode(start)
+        anchor = network_points.detach  # the same points every step
 
     def prior(points: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
-        if config.prior == "parameters":
+        if config.prior == "parameters" or anchor is None:  # (None only for "parameters")
             return offset.pow(2).sum() / scale
         with torch.no_grad():
-            base = anchor() if anchor is not None else fixed_anchor
-            assert base is not None
+            base = anchor()
             size = (base - base.mean(0)).pow(2).sum(1).mean().clamp_min(1e-12)
         return (points - base).pow(2).sum(1).mean() / size
 
