@@ -448,12 +448,20 @@ def test_a_points_carry_moves_the_new_prediction_as_the_last_fit_moved_the_old(w
                                     0.1 * float(wanted.norm(dim=1).mean()))
 
 
-@pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4), dict(target="z"),
+@pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4),
                                  dict(resample=0), dict(warm_steps=-1), dict(patience=-2),
-                                 dict(tolerance=-0.1), dict(warm_carry="both"),
+                                 dict(tolerance=-0.1),
                                  dict(warm_carry="points", target="code"),
                                  dict(carry_ridge=-1.0),
                                  dict(lr=-1.0), dict(mask_margin=-1)])
 def test_bad_fit_settings_are_refused(bad):
     with pytest.raises(ValueError, match="fit"):
         FitConfig(**bad)
+
+
+@pytest.mark.parametrize("field, value", [("target", "z"), ("warm_carry", "both"),
+                                          ("prior", "pts")])
+def test_a_fit_choice_not_allowed_is_refused_naming_the_field_and_the_choices(field, value):
+    with pytest.raises(ValueError, match=f"FitConfig.{field} = '{value}' is not allowed; "
+                                         "choose one of '"):
+        FitConfig(**{field: value})

@@ -12,11 +12,13 @@ from hypothesis import strategies as st
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.geometry.camera import Intrinsics
+from activehof.geometry.raycast import MeshRaycaster
 from activehof.geometry.viewspace import ViewSpace, fit_radius
-from activehof.geometry.voxels import VoxelGrid
-from activehof.objects.mesh import bounding_radius, object_center
+from activehof.geometry.visibility import PointSet, judges_each_point, make_visibility
+from activehof.geometry.voxels import VoxelGrid, majority_visible
+from activehof.objects.mesh import bounding_radius, object_center, sample_surface
 from activehof.planning.base import UnreachableCoverageError, check_alpha
-from activehof.planning.coverage import CoverageState
+from activehof.planning.coverage import REFERENCE_CHUNK, CoverageState
 from activehof.planning.ground_truth import GroundTruth
 from activehof.planning.info_gain import LogOddsConfig, LogOddsGrid, logit, march
 from activehof.planning.set_cover import greedy_order, min_partial_cover, required_count
@@ -64,9 +66,67 @@ def test_gains_count_only_new_voxels():
 def test_reference_views_limit_target():
     points = np.array([[0.1, 0.1, 0.1], [0.9, 0.9, 0.9]])
     grid = VoxelGrid((0.0, 0.0, 0.0), 0.5, (2, 2, 2))
-    state = CoverageState.build(points, grid, np.array([[1, 0]], bool),
-                                reference_visibility=np.array([[1, 0], [1, 0]], bool))
+    state = CoverageState.build(points, grid, np.array([[1, 0]], bool))
+    state.limit_to_seen(lambda p, poses: np.array([[1, 0], [1, 0]], bool), PointSet(points),
+                        np.stack([np.eye(4)] * 2))
     assert state.num_target == 1 and state.fraction == 1.0
+
+
+class CountingRaycaster(MeshRaycaster):
+    """A ray caster that counts the rays it is asked to cast."""
+
+    rays = 0
+
+    def first_hit_distance(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        self.rays += len(origins)
+        return super().first_hit_distance(origins, directions)
+
+
+CUBE = cube_mesh()
+CUBE_VS = cube_viewspace(CUBE)
+CUBE_PTS = sample_surface(CUBE, 1500, seed=3)[0]
+CUBE_RC = CountingRaycaster(CUBE)
+
+
+@settings(max_examples=10, deadline=None)
+@given(n_views=st.integers(1, 30), resolution=st.integers(3, 12), seed=st.integers(0, 50))
+def test_limit_to_seen_keeps_the_voxels_of_one_call_with_fewer_rays(n_views, resolution,
+                                                                     seed):
+    """Reference views asked in chunks, only for the points of voxels no earlier chunk saw,
+    keep exactly the voxels that one call on every point and view keeps (ray casting and the
+    z-buffer alike); ray casting asks fewer rays once a chunk has seen something."""
+    poses = CUBE_VS.poses(CUBE_VS.sample_uniform(n_views, seed))
+    grid = VoxelGrid.bounding_cube(CUBE_PTS, resolution)
+    for visibility in (make_visibility("exact", K, CUBE_RC), make_visibility("fast", K)):
+        state = CoverageState.build(CUBE_PTS, grid)
+        expected = majority_visible(visibility(CUBE_PTS, poses), state.inverse,
+                                    len(state.voxels)).any(axis=0)
+        CUBE_RC.rays = 0
+        state.limit_to_seen(visibility, PointSet(CUBE_PTS), poses)
+        np.testing.assert_array_equal(state.target, expected)
+        if judges_each_point(visibility) and n_views > REFERENCE_CHUNK:
+            assert CUBE_RC.rays < n_views * len(CUBE_PTS)
+
+
+@settings(max_examples=10, deadline=None)
+@given(n_taken=st.integers(1, 4), seed=st.integers(0, 50))
+def test_open_view_voxels_give_the_gains_of_every_point(n_taken, seed):
+    """Candidates scored on the points of the open voxels alone have the gains, and the
+    voxels on X − X_V^{1:k}, of candidates scored on every point."""
+    rng = np.random.default_rng(seed)
+    taken = CUBE_VS.poses(CUBE_VS.sample_uniform(n_taken, rng))
+    candidates = CUBE_VS.poses(CUBE_VS.sample_uniform(20, rng))
+    grid = VoxelGrid.bounding_cube(CUBE_PTS, 10)
+    for visibility in (make_visibility("exact", K, CUBE_RC), make_visibility("fast", K)):
+        state = CoverageState.build(CUBE_PTS, grid, visibility(CUBE_PTS, taken))
+        full = state.view_voxels(visibility(CUBE_PTS, candidates))
+        CUBE_RC.rays = 0
+        scored = state.open_view_voxels(visibility, PointSet(CUBE_PTS), candidates)
+        np.testing.assert_array_equal(state.gains_of(scored), state.gains_of(full))
+        np.testing.assert_array_equal(scored, full & state.open_voxels)
+        if judges_each_point(visibility):
+            open_points = (state.open_voxels[state.inverse] & (state.inverse >= 0)).sum()
+            assert CUBE_RC.rays == len(candidates) * open_points
 
 
 # ---------------------------------------------------------------- set cover

@@ -25,10 +25,12 @@ from activehof.geometry.visibility import (
     fast_visibility,
     fibonacci_sphere,
     hpr_visibility,
+    judges_each_point,
     make_visibility,
     orient_normals,
     point_spacing,
     point_visibility,
+    visibility_of_wanted,
 )
 from activehof.objects.mesh import bounding_radius, load_mesh, object_center, sample_surface
 
@@ -284,3 +286,19 @@ def test_the_frozen_config_is_the_orientation_cache_key():
         assert len(pset._oriented) == n, name
     pset.oriented(2 * spacing, base)
     assert len(pset._oriented) == len(other) + 2
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 1000), share=st.floats(0.0, 1.0))
+def test_visibility_of_wanted_points_is_the_full_answer_masked(box_rc, seed, share):
+    """Any subset of the points: ray casting asked for it alone answers as it does for all the
+    points; the point-set methods are asked all the points and masked."""
+    rng = np.random.default_rng(seed)
+    wanted = rng.random(len(BOX_PTS)) < share
+    poses = look_at(rng.normal(size=(3, 3)) * 0.1 + [0.5, 0.2, 0.4], np.zeros(3))
+    for name in get_args(VisibilityMethod):
+        visibility = make_visibility(name, K, box_rc)
+        assert judges_each_point(visibility) == (name == "exact")
+        np.testing.assert_array_equal(
+            visibility_of_wanted(visibility, PointSet(BOX_PTS), poses, wanted),
+            visibility(BOX_PTS, poses) & wanted)

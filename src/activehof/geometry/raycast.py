@@ -64,8 +64,13 @@ class MeshRaycaster:
         # as one at the origin. Hit distances and barycentrics do not depend on the frame.
         self._offset = np.asarray(mesh.bounds, dtype=np.float64).mean(axis=0)
         self._scene = rtcore_scene.EmbreeScene()
-        corners = np.asarray(mesh.vertices, np.float64)[mesh.faces] - self._offset
-        triangle_mesh(self._scene, np.ascontiguousarray(corners, np.float32))
+        local = np.asarray(mesh.vertices, np.float64) - self._offset
+        # Indexed (vertices + faces): the same float32 corners as a triangle soup, built in
+        # about half the time (26 against 45 ms for 20k faces), which a belief rebuilt after
+        # every image pays each step.
+        triangle_mesh(self._scene, np.ascontiguousarray(local, np.float32),
+                      np.ascontiguousarray(mesh.faces, np.int32))
+        corners = local[mesh.faces]
         self._face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
         self._corner0 = corners[:, 0]
         self._edge1, self._edge2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]

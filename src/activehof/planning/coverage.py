@@ -18,7 +18,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from activehof.geometry.visibility import (
+    PointSet,
+    Visibility,
+    judges_each_point,
+    visibility_of_wanted,
+)
 from activehof.geometry.voxels import VoxelGrid, majority_visible, voxel_membership
+
+REFERENCE_CHUNK = 8
+"""Views per call when finding the voxels some reference view sees
+(:meth:`CoverageState.limit_to_seen`)."""
 
 
 class CoverageCounts:
@@ -71,25 +81,58 @@ class CoverageState(CoverageCounts):
 
     @classmethod
     def build(cls, points: np.ndarray, grid: VoxelGrid,
-              past_visibility: np.ndarray | None = None,
-              reference_visibility: np.ndarray | None = None) -> CoverageState:
-        """X from points (N, 3); X_V^{1:k} from the past views' visibility (k, N).
-
-        ``reference_visibility`` (R, N): if given, X keeps only the voxels seen from at least
-        one of these reference views (the externally visible part of P).
-        """
+              past_visibility: np.ndarray | None = None) -> CoverageState:
+        """X from points (N, 3); X_V^{1:k} from the past views' visibility (k, N). To count
+        only the externally visible part of P in X: :meth:`limit_to_seen`."""
         voxels, inverse = voxel_membership(points, grid)
         if len(voxels) == 0:
             raise ValueError("no point lies inside the voxel grid; build the grid around the "
                              "points (VoxelGrid.bounding_cube)")
-        target: np.ndarray = np.ones(len(voxels), dtype=bool)
-        if reference_visibility is not None:
-            target = np.asarray(majority_visible(reference_visibility, inverse,
-                                                 len(voxels)).any(axis=0))
-        state = cls(grid, voxels, inverse, target, np.zeros(len(voxels), dtype=bool))
+        state = cls(grid, voxels, inverse, np.ones(len(voxels), dtype=bool),
+                    np.zeros(len(voxels), dtype=bool))
         if past_visibility is not None and len(past_visibility):
             state.add(past_visibility)
         return state
+
+    def limit_to_seen(self, visibility: Visibility, points: PointSet,
+                      camera_to_world: np.ndarray) -> None:
+        """X keeps only the voxels at least one of the views (V, 4, 4) sees (the majority
+        rule): the externally visible part of P, for reference views spread over W.
+
+        With ray casting (:func:`judges_each_point`) the views are asked in chunks of
+        :data:`REFERENCE_CHUNK`, each only for the points of the voxels no earlier chunk saw:
+        a seen voxel stays seen, and an unseen one has all its points asked, so the answer is
+        that of one call on every point and view, at a fraction of the rays. The point-set
+        methods judge all points at once anyway, so they are asked once.
+        """
+        seen = np.zeros(len(self.voxels), dtype=bool)
+        inside = self.inverse >= 0
+        n = len(camera_to_world)
+        chunk = REFERENCE_CHUNK if judges_each_point(visibility) else max(n, 1)
+        # Each chunk takes every stride-th view, so that it spreads over W (neighbouring views
+        # of a Fibonacci set see the same side): the first chunk then sees most voxels.
+        stride = max(-(-n // chunk), 1)
+        spread = np.argsort(np.arange(n) % stride, kind="stable")
+        for start in range(0, n, chunk):
+            wanted = inside & ~seen[self.inverse]
+            if not wanted.any():
+                break
+            visible = visibility_of_wanted(visibility, points,
+                                           camera_to_world[spread[start:start + chunk]],
+                                           wanted)
+            seen |= self.view_voxels(visible).any(axis=0)
+        self.target = seen
+
+    def open_view_voxels(self, visibility: Visibility, points: PointSet,
+                         camera_to_world: np.ndarray) -> np.ndarray:
+        """(V, M) bool: X_V of each view on the open voxels X − X_V^{1:k}, False on the others.
+
+        What the gains need and no more: only the points of open voxels are asked (with ray
+        casting a fraction of the rays, :func:`visibility_of_wanted`).
+        """
+        open_points = self.open_voxels[self.inverse] & (self.inverse >= 0)
+        return self.view_voxels(visibility_of_wanted(visibility, points, camera_to_world,
+                                                     open_points))
 
     def view_voxels(self, visible: np.ndarray) -> np.ndarray:
         """(V, M) bool X_V of each view from its point visibility (V, N)."""

@@ -162,13 +162,12 @@ class CoveragePlanner:
         visibility = self.belief.visibility()
         grid = VoxelGrid.bounding_cube(points, self.settings.resolution)
         past = visibility(point_set, np.stack(self.poses))
-        reference = None
+        self.point_set = point_set
+        self.state = CoverageState.build(points, grid)
         if self.settings.reference_views and self.viewspace is not None:
             space = self.viewspace
-            reference = visibility(point_set, space.poses(space.fibonacci(
-                self.settings.reference_views)))
-        self.point_set = point_set
-        self.state = CoverageState.build(points, grid, None, reference)
+            self.state.limit_to_seen(visibility, point_set, space.poses(
+                space.fibonacci(self.settings.reference_views)))
         self._taken_voxels = self.state.view_voxels(past)
         self.state.add_voxels(self._taken_voxels)
 
@@ -177,8 +176,8 @@ class CoveragePlanner:
         if self.state is None:
             raise RuntimeError(f"{self.name}: call reset(first_observation) before next_view")
         candidates = check_candidates(candidates)
-        self.last_voxels = self.state.view_voxels(self.belief.visibility()(self.current_point_set(),
-                                                                          candidates))
+        self.last_voxels = self.state.open_view_voxels(self.belief.visibility(),
+                                                       self.current_point_set(), candidates)
         self.last_gains = self.state.gains_of(self.last_voxels)
         return self.choice.choose(self._choice_context(candidates))
 

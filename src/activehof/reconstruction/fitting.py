@@ -39,6 +39,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from activehof.capture.sensor import Observation
+from activehof.configs import check_choices
 from activehof.geometry.camera import backproject_depth, world_to_camera
 
 FitTarget = Literal["code", "theta", "output"]
@@ -118,8 +119,7 @@ class FitConfig:
     """Seeds the mask-pixel and measured-point samples."""
 
     def __post_init__(self) -> None:
-        if self.prior not in ("parameters", "points"):
-            raise ValueError(f"fit prior must be 'parameters' or 'points', got {self.prior!r}")
+        check_choices(self)
         if self.resample < 1:
             raise ValueError(f"fit resample must be >= 1 point sets, got {self.resample}")
         if self.steps < 0 or self.points < 16 or self.mask_pixels < 1 or self.depth_points < 1:
@@ -129,12 +129,6 @@ class FitConfig:
         if (self.warm_steps is not None and self.warm_steps < 0) or self.patience < 0:
             raise ValueError("fit warm steps and patience must be >= 0, got "
                              f"{self.warm_steps} and {self.patience}")
-        if self.target not in ("code", "theta", "output"):
-            raise ValueError(f"fit target must be 'code', 'theta' or 'output', got "
-                             f"{self.target!r}")
-        if self.warm_carry not in ("offset", "points"):
-            raise ValueError(f"fit warm carry must be 'offset' or 'points', got "
-                             f"{self.warm_carry!r}")
         if self.warm_carry == "points" and self.target != "output":
             raise ValueError("a warm carry of 'points' needs the fit target 'output' (the "
                              f"offset solved for is the output layer's), got {self.target!r}")

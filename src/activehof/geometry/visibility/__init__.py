@@ -20,12 +20,15 @@ from activehof.geometry.visibility.exact import exact_visibility
 from activehof.geometry.visibility.fast import fast_visibility
 from activehof.geometry.visibility.hpr import hpr_visibility
 from activehof.geometry.visibility.methods import (
+    MethodVisibility,
     PointVisibility,
     Visibility,
     VisibilityMethod,
     check_point_method,
+    judges_each_point,
     make_visibility,
     point_visibility,
+    visibility_of_wanted,
 )
 from activehof.geometry.visibility.normals import estimate_normals, point_spacing, surface_geometry
 from activehof.geometry.visibility.orientation import fibonacci_sphere, orient_normals
@@ -34,6 +37,7 @@ from activehof.geometry.visibility.splat import FastVisibilityConfig
 
 __all__ = [
     "FastVisibilityConfig",
+    "MethodVisibility",
     "PointSet",
     "PointVisibility",
     "Visibility",
@@ -44,9 +48,11 @@ __all__ = [
     "fast_visibility",
     "fibonacci_sphere",
     "hpr_visibility",
+    "judges_each_point",
     "make_visibility",
     "orient_normals",
     "point_spacing",
     "point_visibility",
     "surface_geometry",
+    "visibility_of_wanted",
 ]

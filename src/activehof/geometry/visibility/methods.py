@@ -94,8 +94,29 @@ def check_point_method(name: str) -> PointVisibility:
     return cast(PointVisibility, name)
 
 
+@dataclass(frozen=True)
+class MethodVisibility:
+    """A visibility method bound to its camera intrinsics (and mesh): a :data:`Visibility`."""
+
+    method: _Method
+    intrinsics: Intrinsics
+    raycaster: MeshRaycaster | None
+    options: Mapping[str, Any]
+
+    def __call__(self, points: np.ndarray | PointSet, camera_to_world: np.ndarray
+                 ) -> np.ndarray:
+        return self.method.compute(self.raycaster, points, camera_to_world, self.intrinsics,
+                                   **self.options)
+
+    @property
+    def per_point(self) -> bool:
+        """Each point's visibility depends on the mesh alone, not on the other points (ray
+        casting), so any subset of the points may be asked alone with the same answers."""
+        return self.method.needs_mesh
+
+
 def make_visibility(method: str, intrinsics: Intrinsics,
-                    raycaster: MeshRaycaster | None = None, **opts: Any) -> Visibility:
+                    raycaster: MeshRaycaster | None = None, **opts: Any) -> MethodVisibility:
     """A visibility function for ``method``: "fast" (batched z-buffer, the default), "hpr"
     (Katz et al. 2007, the paper's choice) or "exact" (ray casting against a mesh's
     ``raycaster``: the true mesh for ground-truth points, or the depth-corrected mesh of
@@ -103,8 +124,34 @@ def make_visibility(method: str, intrinsics: Intrinsics,
     method's function (:func:`fast_visibility`, :func:`hpr_visibility`'s ``gamma``,
     :func:`exact_visibility`'s ``tol``).
     """
-    compute = _method(method, mesh=raycaster is not None).compute
-    return lambda points, poses: compute(raycaster, points, poses, intrinsics, **opts)
+    return MethodVisibility(_method(method, mesh=raycaster is not None), intrinsics, raycaster,
+                            MappingProxyType(dict(opts)))
+
+
+def judges_each_point(visibility: Visibility) -> bool:
+    """Whether ``visibility`` judges each point alone (:attr:`MethodVisibility.per_point`), so
+    that asking a subset of the points gives the same answers for them."""
+    return isinstance(visibility, MethodVisibility) and visibility.per_point
+
+
+def visibility_of_wanted(visibility: Visibility, points: np.ndarray | PointSet,
+                         camera_to_world: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """(V, N) bool: the visibility of the ``wanted`` (N,) points, False for the others.
+
+    A method that judges each point alone (:attr:`MethodVisibility.per_point`, ray casting) is
+    asked only the wanted points: the same answers for them, at the cost of the wanted rays
+    only. The point-set methods judge every point against the others, so they are asked all
+    of them and the answers are masked.
+    """
+    wanted = np.asarray(wanted, dtype=bool)
+    if not judges_each_point(visibility):
+        masked: np.ndarray = np.asarray(visibility(points, camera_to_world)) & wanted
+        return masked
+    poses = as_poses(camera_to_world)
+    visible = np.zeros((len(poses), len(wanted)), dtype=bool)
+    if wanted.any():
+        visible[:, wanted] = visibility(point_array(points)[wanted], poses)
+    return visible
 
 
 def point_visibility(points: np.ndarray | PointSet, camera_to_world: np.ndarray,
