@@ -167,6 +167,22 @@ def test_set_cover_is_exact_and_below_greedy(seed, alpha):
     assert len(chosen) <= greedy_count(sees, alpha, (0,))
 
 
+# derandomized: HiGHS's choice among equally small covers is what is compared, on fixed cases
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000), alpha=st.sampled_from([0.7, 0.8, 0.9]))
+def test_set_cover_from_a_first_view_needs_the_candidates_open_voxels_only(seed, alpha):
+    """The candidates' voxels that the first (required) view already covers change neither the
+    cover nor its playback order (what SetCoverChoice gets: the open voxels only)."""
+    rng = np.random.default_rng(seed)
+    sees = rng.random((9, 40)) < 0.3
+    sees[rng.integers(1, 9, 40), np.arange(40)] = True  # every voxel seen: alpha reachable
+    open_only = sees.copy()
+    open_only[1:, sees[0]] = False
+    full = min_partial_cover(sees, alpha, required=[0])
+    assert min_partial_cover(open_only, alpha, required=[0]) == full
+    assert greedy_order(open_only, full, start=[0]) == greedy_order(sees, full, start=[0])
+
+
 def test_set_cover_unreachable_alpha():
     sees = np.array([[1, 0, 0, 0], [0, 1, 0, 0]], bool)
     with pytest.raises(UnreachableCoverageError, match="unreachable"):

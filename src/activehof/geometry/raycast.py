@@ -66,7 +66,7 @@ class MeshRaycaster:
         self._scene = rtcore_scene.EmbreeScene()
         local = np.asarray(mesh.vertices, np.float64) - self._offset
         # Indexed (vertices + faces): the same float32 corners as a triangle soup, built in
-        # about half the time (26 against 45 ms for 20k faces), which a belief rebuilt after
+        # about half the time (20-26 against 45 ms for 20k faces), which a belief rebuilt after
         # every image pays each step.
         triangle_mesh(self._scene, np.ascontiguousarray(local, np.float32),
                       np.ascontiguousarray(mesh.faces, np.int32))

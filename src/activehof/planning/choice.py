@@ -47,7 +47,8 @@ class ChoiceContext(CoverageCounts):
     """(n,) int: newly covered target voxels of each candidate, |X_V' ∩ (X − X_V^{1:k})|."""
     view_voxels: np.ndarray
     """(n, M) bool: the open voxels X − X_V^{1:k} each candidate sees (majority rule); False
-    on the covered voxels, which no candidate can newly cover (and which are not computed)."""
+    on the others (covered, or outside X), which no candidate can newly cover (and which are
+    not computed)."""
     target: np.ndarray
     """(M,) bool: the voxels that count in X."""
     covered: np.ndarray

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from activehof.geometry.camera import as_poses
 from activehof.geometry.visibility import (
     PointSet,
     Visibility,
@@ -96,7 +97,7 @@ class CoverageState(CoverageCounts):
 
     def limit_to_seen(self, visibility: Visibility, points: PointSet,
                       camera_to_world: np.ndarray) -> None:
-        """X keeps only the voxels at least one of the views (V, 4, 4) sees (the majority
+        """X keeps only its voxels that at least one of the views (V, 4, 4) sees (the majority
         rule): the externally visible part of P, for reference views spread over W.
 
         With ray casting (:func:`judges_each_point`) the views are asked in chunks of
@@ -105,27 +106,29 @@ class CoverageState(CoverageCounts):
         that of one call on every point and view, at a fraction of the rays. The point-set
         methods judge all points at once anyway, so they are asked once.
         """
+        poses = as_poses(camera_to_world)
         seen = np.zeros(len(self.voxels), dtype=bool)
         inside = self.inverse >= 0
-        n = len(camera_to_world)
+        n = len(poses)
         chunk = REFERENCE_CHUNK if judges_each_point(visibility) else max(n, 1)
         # Each chunk takes every stride-th view, so that it spreads over W (neighbouring views
         # of a Fibonacci set see the same side): the first chunk then sees most voxels.
         stride = max(-(-n // chunk), 1)
         spread = np.argsort(np.arange(n) % stride, kind="stable")
         for start in range(0, n, chunk):
-            wanted = inside & ~seen[self.inverse]
+            wanted = inside & (self.target & ~seen)[self.inverse]
             if not wanted.any():
                 break
             visible = visibility_of_wanted(visibility, points,
-                                           camera_to_world[spread[start:start + chunk]],
+                                           poses[spread[start:start + chunk]],
                                            wanted)
             seen |= self.view_voxels(visible).any(axis=0)
-        self.target = seen
+        self.target = self.target & seen
 
     def open_view_voxels(self, visibility: Visibility, points: PointSet,
                          camera_to_world: np.ndarray) -> np.ndarray:
-        """(V, M) bool: X_V of each view on the open voxels X − X_V^{1:k}, False on the others.
+        """(V, M) bool: X_V of each view on the open voxels X − X_V^{1:k}, False on the others
+        (the covered ones and those outside X).
 
         What the gains need and no more: only the points of open voxels are asked (with ray
         casting a fraction of the rays, :func:`visibility_of_wanted`).

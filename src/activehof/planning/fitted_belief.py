@@ -151,7 +151,7 @@ class FittedPredictor:
         with torch.no_grad():
             fitted = space.to_theta(space.start + result.delta)
             if self.config.warm_carry == "points":
-                before = space.points(space.start)
+                before = space.network()
                 self._moved = (before, space.points(space.start + result.delta) - before)
         self.records.append(FitRecord(len(views), result.loss_before, result.loss_after,
                                       time.perf_counter() - t0, result.steps, warm,
@@ -176,6 +176,8 @@ class Parametrisation:
     anchor: Callable[[], torch.Tensor]
     """The network's own points (chunk, 3) of the set the last ``decode`` call made (the fit's
     ``"points"`` prior)."""
+    network: Callable[[], torch.Tensor]
+    """The network's own points (R * chunk, 3) of all the sets, made once on first use."""
     features: torch.Tensor | None = None
     """(hidden, R * chunk) the output layer's input features (target ``"output"`` only)."""
 
@@ -194,14 +196,14 @@ def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mode
         last[0] = slice(i * chunk, (i + 1) * chunk)
         return last[0]
 
-    anchors: list[torch.Tensor] = []
+    made: list[torch.Tensor] = []
 
-    def anchor(points: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor
-               ) -> torch.Tensor:
-        if not anchors:  # the network's points of every set, made once, on first use
+    def network(points: Callable[[torch.Tensor], torch.Tensor], start: torch.Tensor
+                ) -> torch.Tensor:
+        if not made:  # the network's points of every set, made once, on first use
             with torch.no_grad():
-                anchors.append(points(start))
-        return anchors[0][last[0]]
+                made.append(points(start))
+        return made[0]
 
     if target in ("code", "theta"):
         to_theta = model.theta if target == "code" else _same
@@ -211,7 +213,8 @@ def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mode
 
         start = pooled if target == "code" else theta
         return Parametrisation(start, to_theta, lambda params: points_of(params, part()),
-                               points_of, chunk, lambda: anchor(points_of, start))
+                               points_of, chunk, lambda: network(points_of, start)[last[0]],
+                               lambda: network(points_of, start))
     # Only the output layer moves: the features entering it are fixed, computed once, so a
     # step costs one (N, hidden) x (hidden, 3) product instead of f_theta's whole pass.
     fan_in, fan_out = model.f_shapes[-1]
@@ -228,7 +231,8 @@ def parametrisation(target: str, pooled: torch.Tensor, theta: torch.Tensor, mode
     start = theta[:, -head:]
     return Parametrisation(start, lambda params: torch.cat([body, params], 1),
                            lambda params: output(params, part()), output, chunk,
-                           lambda: anchor(output, start), features)
+                           lambda: network(output, start)[last[0]],
+                           lambda: network(output, start), features)
 
 
 class OutputLayer(torch.autograd.Function):
@@ -269,7 +273,7 @@ def carried_offset(space: Parametrisation, moved: tuple[torch.Tensor, torch.Tens
     if space.features is None:
         raise ValueError("a points carry needs the fit target 'output'")
     last, shift = moved
-    new = space.points(space.start)
+    new = space.network()
     nearest = cKDTree(last.double().cpu().numpy()).query(new.double().cpu().numpy())[1]
     # to_world maps outputs o to scale * R(yaw) o + offset, so a move d is R(yaw)^T d / scale.
     turn = rotation_z(yaw.to(shift.dtype))[0]

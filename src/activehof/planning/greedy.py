@@ -77,7 +77,8 @@ class CoveragePlanner:
         self.last_gains: np.ndarray | None = None
         """(n,) newly covered voxels of each candidate of the last ``next_view``."""
         self.last_voxels: np.ndarray | None = None
-        """(n, M) bool: the voxels X_V each candidate of the last ``next_view`` sees."""
+        """(n, M) bool: the open voxels each candidate of the last ``next_view`` sees
+        (:meth:`CoverageState.open_view_voxels`)."""
         self.calibration: PlannerCalibration | None = None
         """Maps the evidence to a calibrated estimate of the true coverage (set by
         :func:`activehof.planning.scene.plan` from the model's calibration)."""

@@ -212,6 +212,8 @@ class SetCoverChoice:
 
     def _solve(self, context: ChoiceContext) -> None:
         """The cover over [first view] + candidates, on the voxels each sees."""
+        # The candidates' rows hold the open voxels only (ChoiceContext.view_voxels): the rest
+        # is what the first view, which every cover holds, already covers.
         sees = np.concatenate([context.taken_voxels[:1], context.view_voxels]) & context.target
         chosen = min_partial_cover(sees, self.alpha, required=[0], time_limit=self.time_limit)
         self.plan = [j - 1 for j in greedy_order(sees, chosen, start=[0])]

@@ -39,6 +39,8 @@ class _Method:
     """(raycaster or None, points, camera_to_world, intrinsics, **options) -> (V, N) bool."""
     needs_mesh: bool
     """The method casts rays against a mesh (a MeshRaycaster must be given)."""
+    per_point: bool
+    """Each point's answer depends on the scene alone, not on the other points."""
 
 
 def _fast(raycaster: MeshRaycaster | None, points: np.ndarray | PointSet,
@@ -62,9 +64,9 @@ def _exact(raycaster: MeshRaycaster | None, points: np.ndarray | PointSet,
 
 
 _METHODS: Mapping[str, _Method] = MappingProxyType({
-    "fast": _Method(_fast, needs_mesh=False),
-    "hpr": _Method(_hpr, needs_mesh=False),
-    "exact": _Method(_exact, needs_mesh=True),
+    "fast": _Method(_fast, needs_mesh=False, per_point=False),
+    "hpr": _Method(_hpr, needs_mesh=False, per_point=False),
+    "exact": _Method(_exact, needs_mesh=True, per_point=True),
 })
 
 
@@ -98,21 +100,20 @@ def check_point_method(name: str) -> PointVisibility:
 class MethodVisibility:
     """A visibility method bound to its camera intrinsics (and mesh): a :data:`Visibility`."""
 
-    method: _Method
+    compute: Callable[..., np.ndarray]
+    """(raycaster or None, points, camera_to_world, intrinsics, **options) -> (V, N) bool."""
     intrinsics: Intrinsics
     raycaster: MeshRaycaster | None
-    options: Mapping[str, Any]
+    options: tuple[tuple[str, Any], ...]
+    """The method's options as (name, value) pairs."""
+    per_point: bool
+    """Each point's visibility depends on the scene alone, not on the other points (ray
+    casting), so any subset of the points may be asked alone with the same answers."""
 
     def __call__(self, points: np.ndarray | PointSet, camera_to_world: np.ndarray
                  ) -> np.ndarray:
-        return self.method.compute(self.raycaster, points, camera_to_world, self.intrinsics,
-                                   **self.options)
-
-    @property
-    def per_point(self) -> bool:
-        """Each point's visibility depends on the mesh alone, not on the other points (ray
-        casting), so any subset of the points may be asked alone with the same answers."""
-        return self.method.needs_mesh
+        return self.compute(self.raycaster, points, camera_to_world, self.intrinsics,
+                            **dict(self.options))
 
 
 def make_visibility(method: str, intrinsics: Intrinsics,
@@ -124,8 +125,9 @@ def make_visibility(method: str, intrinsics: Intrinsics,
     method's function (:func:`fast_visibility`, :func:`hpr_visibility`'s ``gamma``,
     :func:`exact_visibility`'s ``tol``).
     """
-    return MethodVisibility(_method(method, mesh=raycaster is not None), intrinsics, raycaster,
-                            MappingProxyType(dict(opts)))
+    chosen = _method(method, mesh=raycaster is not None)
+    return MethodVisibility(chosen.compute, intrinsics, raycaster, tuple(sorted(opts.items())),
+                            chosen.per_point)
 
 
 def judges_each_point(visibility: Visibility) -> bool:
