@@ -5,7 +5,9 @@ Five measurements, each printed as a table and, last, one JSON line:
 * ``recon``: IoU and F-score@1 % at k views (default 4) on a dataset's test split (default
   ``data/real-dev``, the six real scans), for the prediction alone and carved by the masks
   (``hull``), without a fit and with each listed ``FitConfig``. The fit runs after every view,
-  as it does while planning (so warm starts chain over the k views);
+  as it does while planning (so warm starts chain over the k views), and the points scored are
+  the final reconstruction (one cold fit of ``FitConfig.final_steps`` steps on all k images,
+  what ``plan`` and ``replay`` write; ``--points-of planning``: the last planning fit's);
 * ``temple``: the same on fixed frames of an imported real capture (default ``runs/temple``:
   the frames ``active-hof`` chose in its replay), against the capture's visual hull;
 * ``plan``: views to 70 / 80 / 90 % true coverage (``--stop true``, seed 0, one episode per
@@ -119,8 +121,21 @@ class EagerFit(FittedPredictor):
             self.fitted()
 
 
-def fitted(base: Predictor, config: FitConfig | None) -> PredictorLike:
-    return base if config is None else EagerFit(base, config)
+class FinalReconstruction(EagerFit):
+    """Fits after every image like :class:`EagerFit` and samples the final reconstruction
+    (:meth:`FittedPredictor.reconstruct`: what ``plan`` and ``replay`` write at the end)."""
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        return self.reconstruct(n, seed)
+
+
+def fitted(base: Predictor, config: FitConfig | None, points: str = "final") -> PredictorLike:
+    """The predictor of a fit setting, fitted after every image as the planners do, whose
+    samples are the final reconstruction (``points="final"``) or the last planning fit's
+    prediction (``"planning"``: what the planner plans on)."""
+    if config is None:
+        return base
+    return FinalReconstruction(base, config) if points == "final" else EagerFit(base, config)
 
 
 def fit_summary(predictor: PredictorLike, records_before: int = 0) -> dict:
@@ -149,7 +164,7 @@ def recon(args: argparse.Namespace) -> dict:
     base = load_predictor(args.model, device="cpu")
     rows = {}
     for spec in args.configs.split(";"):
-        predictor = fitted(base, parse_config(spec))
+        predictor = fitted(base, parse_config(spec), args.points_of)
         for correction in args.corrections.split(","):
             scores, t0 = [], time.perf_counter()
             for oid in dataset.object_ids(args.split)[::args.every]:
@@ -193,7 +208,7 @@ def temple(args: argparse.Namespace) -> dict:
     rows = {}
     n = args.points
     for spec in args.configs.split(";"):
-        predictor = fitted(base, parse_config(spec))
+        predictor = fitted(base, parse_config(spec), args.points_of)
         t0 = time.perf_counter()
         predictor.reset(origin=scene.viewspace.object_origin)
         for observation in observations:
@@ -397,6 +412,10 @@ def main() -> None:
                         help="recon / temple: fit settings, ';'-separated (module docstring)")
     parser.add_argument("--corrections", default="none,hull",
                         help="recon / temple: corrections, comma-separated")
+    parser.add_argument("--points-of", choices=("final", "planning"), default="final",
+                        help="recon / temple: score the final reconstruction (one cold fit of "
+                             "FitConfig.final_steps on every image) or the last planning fit's "
+                             "prediction (the warm starts chained over the images)")
     parser.add_argument("--capture", default="runs/temple", help="temple: imported capture")
     parser.add_argument("--frames", default=None,
                         help="temple: comma-separated frame indices (default: a replay's)")

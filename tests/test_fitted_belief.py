@@ -234,6 +234,31 @@ def test_the_fit_options_reach_the_planner_s_fitted_predictor(no_handle_predicti
         planner_spec("active-hof-fit@fit_steps=-1")
 
 
+def test_fit_reconstruction_plans_as_the_planner_does_and_fits_the_reconstruction(
+        with_handle, no_handle_prediction):
+    """``fit_reconstruction`` on an unfitted planner: the same belief points to plan on, a
+    FittedPredictor with no planning fit, and the final reconstruction fitted to every image
+    (it regains the handle the network leaves out)."""
+    from activehof.geometry.viewspace import ViewSpace
+    from activehof.planning.registry import make_planner, planner_spec
+
+    def planner(name: str):
+        built = make_planner(planner_spec(name), ViewSpace(center=(0, 0, 0.04), radius=0.32),
+                             predictor=no_handle_prediction)
+        built.reset(with_handle[0])
+        for observation in with_handle[1:4]:
+            built.update(observation)
+        return built
+
+    plain, fitting = planner("active-hof"), planner("active-hof@fit_reconstruction=true")
+    assert isinstance(fitting.belief.predictor, FittedPredictor)
+    assert fitting.belief.predictor.config.steps == 0 and not fitting.belief.predictor.records
+    np.testing.assert_array_equal(fitting.belief.points(), plain.belief.points())
+    before = plain.belief.reconstruction(2048, seed=3)
+    after = fitting.belief.reconstruction(2048, seed=3)
+    assert in_handle(before).mean() < 0.01 and in_handle(after).mean() > 0.02
+
+
 @pytest.mark.parametrize("carry", ["offset", "points"])
 def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_prediction, carry):
     """Fitting after every view, as a planner's belief does: the first fit is cold, each later
@@ -248,6 +273,48 @@ def test_a_warm_chain_of_fits_regains_the_handle(with_handle, no_handle_predicti
     assert [r.warm for r in fitted.records] == [False] + [True] * (len(with_handle) - 1)
     assert [r.steps for r in fitted.records][1:] == [10] * (len(with_handle) - 1)
     assert in_handle(after).mean() > 0.04
+
+
+def test_the_final_reconstruction_is_one_cold_fit_on_every_image(with_handle,
+                                                                  no_handle_prediction):
+    """After a chain of warm planning fits, the reconstruction is one cold fit of final_steps
+    on all the images (the points of a predictor fitted once, lazily, with that many steps),
+    it regains the handle, and it leaves the planning fits as they were: the next planning
+    fit is the one a predictor never asked for a reconstruction makes."""
+    config = FitConfig(steps=20, warm_steps=5, final_steps=30, lr=1e-2, **FAST)
+    chained, untouched = (FittedPredictor(no_handle_prediction, config) for _ in range(2))
+    for fitted in (chained, untouched):
+        fitted.reset()
+        for observation in with_handle[:-1]:
+            fitted.add(observation)
+            fitted.sample(256, seed=3)
+    once = FittedPredictor(no_handle_prediction, replace(config, steps=30))
+    once.reset()
+    for observation in with_handle[:-1]:
+        once.add(observation)
+    final = chained.reconstruct(2048, seed=3)
+    np.testing.assert_allclose(final, once.sample(2048, seed=3), atol=1e-6)
+    assert in_handle(final).mean() > 0.04
+    assert len(chained.records) == len(with_handle) - 1  # the final fit is not a planning fit
+    for fitted in (chained, untouched):
+        fitted.add(with_handle[-1])
+    np.testing.assert_array_equal(chained.sample(256, seed=3), untouched.sample(256, seed=3))
+
+
+def test_without_final_steps_the_reconstruction_is_the_planning_fit_s(with_handle,
+                                                                      no_handle_prediction):
+    fitted = FittedPredictor(no_handle_prediction, FitConfig(steps=5, final_steps=None, **FAST))
+    fitted.reset()
+    for observation in with_handle[:2]:
+        fitted.add(observation)
+    np.testing.assert_array_equal(fitted.reconstruct(512, seed=1), fitted.sample(512, seed=1))
+    belief = FittedBelief(no_handle_prediction, np.zeros(3), FitConfig(steps=5, **FAST),
+                          n_points=256)
+    belief.reset(with_handle[0])
+    belief.update(with_handle[1])
+    assert isinstance(belief.predictor, FittedPredictor)
+    np.testing.assert_array_equal(belief.reconstruction(512, seed=1),
+                                  belief.predictor.reconstruct(512, seed=1))
 
 
 def test_a_warm_fit_from_a_fitted_offset_stays_put(with_handle, no_handle_prediction):
@@ -448,7 +515,7 @@ def test_a_points_carry_moves_the_new_prediction_as_the_last_fit_moved_the_old(w
                                     0.1 * float(wanted.norm(dim=1).mean()))
 
 
-@pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4),
+@pytest.mark.parametrize("bad", [dict(steps=-1), dict(points=4), dict(final_steps=0),
                                  dict(resample=0), dict(warm_steps=-1), dict(patience=-2),
                                  dict(tolerance=-0.1),
                                  dict(warm_carry="points", target="code"),

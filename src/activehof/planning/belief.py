@@ -56,6 +56,14 @@ class PredictorLike(Protocol):
     def sample(self, n: int, seed: int = 0) -> np.ndarray: ...
 
 
+@runtime_checkable
+class ReconstructsAtTheEnd(Protocol):
+    """A predictor whose reconstruction from every image is made apart from the samples it
+    plans on (:class:`~activehof.planning.fitted_belief.FittedPredictor`: one final fit)."""
+
+    def reconstruct(self, n: int, seed: int = 0) -> np.ndarray: ...
+
+
 class ShapeBelief(Protocol):
     """The planner's current idea of the surface: a point set and how views see it.
 
@@ -195,10 +203,14 @@ class PredictionBelief(_DerivedBelief):
 
     def reconstruction(self, n: int, seed: int = 0) -> np.ndarray:
         """(n, 3) predicted points from every image so far (static mode gives the predictor
-        the later images now; the plan already made keeps using the first prediction)."""
+        the later images now; the plan already made keeps using the first prediction), made
+        by the predictor's own reconstruction where it has one (a fitted predictor's final
+        fit)."""
         for observation in self._unused:
             self.predictor.add(observation)
         self._unused = []
+        if isinstance(self.predictor, ReconstructsAtTheEnd):
+            return np.asarray(self.predictor.reconstruct(n, seed=seed))
         return np.asarray(self.predictor.sample(n, seed=seed))
 
 

@@ -68,6 +68,7 @@ class FittedPredictor:
         self._views: list[ViewTargets] = []
         self._observations: list[Observation] = []
         self._fitted: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._final: tuple[torch.Tensor, torch.Tensor] | None = None  # the final fit's theta, yaw
         self._offset: tuple[torch.Tensor, torch.Tensor] | None = None  # last (delta, yaw)
         self._moments: dict[str, torch.Tensor] = {}  # Adam's state at the end of the last fit
         # The last fit's move in point space: the network's points then (object frame, N x 3)
@@ -92,20 +93,42 @@ class FittedPredictor:
     def reset(self, origin: np.ndarray | None = None) -> None:
         self.predictor.reset(origin=origin)
         self.records, self._views, self._observations, self._fitted = [], [], [], None
+        self._final = None
         self._offset, self._moments, self._moved = None, {}, None
 
     def add(self, observation: Observation) -> None:
         self.predictor.add(observation)
         self._observations.append(observation)
-        self._fitted = None
+        self._fitted, self._final = None, None
 
     def sample(self, n: int, seed: int = 0) -> np.ndarray:
         """(n, 3) world points of the fitted prediction (seeded like the predictor's)."""
+        return self._planned(n, seed)
+
+    def _planned(self, n: int, seed: int) -> np.ndarray:
+        """The planning fit's points (what :meth:`sample` gives, whatever a subclass makes of
+        it)."""
         if not self.fits or not isinstance(self.predictor, Predictor):
             return self.predictor.sample(n, seed=seed)
         if n < 1:
             raise ValueError(f"n must be a positive number of points, got {n}")
         return self.predictor.sample_theta(*self.fitted(), n, seed)
+
+    def reconstruct(self, n: int, seed: int = 0) -> np.ndarray:
+        """(n, 3) world points of the final reconstruction from every image so far: one cold
+        fit of ``FitConfig.final_steps`` steps on all of them, from the network's output (made
+        once per image count; the planning fits' warm starts are left as they are, so an
+        episode may go on after it). Without ``final_steps``, or with no network to fit: the
+        planning fit's prediction (:meth:`sample`)."""
+        predictor = self.predictor
+        if self.config.final_steps is None or not isinstance(predictor, Predictor) \
+                or not self._observations:
+            return self._planned(n, seed)
+        if n < 1:
+            raise ValueError(f"n must be a positive number of points, got {n}")
+        if self._final is None:
+            self._final = self._solve(predictor, final=True)[0]
+        return predictor.sample_theta(*self._final, n, seed)
 
     def fitted(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(theta (1, |theta|), yaw (1,)) of the prediction fitted to every image so far,
@@ -128,6 +151,17 @@ class FittedPredictor:
     def _fit(self, predictor: Predictor) -> tuple[torch.Tensor, torch.Tensor]:
         """(theta (1, |theta|), yaw (1,)) of the prediction fitted to every image."""
         t0 = time.perf_counter()
+        fitted, result, warm = self._solve(predictor, final=False)
+        self.records.append(FitRecord(len(self._views), result.loss_before, result.loss_after,
+                                      time.perf_counter() - t0, result.steps, warm,
+                                      result.cpu_seconds))
+        return fitted
+
+    def _solve(self, predictor: Predictor, final: bool
+               ) -> tuple[tuple[torch.Tensor, torch.Tensor], FitResult, bool]:
+        """((theta, yaw) fitted, the fit's result, whether it was warm-started): a planning fit
+        (warm from the last one where configured, which it then replaces) or the final
+        reconstruction's (``final``: cold, ``FitConfig.final_steps`` steps, keeping no state)."""
         pooled, yaw = predictor.pooled()
         views = self._targets(predictor)
         model = predictor.model
@@ -136,7 +170,7 @@ class FittedPredictor:
             theta = model.theta(pooled)
         space = parametrisation(self.config.target, pooled, theta, model, x, yaw,
                                  self.config.points)
-        warm = self.config.warm_steps is not None and self._offset is not None
+        warm = not final and self.config.warm_steps is not None and self._offset is not None
         init, moments = None, None
         if self._offset is not None and warm:
             angle = self._offset[1] - yaw
@@ -145,18 +179,17 @@ class FittedPredictor:
                 init = carried_offset(space, self._moved, model, yaw, self.config.carry_ridge)
             else:
                 init = turned_offset(self._offset[0], self.config.target, model, angle)
-        result: FitResult = fit(space.decode, space.start, views, self.config, init,
-                                self.config.warm_steps if warm else None, moments, space.anchor)
-        self._offset, self._moments = (result.delta, yaw), result.moments
+        steps = self.config.final_steps if final else self.config.warm_steps if warm else None
+        result: FitResult = fit(space.decode, space.start, views, self.config, init, steps,
+                                moments, space.anchor)
         with torch.no_grad():
             fitted = space.to_theta(space.start + result.delta)
-            if self.config.warm_carry == "points":
-                before = space.network()
-                self._moved = (before, space.points(space.start + result.delta) - before)
-        self.records.append(FitRecord(len(views), result.loss_before, result.loss_after,
-                                      time.perf_counter() - t0, result.steps, warm,
-                                      result.cpu_seconds))
-        return fitted.detach(), yaw
+            if not final:
+                self._offset, self._moments = (result.delta, yaw), result.moments
+                if self.config.warm_carry == "points":
+                    before = space.network()
+                    self._moved = (before, space.points(space.start + result.delta) - before)
+        return (fitted.detach(), yaw), result, warm
 
 
 @dataclass

@@ -80,6 +80,13 @@ class ActiveHOFOptions(CoverageOptions):
     """The carved planners (``active-hof-hull``, ``active-hof-depth`` and their covers): a
     voxel is carved when more than this share of the images that see it show it empty; 0 = any
     single image (exact masks); about 0.2 for real photographs (docs/captures.md)."""
+    fit_reconstruction: bool = option(
+        False, "Active-HOF planners: plan as they do, and fit the final reconstruction to the "
+               "masks of every image (one fit at the end; the fitted planners always do)")
+    """Plan on the belief as it is and make the reconstruction at the end one fit on every
+    image (a :class:`~activehof.planning.fitted_belief.FittedPredictor` with no planning fit,
+    ``FitConfig(steps=0)``: its ``final_steps``). The plans are the planner's own; the fitted
+    planners (``active-hof-fit``, ``active-hof-hull-fit``) reconstruct that way anyway."""
 
 
 @dataclass(frozen=True)

@@ -220,9 +220,11 @@ class ActiveHOFRecipe:
     """Fit the prediction to the masks of every image (:mod:`planning.fitted_belief`)."""
 
     def fit_config(self, options: PlannerOptions) -> FitConfig | None:
-        """The fit this recipe's planner makes with ``options`` (None: it does not fit)."""
+        """The fit this recipe's planner makes with ``options`` (None: it does not fit; with
+        ``fit_reconstruction`` an unfitted planner fits its final reconstruction only)."""
         if self.fit is None:
-            return None
+            at_the_end = isinstance(options, ActiveHOFOptions) and options.fit_reconstruction
+            return FitConfig(steps=0) if at_the_end else None
         return options.fit.fit_config(self.fit) if isinstance(options, ActiveHOFFitOptions) \
             else self.fit
 
@@ -244,7 +246,8 @@ class ActiveHOFRecipe:
                                           cover.alternatives)
         predictor = inputs.require_predictor()
         fit = self.fit_config(options)
-        if fit is not None:  # the prediction refined to the images (planning/fitted_belief)
+        if fit is not None:  # the prediction refined to the images (planning/fitted_belief):
+            # after every image, or (steps 0) for the final reconstruction only
             predictor = FittedPredictor(predictor, fit)
         return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
 

@@ -68,6 +68,12 @@ class FitConfig:
     warm_steps: int | None = 20
     """Adam steps of a fit warm-started from the last fit's offset (the belief's fit after each
     new image, planning/fitted_belief.py; None: every fit starts cold, from a zero offset)."""
+    final_steps: int | None = 60
+    """Adam steps of the final reconstruction's fit: one cold fit on every image, from the
+    network's output, made when the reconstruction is asked for (the planning fits keep their
+    warm starts; None: the reconstruction is the last planning fit's prediction). One fit on
+    all the images was better than the warm starts chained over them on the temple, real-dev
+    and the procedural objects (docs/planning.md, "The final reconstruction")."""
     warm_carry: WarmCarry = "offset"
     """How a warm fit starts from the last one (:data:`WarmCarry`): ``"offset"`` adds the last
     fit's offset of the moved parameters (turned with the frame f_theta predicts in);
@@ -126,6 +132,8 @@ class FitConfig:
             raise ValueError("fit steps must be >= 0, points >= 16 and mask pixels / depth "
                              f"points >= 1 (got {self.steps}, {self.points}, {self.mask_pixels}, "
                              f"{self.depth_points})")
+        if self.final_steps is not None and self.final_steps < 1:
+            raise ValueError(f"fit final steps must be >= 1 or None, got {self.final_steps}")
         if (self.warm_steps is not None and self.warm_steps < 0) or self.patience < 0:
             raise ValueError("fit warm steps and patience must be >= 0, got "
                              f"{self.warm_steps} and {self.patience}")
