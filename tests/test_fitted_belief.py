@@ -227,9 +227,16 @@ def test_the_fit_options_reach_the_planner_s_fitted_predictor(no_handle_predicti
     assert (default.prior, default.weight_of_prior, default.steps, default.warm_steps,
             default.warm_carry) == ("points", 0.01, 30, 20, "offset")
     changed = fit_of("active-hof-hull-fit@fit_prior=parameters@fit_prior_scale=2"
-                     "@fit_carry=points@fit_steps=12@fit_warm_steps=5")
+                     "@fit_carry=points@fit_steps=12@fit_warm_steps=5@fit_final_steps=0")
     assert (changed.prior, changed.weight_of_prior, changed.steps, changed.warm_steps,
-            changed.warm_carry) == ("parameters", 1.0, 12, 5, "points")
+            changed.warm_carry, changed.final_steps) == ("parameters", 1.0, 12, 5, "points",
+                                                         None)
+    assert default.final_steps == 60
+    # an unfitted planner that fits its reconstruction only: no planning fit; a depth
+    # planner's final fit reads the depth, the hull's the masks alone
+    depth, hull = (fit_of(f"{name}@fit_reconstruction=true")
+                   for name in ("active-hof-depth", "active-hof-hull"))
+    assert (depth.steps, depth.use_depth, hull.steps, hull.use_depth) == (0, True, 0, False)
     with pytest.raises(ValueError, match="steps must be at least 0"):
         planner_spec("active-hof-fit@fit_steps=-1")
 

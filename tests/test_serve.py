@@ -363,3 +363,15 @@ def test_a_session_reports_the_calibrated_estimate_and_bound_of_plan(scene):
     assert [s.coverage_bound for s in steps] == pytest.approx(record.coverage_bound)
     assert all(s.coverage_bound is not None for s in steps)
     assert steps[-1].stopped_by == record.stopped_by
+
+
+def test_a_client_may_ask_an_active_hof_planner_to_fit_its_final_reconstruction():
+    """EpisodeOptions.fit_reconstruction reaches the planner's options, as --fit-reconstruction
+    does for ``plan``; a planner without the option ignores it."""
+    from activehof.planning.registry import planner_spec
+    from activehof.serve.sessions import configured_planner
+
+    hull = configured_planner({"fit_reconstruction": True, "alpha": 0.8},
+                              planner_spec("active-hof-hull"))
+    assert hull.options.fit_reconstruction  # type: ignore[attr-defined]
+    assert protocol.messages.EpisodeOptions(fit_reconstruction=True).HasField("fit_reconstruction")

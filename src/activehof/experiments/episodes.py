@@ -150,7 +150,8 @@ def planner_stamp(spec: PlannerSpec) -> str:
     """What of a planner's behaviour its name does not say, for a unit's digest: a fitted
     planner's ``FitConfig`` with its options applied, every field of it (its defaults may
     change from one version to the next, and a cache must not hand back the episodes of the
-    old ones; a new field reruns every fitted unit once). Empty for every other planner."""
+    old ones; a new field reruns every fitted unit once), and so of a planner that fits its final
+    reconstruction only (``fit_reconstruction``). Empty for every other planner."""
     fit_config = getattr(spec.build, "fit_config", None)
     fit = fit_config(spec.options) if fit_config is not None else None
     if not isinstance(fit, FitConfig):

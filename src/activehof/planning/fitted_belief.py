@@ -161,7 +161,8 @@ class FittedPredictor:
                ) -> tuple[tuple[torch.Tensor, torch.Tensor], FitResult, bool]:
         """((theta, yaw) fitted, the fit's result, whether it was warm-started): a planning fit
         (warm from the last one where configured, which it then replaces) or the final
-        reconstruction's (``final``: cold, ``FitConfig.final_steps`` steps, keeping no state)."""
+        reconstruction's (``final``: cold, ``FitConfig.final_steps`` steps, changing none of the
+        planning fits' state; both share the images' targets, computed once each)."""
         pooled, yaw = predictor.pooled()
         views = self._targets(predictor)
         model = predictor.model

@@ -82,11 +82,14 @@ class ActiveHOFOptions(CoverageOptions):
     single image (exact masks); about 0.2 for real photographs (docs/captures.md)."""
     fit_reconstruction: bool = option(
         False, "Active-HOF planners: plan as they do, and fit the final reconstruction to the "
-               "masks of every image (one fit at the end; the fitted planners always do)")
+               "masks (and a depth planner's depth) of every image, one fit at the end (the "
+               "fitted planners always do: --fit-final-steps sets theirs)")
     """Plan on the belief as it is and make the reconstruction at the end one fit on every
     image (a :class:`~activehof.planning.fitted_belief.FittedPredictor` with no planning fit,
-    ``FitConfig(steps=0)``: its ``final_steps``). The plans are the planner's own; the fitted
-    planners (``active-hof-fit``, ``active-hof-hull-fit``) reconstruct that way anyway."""
+    ``FitConfig(steps=0)``: its ``final_steps``; a depth planner's fit also reads the depth).
+    The plans are the planner's own; the fitted planners (``active-hof-fit``,
+    ``active-hof-hull-fit``) reconstruct that way anyway, their ``fit.final_steps`` (0: from
+    the last planning fit) says how."""
 
 
 @dataclass(frozen=True)
@@ -129,7 +132,8 @@ _FIT = FitConfig()
 class FitOptions(PlannerOptions):
     """What a user may set of the fitted planners' test-time fit (the rest of
     :class:`~activehof.reconstruction.fitting.FitConfig` stays at its default; flat names
-    ``fit_prior``, ``fit_prior_scale``, ``fit_carry``, ``fit_steps``, ``fit_warm_steps``)."""
+    ``fit_prior``, ``fit_prior_scale``, ``fit_carry``, ``fit_steps``, ``fit_warm_steps``,
+    ``fit_final_steps``)."""
 
     prior: FitPrior = option(
         _FIT.prior, "fitted planners: what the fit's prior holds near the network's output, the "
@@ -147,17 +151,24 @@ class FitOptions(PlannerOptions):
     """:attr:`FitConfig.warm_carry`."""
     steps: int = option(_FIT.steps, "fitted planners: Adam steps of the first fit",
                         bounds=Bounds(low=0), metavar="N")
-    """:attr:`FitConfig.steps` (0: no fit)."""
+    """:attr:`FitConfig.steps` (0: no planning fit; the final reconstruction still fits,
+    :attr:`final_steps`)."""
     warm_steps: int = option(_FIT.warm_steps or 0,
                              "fitted planners: Adam steps of each later fit, from the last one",
                              bounds=Bounds(low=0), metavar="N")
     """:attr:`FitConfig.warm_steps`."""
+    final_steps: int = option(_FIT.final_steps or 0,
+                              "fitted planners: Adam steps of the final reconstruction's fit on "
+                              "every image (0: the last planning fit's prediction)",
+                              bounds=Bounds(low=0), metavar="N")
+    """:attr:`FitConfig.final_steps` (0: None, the last planning fit's prediction)."""
 
     def fit_config(self, base: FitConfig) -> FitConfig:
         """``base`` with these settings."""
         return dataclasses.replace(
             base, prior=self.prior, prior_weight=self.prior_scale * PRIOR_WEIGHTS[self.prior],
-            warm_carry=self.carry, steps=self.steps, warm_steps=self.warm_steps)
+            warm_carry=self.carry, steps=self.steps, warm_steps=self.warm_steps,
+            final_steps=self.final_steps or None)
 
 
 @dataclass(frozen=True)

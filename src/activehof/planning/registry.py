@@ -40,6 +40,7 @@ from activehof.planning.options import (
 )
 from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
 from activehof.planning.set_cover import SetCoverChoice
+from activehof.reconstruction.carving import DepthCarver
 from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
 from activehof.reconstruction.fitting import FitConfig
 from activehof.registries import Registry
@@ -224,7 +225,9 @@ class ActiveHOFRecipe:
         ``fit_reconstruction`` an unfitted planner fits its final reconstruction only)."""
         if self.fit is None:
             at_the_end = isinstance(options, ActiveHOFOptions) and options.fit_reconstruction
-            return FitConfig(steps=0) if at_the_end else None
+            reads_depth = self.carving is not None and isinstance(self.carving.carver,
+                                                                   DepthCarver)
+            return FitConfig(steps=0, use_depth=reads_depth) if at_the_end else None
         return options.fit.fit_config(self.fit) if isinstance(options, ActiveHOFFitOptions) \
             else self.fit
 

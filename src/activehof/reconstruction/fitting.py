@@ -64,7 +64,8 @@ class FitConfig:
     """Settings of the test-time fit (docs/planning.md, "The fitted belief")."""
 
     steps: int = 30
-    """Adam steps of a cold fit, from the network's output (0: no fit)."""
+    """Adam steps of a cold fit, from the network's output (0: no planning fit; the final
+    reconstruction still fits, :attr:`final_steps`)."""
     warm_steps: int | None = 20
     """Adam steps of a fit warm-started from the last fit's offset (the belief's fit after each
     new image, planning/fitted_belief.py; None: every fit starts cold, from a zero offset)."""

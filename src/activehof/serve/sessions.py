@@ -125,10 +125,12 @@ class _ViewSpaceOnly:
 
 
 OPTION_NAMES = ("alpha", "max_views", "stop", "seed", "candidates", "epsilon",
-                "fixed_candidates", "visibility", "resolution", "carve_fraction", "cover_order")
+                "fixed_candidates", "visibility", "resolution", "carve_fraction", "cover_order",
+                "fit_reconstruction")
 """What a client may set (EpisodeOptions in planner.proto): EpisodeSettings fields, and the
 planner options of :data:`PLANNER_OPTION_NAMES`."""
-PLANNER_OPTION_NAMES = ("visibility", "resolution", "carve_fraction", "cover_order")
+PLANNER_OPTION_NAMES = ("visibility", "resolution", "carve_fraction", "cover_order",
+                        "fit_reconstruction")
 """The client's options that are the planner's, by flat name (``activehof plan``'s flags; a
 planner without one ignores it, as ``plan`` does)."""
 
