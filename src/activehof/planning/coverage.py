@@ -108,7 +108,6 @@ class CoverageState(CoverageCounts):
         """
         poses = as_poses(camera_to_world)
         seen = np.zeros(len(self.voxels), dtype=bool)
-        inside = self.inverse >= 0
         n = len(poses)
         chunk = REFERENCE_CHUNK if judges_each_point(visibility) else max(n, 1)
         # Each chunk takes every stride-th view, so that it spreads over W (neighbouring views
@@ -116,7 +115,7 @@ class CoverageState(CoverageCounts):
         stride = max(-(-n // chunk), 1)
         spread = np.argsort(np.arange(n) % stride, kind="stable")
         for start in range(0, n, chunk):
-            wanted = inside & (self.target & ~seen)[self.inverse]
+            wanted = self.points_in(self.target & ~seen)
             if not wanted.any():
                 break
             visible = visibility_of_wanted(visibility, points,
@@ -133,9 +132,14 @@ class CoverageState(CoverageCounts):
         What the gains need and no more: only the points of open voxels are asked (with ray
         casting a fraction of the rays, :func:`visibility_of_wanted`).
         """
-        open_points = self.open_voxels[self.inverse] & (self.inverse >= 0)
         return self.view_voxels(visibility_of_wanted(visibility, points, camera_to_world,
-                                                     open_points))
+                                                     self.points_in(self.open_voxels)))
+
+    def points_in(self, voxels: np.ndarray) -> np.ndarray:
+        """(N,) bool: the points whose voxel the (M,) mask marks (those outside the grid:
+        False)."""
+        marked: np.ndarray = np.asarray(voxels, dtype=bool)[self.inverse] & (self.inverse >= 0)
+        return marked
 
     def view_voxels(self, visible: np.ndarray) -> np.ndarray:
         """(V, M) bool X_V of each view from its point visibility (V, N)."""

@@ -110,9 +110,7 @@ class FittedPredictor:
         it)."""
         if not self.fits or not isinstance(self.predictor, Predictor):
             return self.predictor.sample(n, seed=seed)
-        if n < 1:
-            raise ValueError(f"n must be a positive number of points, got {n}")
-        return self.predictor.sample_theta(*self.fitted(), n, seed)
+        return _points_of(self.predictor, self.fitted(), n, seed)
 
     def reconstruct(self, n: int, seed: int = 0) -> np.ndarray:
         """(n, 3) world points of the final reconstruction from every image so far: one cold
@@ -124,11 +122,9 @@ class FittedPredictor:
         if self.config.final_steps is None or not isinstance(predictor, Predictor) \
                 or not self._observations:
             return self._planned(n, seed)
-        if n < 1:
-            raise ValueError(f"n must be a positive number of points, got {n}")
         if self._final is None:
             self._final = self._solve(predictor, final=True)[0]
-        return predictor.sample_theta(*self._final, n, seed)
+        return _points_of(predictor, self._final, n, seed)
 
     def fitted(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(theta (1, |theta|), yaw (1,)) of the prediction fitted to every image so far,
@@ -191,6 +187,14 @@ class FittedPredictor:
                     before = space.network()
                     self._moved = (before, space.points(space.start + result.delta) - before)
         return (fitted.detach(), yaw), result, warm
+
+
+def _points_of(predictor: Predictor, fitted: tuple[torch.Tensor, torch.Tensor], n: int,
+               seed: int) -> np.ndarray:
+    """(n, 3) world points of a fitted (theta, yaw), seeded like the predictor's samples."""
+    if n < 1:
+        raise ValueError(f"n must be a positive number of points, got {n}")
+    return predictor.sample_theta(*fitted, n, seed)
 
 
 @dataclass
