@@ -241,6 +241,10 @@ def test_replay_chooses_among_the_captured_views(imported, tmp_path, capsys, pla
                                      or result["coverage_true"][-1] >= 0.8)
     assert set(result["views_to"]) == {"70%", "80%", "90%"}
     assert (result["depth"] is not None) == (planner == "active-hof-depth")
+    # real masks: replay carves only where more than a fifth of the images agree (plan: any
+    # one); the RGB-only planner's reconstruction is fitted to them, the depth planner's not
+    assert result["carve_fraction"] == (0.2 if planner == "active-hof-depth" else 0.0)
+    assert result["reconstruction_fitted"] == (planner == "active-hof")
     assert (out / "episode.html").is_file()
     recon = result["reconstruction_vs_hull"]
     if planner.startswith("active-hof"):  # learned planners reconstruct from the real frames

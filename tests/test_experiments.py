@@ -174,7 +174,9 @@ def test_a_calibration_file_s_place_is_not_in_the_digest_but_its_content_is():
 def test_a_fitted_planner_s_units_change_with_its_fit_settings_and_no_others_do():
     """The fit's settings are in a fitted planner's digest (a changed default reruns its
     episodes instead of reusing them); every other planner's unit keeps the digest it had
-    before the stamp existed, and the label (the stopping experiment's role) is left alone."""
+    before the stamp existed, and the label (the stopping experiment's role) is left alone. An
+    unfitted planner that fits its final reconstruction (by default where it reads no depth)
+    is stamped with that fit."""
     from activehof.data.sources import ObjectSource
     from activehof.experiments.common import Context
     from activehof.experiments.episodes import episode_params, planner_stamp
@@ -189,13 +191,17 @@ def test_a_fitted_planner_s_units_change_with_its_fit_settings_and_no_others_do(
         return episode_params(Context(out=Path("/tmp"), device="cpu"), source, "mesh folder",
                               planner, 0, 0.9, "true", config, "default", "sha", label)
 
-    for planner in ("active-hof", "oracle@resolution=8"):
+    for planner in ("active-hof-depth", "active-hof@fit_reconstruction=false",
+                    "oracle@resolution=8"):
         unit = Unit("u", params(planner, "true"))
         assert unit.params.stamp == "" and unit.params.label == "true"
         plain = to_plain(unit.params)
         del plain["stamp"]  # the params as they were written before the stamp existed
         assert unit.digest == hashlib.sha256(json.dumps(plain, sort_keys=True)
                                              .encode()).hexdigest()[:16]
+    # a planner that fits its final reconstruction only (the RGB planners' default)
+    assert params("active-hof").stamp.startswith("fit ")
+    assert params("active-hof").stamp == params("active-hof-hull@fit_reconstruction=true").stamp
     fitted = params("active-hof-fit", "true")
     assert fitted.label == "true" and fitted.stamp.startswith("fit ")
     assert fitted.stamp == params("active-hof-hull-fit").stamp

@@ -215,13 +215,13 @@ def test_the_fit_options_reach_the_planner_s_fitted_predictor(no_handle_predicti
     from activehof.geometry.viewspace import ViewSpace
     from activehof.planning.registry import make_planner, planner_spec
 
-    def fit_of(name: str) -> FitConfig:
+    def fit_of(name: str) -> FitConfig | None:
+        """The fit of the planner's FittedPredictor (None: it predicts with the network)."""
         planner = make_planner(planner_spec(name), ViewSpace(center=(0, 0, 0.04), radius=0.32),
                                predictor=no_handle_prediction)
         belief = planner.belief
         fitted = getattr(belief, "prediction", belief).predictor
-        assert isinstance(fitted, FittedPredictor)
-        return fitted.config
+        return fitted.config if isinstance(fitted, FittedPredictor) else None
 
     default = fit_of("active-hof-fit")
     assert (default.prior, default.weight_of_prior, default.steps, default.warm_steps,
@@ -237,6 +237,12 @@ def test_the_fit_options_reach_the_planner_s_fitted_predictor(no_handle_predicti
     depth, hull = (fit_of(f"{name}@fit_reconstruction=true")
                    for name in ("active-hof-depth", "active-hof-hull"))
     assert (depth.steps, depth.use_depth, hull.steps, hull.use_depth) == (0, True, 0, False)
+    # by default the planners that read no depth fit their reconstruction, the depth ones not
+    assert all(fit_of(name) == hull for name in ("active-hof", "active-hof-static",
+                                                 "active-hof-hull", "active-hof-cover",
+                                                 "active-hof-hull-cover"))
+    assert fit_of("active-hof-depth") is None and fit_of("active-hof-depth-cover") is None
+    assert fit_of("active-hof-hull@fit_reconstruction=false") is None
     with pytest.raises(ValueError, match="steps must be at least 0"):
         planner_spec("active-hof-fit@fit_steps=-1")
 
@@ -257,7 +263,8 @@ def test_fit_reconstruction_plans_as_the_planner_does_and_fits_the_reconstructio
             built.update(observation)
         return built
 
-    plain, fitting = planner("active-hof"), planner("active-hof@fit_reconstruction=true")
+    # the default of a planner that reads no depth; false: the network's prediction (paper)
+    plain, fitting = planner("active-hof@fit_reconstruction=false"), planner("active-hof")
     assert isinstance(fitting.belief.predictor, FittedPredictor)
     assert fitting.belief.predictor.config.steps == 0 and not fitting.belief.predictor.records
     np.testing.assert_array_equal(fitting.belief.points(), plain.belief.points())

@@ -237,6 +237,8 @@ def test_plan_cli_active_hof_writes_reconstruction(planner, tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["planner"] == planner and len(result["coverage_pred"]) == result["views"]
     assert result["carve_fraction"] == (0.5 if planner == "active-hof-hull" else 0.0)
+    # by default the planners that read no depth fit their final reconstruction to the masks
+    assert result["reconstruction_fitted"] == (planner != "active-hof-depth")
     cloud = trimesh.load(out / "reconstruction.ply")
     assert len(cloud.vertices) == 300
     if planner != "active-hof":

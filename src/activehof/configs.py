@@ -52,6 +52,12 @@ def check_choices(config: Any) -> None:
 
 # --- Options a user may set: bounds, help and flat names, read by check_config and the CLI ---
 
+def is_switch(annotation: Any) -> bool:
+    """Whether an option is an on/off switch: ``bool``, or ``bool | None`` (None: the
+    planner's own default), read from a flag or from ``true`` / ``false`` text."""
+    return annotation is bool or annotation == (bool | None)
+
+
 @dataclasses.dataclass(frozen=True)
 class Bounds:
     """The range a number option allows (None: unbounded on that side)."""

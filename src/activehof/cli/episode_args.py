@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, cast
 
 from activehof.cli.common import bounded_number
+from activehof.configs import is_switch
 
 if TYPE_CHECKING:
     from activehof.configs import FlatOption
@@ -55,20 +56,23 @@ def add_planner_options(p: argparse.ArgumentParser) -> None:
             kwargs["metavar"] = opt.metadata["metavar"]
         if opt.choices:
             kwargs["choices"] = opt.choices
-        elif opt.annotation is bool:
+        elif is_switch(opt.annotation):
             kwargs["action"] = argparse.BooleanOptionalAction
         elif opt.annotation in (int, float):
             kwargs["type"] = _bounded(opt.annotation, opt)
         p.add_argument("--" + name.replace("_", "-"), dest=name, **kwargs)
 
 
-def planner_from_args(args: argparse.Namespace, planner: str) -> PlannerSpec:
-    """The registered ``planner`` with the options its flags gave (the others its defaults)."""
+def planner_from_args(args: argparse.Namespace, planner: str, **defaults: Any) -> PlannerSpec:
+    """The registered ``planner`` with the options its flags gave (the others its defaults).
+
+    defaults: the command's own defaults of some options by flat name, where a flag not given
+    should not take the planner's (``replay`` carves by real masks)."""
     from activehof.planning.registry import planner_spec
 
     flags = planner_flags()
     return planner_spec(planner).configured(
-        **{name: value for name, value in vars(args).items() if name in flags})
+        **{**defaults, **{name: value for name, value in vars(args).items() if name in flags}})
 
 
 def resolve_stop(requested: str | None, planner: str, predictor: Any) -> StopRule:
@@ -110,8 +114,14 @@ def settings_from_args(args: argparse.Namespace, planner: str, predictor: Any = 
 
 def summary_options(spec: PlannerSpec) -> dict[str, Any]:
     """What a command's JSON summary says of the planner's options: all of them by flat name,
-    and the carve fraction on its own (0 for the planners that do not carve)."""
+    the carve fraction on its own (0 for the planners that do not carve), and whether the
+    reconstruction is fitted to the images (``fit_reconstruction`` resolved: its default
+    None is on for the planners that read no depth)."""
     from activehof.configs import flat_values
 
     options = flat_values(spec.options)
-    return {"carve_fraction": options.get("carve_fraction", 0.0), "options": options}
+    fit_config = getattr(spec.build, "fit_config", None)
+    carves = getattr(spec.build, "carving", None) is not None
+    return {"carve_fraction": options.get("carve_fraction", 0.0) if carves else 0.0,
+            "reconstruction_fitted": fit_config is not None
+            and fit_config(spec.options) is not None, "options": options}

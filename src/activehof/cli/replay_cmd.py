@@ -13,6 +13,11 @@ from activehof.cli.common import (
     print_json,
 )
 
+REAL_PHOTO_CARVE_FRACTION = 0.2
+"""``replay``'s ``--carve-fraction`` unless given (``plan``'s is 0, for exact simulated masks):
+on the temple's real photographs 0.2 kept the roof the shadowed masks miss, reconstruction IoU
+0.204 -> 0.280 from 7 frames (docs/captures.md)."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from activehof.cli.plan_cmd import add_episode_options
@@ -23,7 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "poses and each view taken returns the real photograph. True coverage is "
                     "measured on the visual hull's externally visible surface; info-gain and "
                     "active-hof-depth get depth rendered from the hull (flagged in the "
-                    "summary). Writes what `activehof plan` writes (docs/captures.md).")
+                    "summary). The carved planners carve a voxel only where more than "
+                    f"{REAL_PHOTO_CARVE_FRACTION:g} of the images that see it show it empty "
+                    "(real masks miss shadows; --carve-fraction 0: any one). Writes what "
+                    "`activehof plan` writes (docs/captures.md).")
     p.add_argument("capture", type=Path, help="folder written by activehof import")
     add_episode_options(p, "fixes the first view")
     p.set_defaults(func=run)
@@ -36,7 +44,10 @@ def run(args: argparse.Namespace) -> int:
     from activehof.planning.scene import episode_views, plan
     from activehof.viz.episode_page import PageEpisode, write_episode_page
 
-    spec = planner_from_args(args, args.planner)  # bad options refused before any work
+    # Real photographs' masks miss shadows: a voxel is carved only where more than a fifth of
+    # the images that see it show it empty, unless --carve-fraction says otherwise.
+    spec = planner_from_args(args, args.planner, carve_fraction=REAL_PHOTO_CARVE_FRACTION)
+    # (bad options are refused here, before any work)
     views = CapturedViews.load(args.capture)
     max_views = min(args.max_views, len(views.camera_to_world))
     if max_views < args.max_views:  # more would only take captured views again

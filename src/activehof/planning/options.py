@@ -80,16 +80,23 @@ class ActiveHOFOptions(CoverageOptions):
     """The carved planners (``active-hof-hull``, ``active-hof-depth`` and their covers): a
     voxel is carved when more than this share of the images that see it show it empty; 0 = any
     single image (exact masks); about 0.2 for real photographs (docs/captures.md)."""
-    fit_reconstruction: bool = option(
-        False, "Active-HOF planners: plan as they do, and fit the final reconstruction to the "
-               "masks (and a depth planner's depth) of every image, one fit at the end (the "
-               "fitted planners always do: --fit-final-steps sets theirs)")
+    fit_reconstruction: bool | None = option(
+        None, "Active-HOF planners: plan as they do, and make the final reconstruction one fit "
+              "to the masks (and a depth planner's depth) of every image; default: on for the "
+              "RGB-only planners, off for the depth planners (the fitted planners always fit: "
+              "--fit-final-steps sets theirs)")
     """Plan on the belief as it is and make the reconstruction at the end one fit on every
     image (a :class:`~activehof.planning.fitted_belief.FittedPredictor` with no planning fit,
     ``FitConfig(steps=0)``: its ``final_steps``; a depth planner's fit also reads the depth).
-    The plans are the planner's own; the fitted planners (``active-hof-fit``,
-    ``active-hof-hull-fit``) reconstruct that way anyway, their ``fit.final_steps`` (0: from
-    the last planning fit) says how."""
+    None (the default): on for the planners that read no depth (``active-hof``,
+    ``active-hof-static``, ``active-hof-hull`` and the covers of the first and last), where it
+    is better on the real scans, the temple and the procedural objects; off for
+    ``active-hof-depth`` and its cover, whose depth-corrected reconstruction it improves on the
+    real scans by less than it loses on the procedural objects (docs/planning.md, "The final
+    reconstruction"). False: the network's prediction, as in the paper. The plans are the
+    planner's own either way; the fitted planners (``active-hof-fit``, ``active-hof-hull-fit``)
+    reconstruct by a fit anyway, their ``fit.final_steps`` (0: from the last planning fit) says
+    how."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
-from activehof.configs import flat_options, flat_values, with_flat_values
+from activehof.configs import flat_options, flat_values, is_switch, with_flat_values
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import Planner
@@ -181,7 +181,7 @@ def _option_values(spec: PlannerSpec, settings: list[str]) -> dict[str, Any]:
                              f"{spec.name}@OPTION=VALUE with one of its options ({takes})")
         kind = options[key].annotation
         try:
-            values[key] = (text.lower() in ("1", "true", "yes") if kind is bool
+            values[key] = (text.lower() in ("1", "true", "yes") if is_switch(kind)
                            else kind(text) if kind in (int, float) else text)
         except ValueError:
             raise ValueError(f"planner {spec.name!r}: option {key} takes "
@@ -222,11 +222,13 @@ class ActiveHOFRecipe:
 
     def fit_config(self, options: PlannerOptions) -> FitConfig | None:
         """The fit this recipe's planner makes with ``options`` (None: it does not fit; with
-        ``fit_reconstruction`` an unfitted planner fits its final reconstruction only)."""
+        ``fit_reconstruction`` an unfitted planner fits its final reconstruction only: by
+        default where it reads no depth)."""
         if self.fit is None:
-            at_the_end = isinstance(options, ActiveHOFOptions) and options.fit_reconstruction
             reads_depth = self.carving is not None and isinstance(self.carving.carver,
                                                                    DepthCarver)
+            asked = options.fit_reconstruction if isinstance(options, ActiveHOFOptions) else False
+            at_the_end = not reads_depth if asked is None else asked
             return FitConfig(steps=0, use_depth=reads_depth) if at_the_end else None
         return options.fit.fit_config(self.fit) if isinstance(options, ActiveHOFFitOptions) \
             else self.fit
