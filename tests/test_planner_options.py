@@ -223,6 +223,25 @@ def test_a_flag_not_given_keeps_the_planners_own_default(toy_registered, box_mes
     assert [s.index for s in record.steps] == [-1, 4]
 
 
+def test_a_command_s_own_default_gives_way_to_a_flag_and_a_switch_has_three_states():
+    """``replay`` carves at 0.2 unless ``--carve-fraction`` is given; ``fit_reconstruction``
+    is None (the planner's default) until ``--fit-reconstruction`` or
+    ``--no-fit-reconstruction`` says, and a planner's name reads it as a switch."""
+    from activehof.cli.episode_args import planner_from_args
+
+    def options(*flags: str, **defaults):
+        args = build_parser().parse_args(["replay", "cap", "--planner", "active-hof-hull",
+                                          "--out", "o", *flags])
+        return planner_from_args(args, "active-hof-hull", **defaults).options
+
+    assert options(carve_fraction=0.2).carve_fraction == 0.2
+    assert options("--carve-fraction", "0", carve_fraction=0.2).carve_fraction == 0.0
+    assert options().fit_reconstruction is None
+    assert options("--fit-reconstruction").fit_reconstruction is True
+    assert options("--no-fit-reconstruction").fit_reconstruction is False
+    assert planner_spec("active-hof@fit_reconstruction=no").options.fit_reconstruction is False
+
+
 def test_plan_flags_check_their_bounds_before_any_work(tmp_path, capsys):
     for flag, value, message in [("--resolution", "0", "--resolution: must be at least 1, got 0"),
                                  ("--carve-fraction", "1", "must be in [0, 1), got 1"),
