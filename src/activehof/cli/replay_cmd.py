@@ -88,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
               f"stopped by {record.stopped_by}; "
               f"views to 70/80/90 %: {list(summary['views_to'].values())} -> {args.out}")
         if recon_metrics is not None:
-            print(f"reconstruction from {record.views} real frames against the hull: IoU "
+            fitted = " (fitted to the masks)" if summary["reconstruction_fitted"] else ""
+            print(f"reconstruction from {record.views} real frames{fitted} against the hull: IoU "
                   f"{recon_metrics['iou']:.3f}, F-score@1% {recon_metrics['fscore']:.3f}, "
                   f"Chamfer-L1 {1e3 * recon_metrics['chamfer_l1']:.1f} mm")
     return 0
