@@ -25,9 +25,11 @@ from activehof.viz.sheets import contact_sheet
 
 # (smallest, largest) overall extent in metres that each class may take, per variety
 EXTENTS = {"standard": {"shoe": (0.14, 0.34), "mug": (0.06, 0.16), "cup": (0.05, 0.23),
-                        "bowl": (0.09, 0.27), "bottle": (0.09, 0.34), "box": (0.04, 0.31)},
+                        "bowl": (0.09, 0.27), "bottle": (0.09, 0.34), "box": (0.04, 0.31),
+                        "fruit": (0.05, 0.26), "tool": (0.12, 0.32), "toy": (0.06, 0.19)},
            "wide": {"shoe": (0.14, 0.34), "mug": (0.05, 0.22), "cup": (0.05, 0.27),
-                    "bowl": (0.07, 0.29), "bottle": (0.07, 0.37), "box": (0.04, 0.31)}}
+                    "bowl": (0.07, 0.29), "bottle": (0.07, 0.37), "box": (0.04, 0.31),
+                    "fruit": (0.04, 0.30), "tool": (0.10, 0.37), "toy": (0.05, 0.23)}}
 
 
 def _ray_down(mesh: trimesh.Trimesh, x: float, y: float) -> np.ndarray:

@@ -12,7 +12,8 @@ from activehof.data.sources import procedural_sources
 from activehof.objects.procedural import CLASSES, VARIETIES, generate
 
 # Face count, volume (m^3) and extents (m) of seed 0 of every class in the standard variety,
-# recorded before the wide variety existed: the shipped datasets and models rest on them.
+# recorded before the wide variety existed (the assembled classes: when they were added): the
+# shipped datasets and models rest on them.
 STANDARD_SEED_0 = {
     "shoe": (25296, 0.000604481176, (0.255429467, 0.101654391, 0.095074831)),
     "mug": (21856, 0.000444664835, (0.147028922, 0.122173076, 0.138045553)),
@@ -20,6 +21,10 @@ STANDARD_SEED_0 = {
     "bowl": (26236, 0.000254850934, (0.177001209, 0.177001209, 0.060154313)),
     "bottle": (20912, 0.000735598226, (0.077763906, 0.077763906, 0.164965708)),
     "box": (12060, 0.000298162861, (0.054734323, 0.054734323, 0.132535495)),
+    # recorded when the assembled classes were added (2026-12-21)
+    "fruit": (16352, 0.000223882014, (0.250100337, 0.047269179, 0.045114806)),
+    "tool": (14860, 0.000333141731, (0.091252997, 0.058777471, 0.153992039)),
+    "toy": (17224, 0.000218152861, (0.103563230, 0.073317181, 0.085581676)),
 }
 
 

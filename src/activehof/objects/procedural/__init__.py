@@ -1,4 +1,5 @@
-"""Procedural object classes: shoes, mugs, cups, bowls, bottles and boxes/cans.
+"""Procedural object classes: shoes, mugs, cups, bowls, bottles, boxes/cans, and fruit, tools and
+toys assembled from parts (``parts.py``).
 
 >>> from activehof.objects.procedural import CLASSES, generate, class_params
 >>> mesh = generate("shoe", 3, type="boot", side="left", length=0.27)
@@ -32,7 +33,7 @@ from activehof.objects.procedural.params import Choice, Range, Spec, check_param
 from activehof.objects.procedural.sdf import place_upright
 
 # class name -> module in this package defining PARAMS and build(rng, given)
-CLASSES: tuple[str, ...] = ("shoe", "mug", "cup", "bowl", "bottle", "box")
+CLASSES: tuple[str, ...] = ("shoe", "mug", "cup", "bowl", "bottle", "box", "fruit", "tool", "toy")
 # The parameter distributions a seed draws from (see the module docstring).
 VARIETIES: tuple[str, ...] = ("standard", "wide")
 

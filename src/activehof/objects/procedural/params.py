@@ -89,3 +89,10 @@ def uniform(rng: np.random.Generator, lo: float, hi: float, given: dict[str, Any
     """Draw from [lo, hi] (always consuming the generator); ``given[name]`` overrides it."""
     drawn = float(rng.uniform(lo, hi))
     return float(given.get(name, drawn))
+
+
+def size_range(span: tuple[float, float], wide: bool, cap: float) -> tuple[float, float]:
+    """A size range ``span`` (m), for the wide variety grown by a fifth either way (at most
+    ``cap``, the largest size a caller may ask for)."""
+    lo, hi = span
+    return (lo * 0.8, min(hi * 1.2, cap)) if wide else (lo, hi)

@@ -78,6 +78,45 @@ def round_cone(x, y, z, a, b, ra: float, rb: float) -> np.ndarray:
                              ca * across + sb * along - ra))
 
 
+def ellipsoid(x, y, z, center, radii) -> np.ndarray:
+    """SDF bound of an axis-aligned ellipsoid with semi-axes ``radii`` (3,) at ``center`` (3,).
+
+    The first-order bound k0 (k0 - 1) / k1 (k0 = |p / r|, k1 = |p / r^2|): exact on the
+    surface and for spheres, smooth near the zero level, which is what marching cubes needs.
+    """
+    qx, qy, qz = (x - center[0]) / radii[0], (y - center[1]) / radii[1], (z - center[2]) / radii[2]
+    k0 = np.sqrt(qx * qx + qy * qy + qz * qz)
+    k1 = np.sqrt((qx / radii[0]) ** 2 + (qy / radii[1]) ** 2 + (qz / radii[2]) ** 2)
+    # the bound is 0 / 0 at the centre, the deepest point: give it the depth of a sphere there
+    deep = k1 < 1e-12
+    return np.where(deep, -float(np.min(radii)), k0 * (k0 - 1.0) / np.where(deep, 1.0, k1))
+
+
+def tube(x, y, z, centers: np.ndarray, radii: np.ndarray, blend: float = 0.0) -> np.ndarray:
+    """A tapered tube along the polyline ``centers`` (M, 3) with radius ``radii`` (M,) at each
+    vertex: round cones between consecutive vertices, smoothly joined (``blend``, m)."""
+    out = None
+    for a, b, ra, rb in zip(centers[:-1], centers[1:], radii[:-1], radii[1:], strict=True):
+        piece = round_cone(x, y, z, a, b, float(ra), float(rb))
+        out = piece if out is None else smooth_union(out, piece, blend)
+    if out is None:
+        raise ValueError("a tube needs at least two centre points")
+    return out
+
+
+def rotated(field: SDF, rotation: np.ndarray) -> SDF:
+    """``field`` turned by the rotation matrix ``rotation`` (3, 3) about the origin: the
+    turned solid's SDF at p is the original's at rotation^T p."""
+    r = np.asarray(rotation, float)
+
+    def turned(x, y, z):
+        return field(r[0, 0] * x + r[1, 0] * y + r[2, 0] * z,
+                     r[0, 1] * x + r[1, 1] * y + r[2, 1] * z,
+                     r[0, 2] * x + r[1, 2] * y + r[2, 2] * z)
+
+    return turned
+
+
 def rounded_box(x, y, z, center, half_size, radius: float) -> np.ndarray:
     """Exact SDF of a box of half extents ``half_size`` (3,) with edges rounded by ``radius``."""
     qx = np.abs(x - center[0]) - (half_size[0] - radius)
@@ -224,6 +263,25 @@ def mesh_from_sdf(sdf: SDF, lo, hi, voxel: float) -> trimesh.Trimesh:
     mesh.remove_unreferenced_vertices()
     mesh.metadata.clear()  # trimesh's bookkeeping; the caller writes the object's label
     return mesh
+
+
+def mesh_of_faces(sdf: SDF, lo, hi, faces: int = 16000) -> tuple[trimesh.Trimesh, float]:
+    """:func:`mesh_from_sdf` at the voxel that gives about ``faces`` triangles, found from the
+    area of a coarse extraction first (for shapes whose area has no closed form). ``lo``-``hi``
+    (3,) only has to contain the solid.
+
+    Returns the mesh and the voxel size (m).
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    step = float(np.max(hi - lo)) / 64
+    coarse = mesh_from_sdf(sdf, lo, hi, step)
+    voxel = voxel_for_faces(float(coarse.area), faces)
+    # the fine grid spans only the coarse surface's box (plus three coarse voxels, for thin
+    # parts the coarse grid under-samples), so a loose ``lo``-``hi`` costs one coarse pass,
+    # not a fine grid of empty space
+    tight_lo = np.maximum(lo, coarse.bounds[0] - 3 * step)
+    tight_hi = np.minimum(hi, coarse.bounds[1] + 3 * step)
+    return mesh_from_sdf(sdf, tight_lo, tight_hi, voxel), voxel
 
 
 def place_upright(mesh: trimesh.Trimesh) -> trimesh.Trimesh:

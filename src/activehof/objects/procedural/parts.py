@@ -1,0 +1,79 @@
+"""Objects assembled from parts: their smooth union, its mesh, and colours by part.
+
+The fruit, tool and toy classes are a few primitives each (ellipsoids, tapered tubes, rounded
+boxes). Each :class:`Part` carries its SDF and its paint; a vertex takes the paint of the part
+whose surface is nearest (the smallest SDF value there), so a blend between two parts splits
+along the middle of the fillet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from activehof.objects import textures as tx
+from activehof.objects.procedural import sdf
+
+# triangles an assembled object aims for: within the 5k-32k of every procedural class
+FACES = 16000
+
+
+@dataclass(frozen=True)
+class Paint:
+    """How a part is painted."""
+
+    color: np.ndarray
+    """(3,) RGB in [0, 1]: the base colour."""
+    pattern: str = "solid"
+    """The :data:`activehof.objects.textures.PATTERNS` entry it is painted with."""
+    second: np.ndarray | None = None
+    """(3,) the pattern's second colour (None: a contrasting one)."""
+
+
+@dataclass(frozen=True)
+class Part:
+    """One primitive of an assembled object."""
+
+    field: sdf.SDF
+    """Its SDF (negative inside, metres)."""
+    paint: Paint
+
+
+def assemble(parts: list[Part], blend: float, lo, hi,
+             rng: np.random.Generator) -> tuple[trimesh.Trimesh, np.ndarray, float]:
+    """The smooth union (fillet radius ``blend``, m) of ``parts`` extracted inside the box
+    ``lo``-``hi`` (3,), its vertex colours (V, 3; ``rng`` draws the patterns) and the voxel
+    size (m).
+
+    Raises ValueError when the parts are empty or their union is (the box misses them).
+    """
+    if not parts:
+        raise ValueError("an assembled object needs at least one part")
+
+    def field(x, y, z):
+        out = parts[0].field(x, y, z)
+        for part in parts[1:]:
+            out = sdf.smooth_union(out, part.field(x, y, z), blend)
+        return out
+
+    mesh, voxel = sdf.mesh_of_faces(field, lo, hi, FACES)
+    return mesh, paint_parts(mesh, parts, voxel, rng), voxel
+
+
+def paint_parts(mesh: trimesh.Trimesh, parts: list[Part], voxel: float,
+                rng: np.random.Generator) -> np.ndarray:
+    """Colours (V, 3): each vertex in the paint of its nearest part, patterns at a feature size
+    of 20 voxels (``rng`` draws them)."""
+    points = np.asarray(mesh.vertices)
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    nearest = np.argmin(np.stack([part.field(x, y, z) for part in parts]), axis=0)
+    colors = np.empty((len(points), 3))
+    for i, part in enumerate(parts):
+        mine = nearest == i
+        if not mine.any():  # a part buried inside the others
+            continue
+        colors[mine] = tx.paint(points[mine], part.paint.color, rng, part.paint.pattern,
+                                part.paint.second, scale=20 * voxel)
+    return colors
