@@ -14,20 +14,12 @@ import colorsys
 import numpy as np
 
 from activehof.objects.procedural import sdf
-from activehof.objects.procedural.params import Choice, Range, pick, size_range, uniform
-from activehof.objects.procedural.parts import Paint, Part, assemble
+from activehof.objects.procedural.parts import Assembly, Paint, Part
 
-TYPES = ("banana", "pear", "round", "gourd")
 SKINS = ("solid", "noise", "two_tone", "stripes")
-LONGEST = 0.30  # m: the largest size a caller may ask for
-PARAMS = {
-    "type": Choice(TYPES, "kind of fruit"),
-    "length": Range(0.04, LONGEST, "metres: a banana's chord, a pear's or gourd's length, a round "
-                    "fruit's diameter (default: drawn per type)"),
-    "pattern": Choice(SKINS, "skin pattern"),
-}
 LENGTHS = {"banana": (0.14, 0.22), "pear": (0.07, 0.13), "round": (0.05, 0.10),
            "gourd": (0.10, 0.22)}
+TYPES = tuple(LENGTHS)
 # hue range (degrees) of each type's skin: yellow to green bananas, green-yellow-red pears...
 HUES = {"banana": (40, 85), "pear": (30, 100), "round": (-10, 60), "gourd": (20, 110)}
 
@@ -42,27 +34,12 @@ def _skin(rng: np.random.Generator, kind: str, pattern: str) -> Paint:
                  np.array(colorsys.hsv_to_rgb(other[0] / 360, other[1], other[2])))
 
 
-def _stem_color(rng: np.random.Generator) -> np.ndarray:
-    return np.array(colorsys.hsv_to_rgb(rng.uniform(20, 90) / 360, rng.uniform(0.4, 0.8),
-                                        rng.uniform(0.15, 0.4)))
-
-
-def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
-    """A fruit mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
-    kind = pick(rng, TYPES, given, "type")
-    lo, hi = size_range(LENGTHS[kind], wide, LONGEST)
-    length = uniform(rng, lo, hi, given, "length")
-    pattern = pick(rng, SKINS, given, "pattern")
-    skin, stem = _skin(rng, kind, pattern), Paint(_stem_color(rng))
-    if kind == "banana":
-        parts, blend = _banana(rng, length, skin, stem)
-    elif kind == "round":
-        parts, blend = _round(rng, length, skin, stem)
-    else:
-        parts, blend = _two_lobes(rng, length, skin, stem, gourd=kind == "gourd")
-    box = np.full(3, 1.3 * length)  # loose: the parts start at the origin and reach ~length
-    mesh, colors, _ = assemble(parts, blend, -box, box, rng)
-    return mesh, colors, {"type": kind, "length": length, "pattern": pattern}
+def _paints(rng: np.random.Generator, kind: str, pattern: str) -> tuple[Paint, Paint]:
+    """The skin and the stem."""
+    skin = _skin(rng, kind, pattern)
+    return skin, Paint(np.array(colorsys.hsv_to_rgb(rng.uniform(20, 90) / 360,
+                                                    rng.uniform(0.4, 0.8),
+                                                    rng.uniform(0.15, 0.4))))
 
 
 def _banana(rng, length: float, skin: Paint, stem: Paint) -> tuple[list[Part], float]:
@@ -111,6 +88,14 @@ def _round(rng, length: float, skin: Paint, stem: Paint) -> tuple[list[Part], fl
     return parts, 0.002
 
 
+def _pear(rng, length: float, skin: Paint, stem: Paint) -> tuple[list[Part], float]:
+    return _two_lobes(rng, length, skin, stem, gourd=False)
+
+
+def _gourd(rng, length: float, skin: Paint, stem: Paint) -> tuple[list[Part], float]:
+    return _two_lobes(rng, length, skin, stem, gourd=True)
+
+
 def _two_lobes(rng, length: float, skin: Paint, stem: Paint,
                gourd: bool) -> tuple[list[Part], float]:
     """Two spheres along an axis in a smooth union (a pear, or a gourd with a longer neck and
@@ -141,3 +126,12 @@ def _two_lobes(rng, length: float, skin: Paint, stem: Paint,
     parts = [Part(sdf.rotated(lobes, rotation), skin),
              Part(sdf.rotated(stalk, rotation), stem)]
     return parts, 0.002
+
+
+FRUIT = Assembly(LENGTHS, (0.04, 0.3), "length", SKINS, _paints,
+                 {"banana": _banana, "pear": _pear, "round": _round, "gourd": _gourd},
+                 reach=1.3)  # loose: the parts start at the origin and reach about a length
+PARAMS = FRUIT.params("kind of fruit",
+                      "metres: a banana's chord, a pear's or gourd's length, a round fruit's "
+                      "diameter (default: drawn per type)", "skin pattern")
+build = FRUIT.build

@@ -8,6 +8,7 @@ along the middle of the fillet.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ import trimesh
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import sdf
+from activehof.objects.procedural.params import Choice, Range, Spec, pick, size_range, uniform
 
 # triangles an assembled object aims for: within the 5k-32k of every procedural class
 FACES = 16000
@@ -77,3 +79,52 @@ def paint_parts(mesh: trimesh.Trimesh, parts: list[Part], voxel: float,
         colors[mine] = tx.paint(points[mine], part.paint.color, rng, part.paint.pattern,
                                 part.paint.second, scale=20 * voxel)
     return colors
+
+
+Builder = Callable[[np.random.Generator, float, "Paint", "Paint"], tuple[list[Part], float]]
+"""Builds one type from the generator, its size (m) and its two paints: the parts and the
+fillet radius (m) of their union."""
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """A class of assembled objects: its types, their sizes, paints and builders.
+
+    :meth:`build` is the class module's ``build``: it draws the type, the size, the pattern and
+    the two paints in that order (each overridable by the caller's parameters, see
+    :mod:`activehof.objects.procedural.params`), then the type's builder draws its shape.
+    """
+
+    sizes: dict[str, tuple[float, float]]
+    """Type -> the size range (m) the standard variety draws from."""
+    bounds: tuple[float, float]
+    """The smallest and the largest size (m) a caller may ask for (the largest caps the wide
+    variety)."""
+    size_name: str
+    """The size parameter's name ("size", "length")."""
+    patterns: tuple[str, ...]
+    """The patterns the main paint draws from."""
+    paints: Callable[[np.random.Generator, str, str], tuple[Paint, Paint]]
+    """(generator, type, pattern) -> the main paint and the second one."""
+    builders: dict[str, Builder]
+    """Type -> its builder."""
+    reach: float
+    """Half the side of the loose box the shape is extracted from, in sizes."""
+
+    def params(self, type_help: str, size_help: str, pattern_help: str) -> dict[str, Spec]:
+        """The class's ``PARAMS``: its type, its size and its pattern, with their help lines."""
+        return {"type": Choice(tuple(self.sizes), type_help),
+                self.size_name: Range(*self.bounds, size_help),
+                "pattern": Choice(self.patterns, pattern_help)}
+
+    def build(self, rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
+        """A mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
+        kind = pick(rng, tuple(self.sizes), given, "type")
+        lo, hi = size_range(self.sizes[kind], wide, self.bounds[1])
+        size = uniform(rng, lo, hi, given, self.size_name)
+        pattern = pick(rng, self.patterns, given, "pattern")
+        main, second = self.paints(rng, kind, pattern)
+        parts, blend = self.builders[kind](rng, size, main, second)
+        box = np.full(3, self.reach * size)
+        mesh, colors, _ = assemble(parts, blend, -box, box, rng)
+        return mesh, colors, {"type": kind, self.size_name: size, "pattern": pattern}

@@ -13,36 +13,21 @@ import numpy as np
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import sdf
-from activehof.objects.procedural.params import Choice, Range, pick, size_range, uniform
-from activehof.objects.procedural.parts import Paint, Part, assemble
+from activehof.objects.procedural.parts import Assembly, Paint, Part
 
-TYPES = ("drill", "spray", "hammer")
 FINISHES = ("solid", "two_tone", "noise")
-LONGEST = 0.36  # m: the largest size a caller may ask for
-PARAMS = {
-    "type": Choice(TYPES, "kind of tool"),
-    "size": Range(0.10, LONGEST, "longest extent in metres (default: drawn per type)"),
-    "pattern": Choice(FINISHES, "finish of the body"),
-}
 SIZES = {"drill": (0.16, 0.24), "spray": (0.17, 0.27), "hammer": (0.20, 0.30)}
+TYPES = tuple(SIZES)
+BLEND = 0.003  # m: the fillet between parts
 
 
-def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
-    """A tool mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
-    kind = pick(rng, TYPES, given, "type")
-    lo, hi = size_range(SIZES[kind], wide, LONGEST)
-    size = uniform(rng, lo, hi, given, "size")
-    pattern = pick(rng, FINISHES, given, "pattern")
-    body = Paint(tx.random_color(rng, "bright"), pattern)
-    trim = Paint(tx.random_color(rng, str(rng.choice(["dark", "neutral"]))))
-    builders = {"drill": _drill, "spray": _spray, "hammer": _hammer}
-    parts = builders[kind](rng, size, body, trim)
-    box = np.full(3, 0.8 * size)
-    mesh, colors, _ = assemble(parts, 0.003, -box, box, rng)
-    return mesh, colors, {"type": kind, "size": size, "pattern": pattern}
+def _paints(rng: np.random.Generator, kind: str, pattern: str) -> tuple[Paint, Paint]:
+    """A bright body and a dark or neutral trim."""
+    return (Paint(tx.random_color(rng, "bright"), pattern),
+            Paint(tx.random_color(rng, str(rng.choice(["dark", "neutral"])))))
 
 
-def _drill(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
+def _drill(rng, size: float, body: Paint, trim: Paint) -> tuple[list[Part], float]:
     """A motor housing along x at the top, a grip slanting down-back to a battery block, a
     chuck and a trigger in front; ``size`` is the length along x."""
     back, front = -0.5 * size, 0.5 * size
@@ -71,10 +56,10 @@ def _drill(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
         Part(lambda x, y, z: sdf.capsule(x, y, z, trigger_at, trigger_at + [0.3 * grip_radius,
                                                                             0, -0.5 * housing],
                                          0.35 * grip_radius), trim),
-    ]
+    ], BLEND
 
 
-def _spray(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
+def _spray(rng, size: float, body: Paint, trim: Paint) -> tuple[list[Part], float]:
     """A flattened bottle, a shoulder to a neck, a trigger head overhanging it in +x with a
     nozzle, and a trigger under the head; ``size`` is the height."""
     radius = size * rng.uniform(0.17, 0.23)
@@ -102,10 +87,10 @@ def _spray(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
         Part(lambda x, y, z: sdf.capsule(x, y, z, trigger_top,
                                          trigger_top + [0.25 * head[0], 0, -0.2 * size],
                                          0.35 * head[1]), trim),
-    ]
+    ], BLEND
 
 
-def _hammer(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
+def _hammer(rng, size: float, body: Paint, trim: Paint) -> tuple[list[Part], float]:
     """A handle along x lying on the table and a metal head across it at +x, one face
     round and the claw tapering; ``size`` is the length."""
     handle_radius = size * rng.uniform(0.04, 0.055)
@@ -127,4 +112,12 @@ def _hammer(rng, size: float, body: Paint, trim: Paint) -> list[Part]:
         Part(lambda x, y, z: sdf.round_cone(
             x, y, z, (-0.5 * size + handle_radius, 0, head_half[2]),
             (-0.2 * size, 0, head_half[2]), 1.25 * handle_radius, 1.2 * handle_radius), trim),
-    ]
+    ], BLEND
+
+
+TOOLS = Assembly(SIZES, (0.1, 0.36), "size", FINISHES, _paints,
+                 {"drill": _drill, "spray": _spray, "hammer": _hammer}, reach=0.8)
+PARAMS = TOOLS.params("kind of tool", "metres: a drill's or hammer's length, a spray bottle's "
+                      "height (default: drawn per type)",
+                      "finish of the body")
+build = TOOLS.build

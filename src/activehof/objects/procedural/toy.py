@@ -12,34 +12,18 @@ import numpy as np
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import sdf
-from activehof.objects.procedural.params import Choice, Range, pick, size_range, uniform
-from activehof.objects.procedural.parts import Paint, Part, assemble
+from activehof.objects.procedural.parts import Assembly, Paint, Part
 
-TYPES = ("duck", "animal", "figure")
 FINISHES = ("solid", "two_tone", "noise", "stripes")
-LONGEST = 0.24  # m: the largest size a caller may ask for
-PARAMS = {
-    "type": Choice(TYPES, "kind of toy"),
-    "size": Range(0.05, LONGEST, "length (duck, animal) or height (figure) in metres"),
-    "pattern": Choice(FINISHES, "finish of the body"),
-}
 SIZES = {"duck": (0.07, 0.14), "animal": (0.09, 0.18), "figure": (0.08, 0.18)}
+TYPES = tuple(SIZES)
 
 
-def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
-    """A toy mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
-    kind = pick(rng, TYPES, given, "type")
-    lo, hi = size_range(SIZES[kind], wide, LONGEST)
-    size = uniform(rng, lo, hi, given, "size")
-    pattern = pick(rng, FINISHES, given, "pattern")
+def _paints(rng: np.random.Generator, kind: str, pattern: str) -> tuple[Paint, Paint]:
+    """A body in bright, pastel or leather colours and a contrasting accent."""
     body = Paint(tx.random_color(rng, str(rng.choice(["bright", "pastel", "leather"]))),
                  pattern)
-    accent = Paint(tx.contrasting_color(rng, body.color))
-    builders = {"duck": _duck, "animal": _animal, "figure": _figure}
-    parts = builders[kind](rng, size, body, accent)
-    box = np.full(3, 1.2 * size)
-    mesh, colors, _ = assemble(parts, 0.01 * size, -box, box, rng)  # fillets a hundredth of it
-    return mesh, colors, {"type": kind, "size": size, "pattern": pattern}
+    return body, Paint(tx.contrasting_color(rng, body.color))
 
 
 def _sphere(center, radius: float) -> sdf.SDF:
@@ -54,7 +38,7 @@ def _cone(a, b, ra: float, rb: float) -> sdf.SDF:
     return lambda x, y, z: sdf.round_cone(x, y, z, a, b, ra, rb)
 
 
-def _duck(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
+def _duck(rng, size: float, body: Paint, accent: Paint) -> tuple[list[Part], float]:
     """An egg body along x, a head above its front, a flat beak and a raised tail."""
     a = 0.38 * size
     radii = np.array([a, a * rng.uniform(0.7, 0.85), a * rng.uniform(0.55, 0.7)])
@@ -72,10 +56,10 @@ def _duck(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
         Part(lambda x, y, z: sdf.ellipsoid(x, y, z, 0.5 * (beak_root + beak_tip),
                                            [0.55 * np.linalg.norm(beak_tip - beak_root),
                                             0.45 * head_r, 0.16 * head_r]), accent),
-    ]
+    ], 0.01 * size  # fillets of a hundredth of the size
 
 
-def _animal(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
+def _animal(rng, size: float, body: Paint, accent: Paint) -> tuple[list[Part], float]:
     """A body on four legs, a head on a neck at +x with ears and a snout, a tail at -x."""
     a = 0.3 * size
     radii = np.array([a, a * rng.uniform(0.45, 0.6), a * rng.uniform(0.45, 0.6)])
@@ -103,10 +87,10 @@ def _animal(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
             hip = center + [end * 0.6 * a, side * 0.5 * radii[1], 0.0]
             foot = hip * [1, 1, 0] + [0.0, 0.0, leg_r]
             parts.append(Part(_cone(hip, foot, leg_r, 0.85 * leg_r), body))
-    return parts
+    return parts, 0.01 * size
 
 
-def _figure(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
+def _figure(rng, size: float, body: Paint, accent: Paint) -> tuple[list[Part], float]:
     """A seated figure ``size`` tall: a round body, a head with ears, arms and feet."""
     body_r = 0.27 * size
     head_r = body_r * rng.uniform(0.7, 0.85)
@@ -129,4 +113,11 @@ def _figure(rng, size: float, body: Paint, accent: Paint) -> list[Part]:
         parts += [Part(_sphere(ear, 0.35 * head_r), body),
                   Part(_cone(shoulder, hand, arm_r, 0.9 * arm_r), body),
                   Part(_ellipsoid(foot, [1.3 * foot_r, foot_r, foot_r]), accent)]
-    return parts
+    return parts, 0.01 * size
+
+
+TOYS = Assembly(SIZES, (0.05, 0.24), "size", FINISHES, _paints,
+                {"duck": _duck, "animal": _animal, "figure": _figure}, reach=1.2)
+PARAMS = TOYS.params("kind of toy",
+                     "length (duck, animal) or height (figure) in metres", "finish of the body")
+build = TOYS.build
