@@ -10,9 +10,9 @@ Five measurements, each printed as a table and, last, one JSON line:
   what ``plan`` and ``replay`` write; ``--points-of planning``: the last planning fit's);
 * ``temple``: the same on fixed frames of an imported real capture (default ``runs/temple``:
   the frames ``active-hof`` chose in its replay), against the capture's visual hull;
-* ``plan``: views to 70 / 80 / 90 % true coverage (``--stop true``, seed 0, one episode per
-  mesh, like Table II-b) of the oracle and the listed planners on every mesh of a folder, and
-  their ratio to the oracle's views;
+* ``plan``: views to 70 / 80 / 90 % true coverage (``--stop true``, ``--seeds`` episodes per
+  mesh from seed ``--seed`` on, default one, like Table II-b) of the oracle and the listed
+  planners on every mesh of a folder, and their ratio to the oracle's views;
 * ``cost``: the planning step (update + next view, default candidates) of ``active-hof`` and
   of the fitted planners on one mesh, median over the steps of ``--episodes`` episodes (the
   planners taking turns), and the fit's share of it;
@@ -247,18 +247,19 @@ def plan_table(args: argparse.Namespace) -> dict:
     """Views to each level (stop true) per planner and mesh; means and ratios to the oracle."""
     predictor = load_predictor(args.model, device="cpu")
     config = fit_config(args)
-    settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=args.seed)
     names = ["oracle", *args.planners.split(",")]
     views: dict[str, list[list[int]]] = {n: [] for n in names}
     seconds: dict[str, list[float]] = {n: [] for n in names}
-    for path in meshes(Path(args.meshes)):
-        scene = PlanningScene.from_mesh(load_mesh(path), args.size)
-        for name in names:
-            planner, given = planner_with(name, predictor, config)
-            record, _ = plan(scene, planner, settings, None if name == "oracle" else given)
-            views[name].append([record.views_to(a) or settings.max_views for a in LEVELS])
-            seconds[name].append(record.seconds_per_view)
-        print(path.parent.name, {n: views[n][-1] for n in names}, flush=True)
+    for seed in range(args.seed, args.seed + args.seeds):  # a first view per seed and mesh
+        settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=seed)
+        for path in meshes(Path(args.meshes)):
+            scene = PlanningScene.from_mesh(load_mesh(path), args.size)
+            for name in names:
+                planner, given = planner_with(name, predictor, config)
+                record, _ = plan(scene, planner, settings, None if name == "oracle" else given)
+                views[name].append([record.views_to(a) or settings.max_views for a in LEVELS])
+                seconds[name].append(record.seconds_per_view)
+            print(seed, path.parent.name, {n: views[n][-1] for n in names}, flush=True)
     oracle = np.mean(views["oracle"], axis=0)
     out = {}
     print("| planner | views to 70 / 80 / 90 % | x oracle | s / view |")
@@ -272,7 +273,8 @@ def plan_table(args: argparse.Namespace) -> dict:
                      "s_per_view": round(float(np.mean(seconds[name])), 3)}
         print(f"| {name} | {' / '.join(f'{v:.2f}' for v in mean)} | "
               f"{' / '.join(f'{r:.2f}' for r in ratio)} | {out[name]['s_per_view']:.3f} |")
-    return {"plan": out, "meshes": str(args.meshes), "fit": args.fit}
+    return {"plan": out, "meshes": str(args.meshes), "fit": args.fit,
+            "seeds": list(range(args.seed, args.seed + args.seeds))}
 
 
 def demo(args: argparse.Namespace) -> dict:
@@ -437,6 +439,9 @@ def main() -> None:
                         help="cost: time by the process's CPU time instead of the wall clock")
     parser.add_argument("--size", type=int, default=128, help="image side (plan's default)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=positive_int, default=1,
+                        help="plan: episodes per mesh, seeds --seed, --seed + 1, ... (3: Table "
+                             "II-b's 18 episodes on real-dev)")
     parser.add_argument("--coverage", type=float, default=0.8, help="demo: the target")
     parser.add_argument("--threads", type=int, default=None, help="torch threads")
     parser.add_argument("--repeats", type=int, default=300, help="products: calls timed")

@@ -3,8 +3,8 @@
 Driven by ``benchmarks/gpu_train.sh`` (read its header). Stages, each skipped when its output
 exists (a second call resumes):
 
-1. **data**: ``activehof data build`` of the six procedural classes on every core
-   (``--workers`` = the machine's cores), into ``OUT/data``;
+1. **data**: ``activehof data build`` of the six procedural classes (and ``--extra-classes``)
+   on every core (``--workers`` = the machine's cores), into ``OUT/data``;
 2. **probe**: 10 training steps, to measure the samples per second of this GPU;
 3. **train**: ``activehof train --config paper`` for as many steps as fit in ``--minutes``
    at that rate (less a margin for start-up and validation), into ``OUT/run``;
@@ -29,6 +29,8 @@ from pathlib import Path
 CLASSES = "shoe,mug,cup,bowl,bottle,box"
 COUNTS = (800, 500, 300, 300, 300, 300)
 """The shipped model's procedural share (docs/model.md): 2500 objects."""
+EXTRA_COUNT = 300
+"""Objects of each ``--extra-classes`` class (before ``--scale``)."""
 
 
 def run(args: list[str], log: Path) -> None:
@@ -64,6 +66,9 @@ def main() -> None:
                         help="training minutes (at most 9; the data build comes on top)")
     parser.add_argument("--scale", type=float, default=1.0,
                         help="objects per class as a share of 800,500,300,300,300,300")
+    parser.add_argument("--extra-classes", default="",
+                        help="procedural classes beside the six, e.g. fruit,tool,toy (the "
+                             f"assembled shapes, docs/shapes.md), {EXTRA_COUNT} objects each")
     parser.add_argument("--device", default="cuda")
     parser.add_argument("--rehearse", action="store_true",
                         help="tiny CPU rehearsal of every stage")
@@ -75,12 +80,14 @@ def main() -> None:
     log = out / "gpu_train.log"
     t0 = time.time()
     preset, device = ("tiny", "cpu") if args.rehearse else ("paper", args.device)
+    extra = [c for c in args.extra_classes.split(",") if c]
+    classes = ",".join([CLASSES, *extra])
     counts = ",".join("2" if args.rehearse else str(max(2, round(c * args.scale)))
-                      for c in COUNTS)
+                      for c in (*COUNTS, *[EXTRA_COUNT] * len(extra)))
     cores = str(os.cpu_count() or 1)
     data = out / "data"
     if not (data / "manifest.json").exists():
-        run(["data", "build", "--classes", CLASSES, "--count", counts,
+        run(["data", "build", "--classes", classes, "--count", counts,
              "--views", "4" if args.rehearse else "24", "--size", "32" if args.rehearse else "128",
              "--points", "256" if args.rehearse else "4096", "--seed", "1",
              "--test-fraction", "0.02", "--out", str(data), "--workers", cores], log)
@@ -104,7 +111,8 @@ def main() -> None:
     shards = out / "shards"
     manifest = (json.loads((shards / MANIFEST).read_text()) if (shards / MANIFEST).exists()
                 else save_shards(load_weights(train / "model.safetensors"), shards))
-    summary = {"preset": preset, "device": device, "objects": counts, "steps": steps,
+    summary = {"preset": preset, "device": device, "classes": classes, "objects": counts,
+               "steps": steps,
                "data_s": round(t_data, 1), "train_s": round(t_train, 1),
                "samples_per_s": rate_of(train), "shards": [
                    {k: s[k] for k in ("file", "bytes", "sha256")} for s in manifest["shards"]]}
