@@ -12,7 +12,7 @@ import numpy as np
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import lathe, sdf
-from activehof.objects.procedural.params import Choice, Range, pick, uniform
+from activehof.objects.procedural.params import Choice, Range, pick, uniform, widened
 
 TYPES = ("wine", "water", "jar", "square")
 HEIGHT = Range(0.08, 0.36, "height in metres (default: drawn per type)")
@@ -47,17 +47,13 @@ def outline(kind: str, height: float, radius: float, rng: np.random.Generator) -
     return np.stack([r, z], -1)
 
 
-def _widened(lo: float, hi: float, spec: Range) -> tuple[float, float]:
-    """[lo, hi] grown by a fifth either way, within the parameter's allowed range."""
-    return max(spec.lo, 0.8 * lo), min(spec.hi, 1.2 * hi)
-
-
 def build(rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
     """A bottle mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
     kind = pick(rng, TYPES, given, "type")
     (h0, h1), (d0, d1), neck, shoulder, _, cap = SHAPES[kind]
     if wide:
-        (h0, h1), (d0, d1) = _widened(h0, h1, HEIGHT), _widened(d0, d1, DIAMETER)
+        (h0, h1), (d0, d1) = (widened((h0, h1), (HEIGHT.lo, HEIGHT.hi)),
+                              widened((d0, d1), (DIAMETER.lo, DIAMETER.hi)))
     height = uniform(rng, h0, h1, given, "height")
     diameter = uniform(rng, d0, d1, given, "diameter")
     pattern = pick(rng, tx.PATTERNS, given, "pattern")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import colorsys
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from activehof.objects.procedural import sdf
 from activehof.objects.procedural.parts import Assembly, Paint, Part
@@ -120,9 +121,7 @@ def _two_lobes(rng, length: float, skin: Paint, stem: Paint,
     def stalk(x, y, z):
         return sdf.capsule(x, y, z, stem_base, stem_tip, max(0.08 * bottom, 0.0025))
 
-    turn = (np.pi / 2 if lying else 0.0) + lean
-    rotation = np.array([[np.cos(turn), 0.0, np.sin(turn)], [0.0, 1.0, 0.0],
-                         [-np.sin(turn), 0.0, np.cos(turn)]])
+    rotation = Rotation.from_euler("y", (np.pi / 2 if lying else 0.0) + lean).as_matrix()
     parts = [Part(sdf.rotated(lobes, rotation), skin),
              Part(sdf.rotated(stalk, rotation), stem)]
     return parts, 0.002

@@ -91,8 +91,7 @@ def uniform(rng: np.random.Generator, lo: float, hi: float, given: dict[str, Any
     return float(given.get(name, drawn))
 
 
-def size_range(span: tuple[float, float], wide: bool, cap: float) -> tuple[float, float]:
-    """A size range ``span`` (m), for the wide variety grown by a fifth either way (at most
-    ``cap``, the largest size a caller may ask for)."""
-    lo, hi = span
-    return (lo * 0.8, min(hi * 1.2, cap)) if wide else (lo, hi)
+def widened(span: tuple[float, float], allowed: tuple[float, float]) -> tuple[float, float]:
+    """The range ``span`` grown by a fifth either way (the wide variety's draw), within the
+    range a caller may ask for (``allowed``)."""
+    return max(allowed[0], 0.8 * span[0]), min(allowed[1], 1.2 * span[1])

@@ -16,7 +16,7 @@ import trimesh
 
 from activehof.objects import textures as tx
 from activehof.objects.procedural import sdf
-from activehof.objects.procedural.params import Choice, Range, Spec, pick, size_range, uniform
+from activehof.objects.procedural.params import Choice, Range, Spec, pick, uniform, widened
 
 # triangles an assembled object aims for: within the 5k-32k of every procedural class
 FACES = 16000
@@ -44,10 +44,9 @@ class Part:
 
 
 def assemble(parts: list[Part], blend: float, lo, hi,
-             rng: np.random.Generator) -> tuple[trimesh.Trimesh, np.ndarray, float]:
+             rng: np.random.Generator) -> tuple[trimesh.Trimesh, np.ndarray]:
     """The smooth union (fillet radius ``blend``, m) of ``parts`` extracted inside the box
-    ``lo``-``hi`` (3,), its vertex colours (V, 3; ``rng`` draws the patterns) and the voxel
-    size (m).
+    ``lo``-``hi`` (3,) and its vertex colours (V, 3; ``rng`` draws the patterns).
 
     Raises ValueError when the parts are empty or their union is (the box misses them).
     """
@@ -61,7 +60,7 @@ def assemble(parts: list[Part], blend: float, lo, hi,
         return out
 
     mesh, voxel = sdf.mesh_of_faces(field, lo, hi, FACES)
-    return mesh, paint_parts(mesh, parts, voxel, rng), voxel
+    return mesh, paint_parts(mesh, parts, voxel, rng)
 
 
 def paint_parts(mesh: trimesh.Trimesh, parts: list[Part], voxel: float,
@@ -81,7 +80,7 @@ def paint_parts(mesh: trimesh.Trimesh, parts: list[Part], voxel: float,
     return colors
 
 
-Builder = Callable[[np.random.Generator, float, "Paint", "Paint"], tuple[list[Part], float]]
+Builder = Callable[[np.random.Generator, float, Paint, Paint], tuple[list[Part], float]]
 """Builds one type from the generator, its size (m) and its two paints: the parts and the
 fillet radius (m) of their union."""
 
@@ -120,11 +119,11 @@ class Assembly:
     def build(self, rng: np.random.Generator, given: dict, wide: bool = False) -> tuple:
         """A mesh, its vertex colours (V, 3) in [0, 1] and its metadata."""
         kind = pick(rng, tuple(self.sizes), given, "type")
-        lo, hi = size_range(self.sizes[kind], wide, self.bounds[1])
+        lo, hi = widened(self.sizes[kind], self.bounds) if wide else self.sizes[kind]
         size = uniform(rng, lo, hi, given, self.size_name)
         pattern = pick(rng, self.patterns, given, "pattern")
         main, second = self.paints(rng, kind, pattern)
         parts, blend = self.builders[kind](rng, size, main, second)
         box = np.full(3, self.reach * size)
-        mesh, colors, _ = assemble(parts, blend, -box, box, rng)
+        mesh, colors = assemble(parts, blend, -box, box, rng)
         return mesh, colors, {"type": kind, self.size_name: size, "pattern": pattern}
