@@ -12,7 +12,8 @@ Five measurements, each printed as a table and, last, one JSON line:
   the frames ``active-hof`` chose in its replay), against the capture's visual hull;
 * ``plan``: views to 70 / 80 / 90 % true coverage (``--stop true``, ``--seeds`` episodes per
   mesh from seed ``--seed`` on, default one, like Table II-b) of the oracle and the listed
-  planners on every mesh of a folder, and their ratio to the oracle's views;
+  planners on every mesh of a folder, and their ratio to the oracle's views, over every
+  episode and again over those where no planner hit the view cap short of 70 %;
 * ``cost``: the planning step (update + next view, default candidates) of ``active-hof`` and
   of the fitted planners on one mesh, median over the steps of ``--episodes`` episodes (the
   planners taking turns), and the fit's share of it;
@@ -61,6 +62,7 @@ from activehof.captures.replay import (  # noqa: E402
     replay_scene,
 )
 from activehof.cli.common import positive_int  # noqa: E402
+from activehof.data.sources import mesh_folder_sources  # noqa: E402
 from activehof.data.store import Dataset  # noqa: E402
 from activehof.model.evaluate import (  # noqa: E402
     CORRECTIONS,
@@ -252,27 +254,37 @@ def plan_table(args: argparse.Namespace) -> dict:
     seconds: dict[str, list[float]] = {n: [] for n in names}
     for seed in range(args.seed, args.seed + args.seeds):  # a first view per seed and mesh
         settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=seed)
-        for path in meshes(Path(args.meshes)):
+        for object_id, path in meshes(Path(args.meshes)):
             scene = PlanningScene.from_mesh(load_mesh(path), args.size)
             for name in names:
                 planner, given = planner_with(name, predictor, config)
                 record, _ = plan(scene, planner, settings, None if name == "oracle" else given)
                 views[name].append([record.views_to(a) or settings.max_views for a in LEVELS])
                 seconds[name].append(record.seconds_per_view)
-            print(seed, path.parent.name, {n: views[n][-1] for n in names}, flush=True)
-    oracle = np.mean(views["oracle"], axis=0)
-    out = {}
-    print("| planner | views to 70 / 80 / 90 % | x oracle | s / view |")
-    print("|---|---|---|---|")
-    for name in names:
-        mean = np.mean(views[name], axis=0)
-        ratio = mean / oracle
-        out[name] = {"views": [round(float(v), 2) for v in mean],
+            print(seed, object_id, {n: views[n][-1] for n in names}, flush=True)
+    ids = [object_id for _ in range(args.seeds) for object_id, _ in meshes(Path(args.meshes))]
+    # Episodes where some planner never reached the lowest level: a mean of capped counts
+    # says how long the cap is, so the table is given without them too.
+    capped = np.any([np.array(views[n])[:, 0] >= settings.max_views for n in names], axis=0)
+    out: dict = {"capped": sorted({ids[i] for i in np.flatnonzero(capped)})}
+    for label, rows in (("all", np.ones(len(ids), bool)), ("uncapped", ~capped)):
+        if not rows.any() or (label == "uncapped" and rows.all()):
+            continue
+        oracle = np.mean(np.array(views["oracle"])[rows], axis=0)
+        print(f"\n{label}: {int(rows.sum())} episodes\n"
+              "| planner | views to 70 / 80 / 90 % | x oracle | s / view |\n|---|---|---|---|")
+        for name in names:
+            mean = np.mean(np.array(views[name])[rows], axis=0)
+            ratio = mean / oracle
+            entry = {"views": [round(float(v), 2) for v in mean],
                      "ratio": [round(float(r), 2) for r in ratio],
-                     "per_mesh": views[name],
                      "s_per_view": round(float(np.mean(seconds[name])), 3)}
-        print(f"| {name} | {' / '.join(f'{v:.2f}' for v in mean)} | "
-              f"{' / '.join(f'{r:.2f}' for r in ratio)} | {out[name]['s_per_view']:.3f} |")
+            if label == "all":
+                out[name] = {**entry, "per_mesh": views[name]}
+            else:
+                out.setdefault("uncapped", {})[name] = entry
+            print(f"| {name} | {' / '.join(f'{v:.2f}' for v in mean)} | "
+                  f"{' / '.join(f'{r:.2f}' for r in ratio)} | {entry['s_per_view']:.3f} |")
     return {"plan": out, "meshes": str(args.meshes), "fit": args.fit,
             "seeds": list(range(args.seed, args.seed + args.seeds))}
 
@@ -295,9 +307,10 @@ def demo(args: argparse.Namespace) -> dict:
     return {"demo": out, "coverage": args.coverage, "fit": args.fit}
 
 
-def meshes(folder: Path) -> list[Path]:
-    """One mesh per sub-folder (``mesh.obj``), as the real-dev folder holds them."""
-    return sorted(p for p in folder.glob("*/mesh.obj"))
+def meshes(folder: Path) -> list[tuple[str, Path]]:
+    """(id, mesh file) of every object of a mesh folder (real-dev's layout, or any other that
+    ``activehof data build --meshes`` reads)."""
+    return [(s.object_id, Path(str(s.path))) for s in mesh_folder_sources(folder)]
 
 
 def cost(args: argparse.Namespace) -> dict:
