@@ -13,7 +13,7 @@ Five measurements, each printed as a table and, last, one JSON line:
 * ``plan``: views to 70 / 80 / 90 % true coverage (``--stop true``, ``--seeds`` episodes per
   mesh from seed ``--seed`` on, default one, like Table II-b) of the oracle and the listed
   planners on every mesh of a folder, and their ratio to the oracle's views, over every
-  episode and again over those where no planner hit the view cap short of 70 %;
+  episode and again over those where no planner hit the view cap short of 90 %;
 * ``cost``: the planning step (update + next view, default candidates) of ``active-hof`` and
   of the fitted planners on one mesh, median over the steps of ``--episodes`` episodes (the
   planners taking turns), and the fit's share of it;
@@ -263,9 +263,9 @@ def plan_table(args: argparse.Namespace) -> dict:
                 seconds[name].append(record.seconds_per_view)
             print(seed, object_id, {n: views[n][-1] for n in names}, flush=True)
     ids = [object_id for _ in range(args.seeds) for object_id, _ in meshes(Path(args.meshes))]
-    # Episodes where some planner never reached the lowest level: a mean of capped counts
-    # says how long the cap is, so the table is given without them too.
-    capped = np.any([np.array(views[n])[:, 0] >= settings.max_views for n in names], axis=0)
+    # Episodes where some planner hit the view cap short of the highest level: a mean over
+    # capped counts says how long the cap is, so the table is given without them too.
+    capped = np.any([np.array(views[n])[:, -1] >= settings.max_views for n in names], axis=0)
     out: dict = {"capped": sorted({ids[i] for i in np.flatnonzero(capped)})}
     for label, rows in (("all", np.ones(len(ids), bool)), ("uncapped", ~capped)):
         if not rows.any() or (label == "uncapped" and rows.all()):
