@@ -1,7 +1,8 @@
 """Views to 70 / 80 / 90 % true coverage of planners with options set: does an option pay?
 
 One episode per object and planner (``--stop true``, seed 0, like Table II-b), first on the
-real scans of ``--meshes`` (one ``mesh.obj`` per sub-folder), then on the first
+real scans of ``--meshes`` (a mesh folder as ``activehof data build --meshes`` reads it:
+real-dev, or LIBERO's set from ``benchmarks/libero_objects.py``), then on the first
 ``--procedural`` held-out objects of Table II (one class after another), and a table of the
 mean views to each level and their ratio to the oracle's, per group. A planner is a
 registered name with options by their flat names (the CLI's flags without ``--``), each after
@@ -31,7 +32,7 @@ import trimesh  # noqa: E402
 from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
 
 from activehof.data.default import recipe_sources  # noqa: E402
-from activehof.data.sources import round_robin  # noqa: E402
+from activehof.data.sources import mesh_folder_sources, round_robin  # noqa: E402
 from activehof.model.predictor import load_predictor  # noqa: E402
 from activehof.objects.mesh import load_mesh  # noqa: E402
 from activehof.planning.episode import EpisodeSettings  # noqa: E402
@@ -43,8 +44,8 @@ LEVELS = (0.7, 0.8, 0.9)
 
 def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimesh.Trimesh]]:
     """(group, id, mesh) of the real scans, then of the procedural held-out objects."""
-    out = [("real", p.parent.name, load_mesh(p))
-           for p in sorted(meshes.glob("*/mesh.obj"))] if meshes else []
+    out = [("real", s.object_id, load_mesh(str(s.path)))
+           for s in mesh_folder_sources(meshes)] if meshes else []
     sources = [s for s in recipe_sources("full") if s.split == "test"]
     out += [("procedural", s.object_id, s.make_mesh())
             for s in round_robin(sources, lambda s: s.class_name)[:procedural]]
