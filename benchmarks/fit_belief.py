@@ -252,9 +252,10 @@ def plan_table(args: argparse.Namespace) -> dict:
     names = ["oracle", *args.planners.split(",")]
     views: dict[str, list[list[int]]] = {n: [] for n in names}
     seconds: dict[str, list[float]] = {n: [] for n in names}
+    objects = meshes(Path(args.meshes))
     for seed in range(args.seed, args.seed + args.seeds):  # a first view per seed and mesh
         settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=seed)
-        for object_id, path in meshes(Path(args.meshes)):
+        for object_id, path in objects:
             scene = PlanningScene.from_mesh(load_mesh(path), args.size)
             for name in names:
                 planner, given = planner_with(name, predictor, config)
@@ -262,29 +263,32 @@ def plan_table(args: argparse.Namespace) -> dict:
                 views[name].append([record.views_to(a) or settings.max_views for a in LEVELS])
                 seconds[name].append(record.seconds_per_view)
             print(seed, object_id, {n: views[n][-1] for n in names}, flush=True)
-    ids = [object_id for _ in range(args.seeds) for object_id, _ in meshes(Path(args.meshes))]
-    # Episodes where some planner hit the view cap short of the highest level: a mean over
-    # capped counts says how long the cap is, so the table is given without them too.
-    capped = np.any([np.array(views[n])[:, -1] >= settings.max_views for n in names], axis=0)
-    out: dict = {"capped": sorted({ids[i] for i in np.flatnonzero(capped)})}
-    for label, rows in (("all", np.ones(len(ids), bool)), ("uncapped", ~capped)):
-        if not rows.any() or (label == "uncapped" and rows.all()):
-            continue
+
+    def table(rows: np.ndarray, label: str) -> dict[str, dict]:
+        """Mean views and ratios to the oracle over the episodes ``rows``, printed."""
         oracle = np.mean(np.array(views["oracle"])[rows], axis=0)
         print(f"\n{label}: {int(rows.sum())} episodes\n"
               "| planner | views to 70 / 80 / 90 % | x oracle | s / view |\n|---|---|---|---|")
+        entries = {}
         for name in names:
             mean = np.mean(np.array(views[name])[rows], axis=0)
             ratio = mean / oracle
-            entry = {"views": [round(float(v), 2) for v in mean],
-                     "ratio": [round(float(r), 2) for r in ratio],
-                     "s_per_view": round(float(np.mean(seconds[name])), 3)}
-            if label == "all":
-                out[name] = {**entry, "per_mesh": views[name]}
-            else:
-                out.setdefault("uncapped", {})[name] = entry
+            entries[name] = {"views": [round(float(v), 2) for v in mean],
+                             "ratio": [round(float(r), 2) for r in ratio],
+                             "s_per_view": round(float(np.mean(seconds[name])), 3)}
             print(f"| {name} | {' / '.join(f'{v:.2f}' for v in mean)} | "
-                  f"{' / '.join(f'{r:.2f}' for r in ratio)} | {entry['s_per_view']:.3f} |")
+                  f"{' / '.join(f'{r:.2f}' for r in ratio)} | {entries[name]['s_per_view']:.3f} |")
+        return entries
+
+    # Episodes where some planner hit the view cap short of the highest level: a mean over
+    # capped counts says how long the cap is, so the table is given without them too.
+    capped = np.any([np.array(views[n])[:, -1] >= settings.max_views for n in names], axis=0)
+    everything = table(np.ones(len(capped), bool), "all")
+    out: dict = {name: {**entry, "per_mesh": views[name]} for name, entry in everything.items()}
+    ids = [object_id for _ in range(args.seeds) for object_id, _ in objects]
+    out["capped"] = sorted({ids[i] for i in np.flatnonzero(capped)})
+    if capped.any() and not capped.all():
+        out["uncapped"] = table(~capped, "uncapped")
     return {"plan": out, "meshes": str(args.meshes), "fit": args.fit,
             "seeds": list(range(args.seed, args.seed + args.seeds))}
 
@@ -440,7 +444,8 @@ def main() -> None:
                         help="temple: reconstruction points (plan's default)")
     parser.add_argument("--fit", default=None,
                         help="plan / cost / demo: the -fit planners' fit setting (default: theirs)")
-    parser.add_argument("--meshes", default=str(REAL), help="plan: folder of NAME/mesh.obj")
+    parser.add_argument("--meshes", default=str(REAL),
+                        help="plan: a mesh folder (as data build --meshes reads)")
     parser.add_argument("--mesh", default=str(REAL / "mug-pybullet-mug/mesh.obj"),
                         help="cost: the mesh")
     parser.add_argument("--planners", default=None,

@@ -176,14 +176,12 @@ def export(root: Path, out: Path) -> list[dict[str, str]]:
             if keys & seen:  # a recoloured or rescaled copy of an object kept already
                 continue
             seen |= keys
-            object_id = f"{category(name)}-libero-{name.replace('_', '-')}"
+            kind = category(name)
+            object_id = f"{kind}-libero-{name.replace('_', '-')}"
             target = out / object_id / "mesh.ply"
-            target.parent.mkdir(parents=True, exist_ok=True)
-            tmp = target.with_suffix(".tmp.ply")
-            mesh.export(tmp)
-            tmp.replace(target)
+            atomic_write_bytes(target, mesh.export(file_type="ply"))
             normalised = load_mesh(target)  # checks it as every command will read it
-            rows.append({"id": object_id, "category": category(name), "source": source,
+            rows.append({"id": object_id, "category": kind, "source": source,
                          "licence": licence, "asset": f"{group}/{name}",
                          "faces": str(len(normalised.faces)),
                          "extent_m": " x ".join(f"{e:.3f}" for e in normalised.extents)})
