@@ -15,10 +15,14 @@ from scipy.spatial import cKDTree
 
 from activehof.capture.camera_sim import SimulatedCamera
 from activehof.geometry.camera import Intrinsics, look_at
+from activehof.geometry.viewspace import ViewSpace
+from activehof.objects.mesh import sample_surface
+from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.belief import CarvedBelief, PredictionBelief
 from activehof.planning.checks import ShrunkSurface
 from activehof.reconstruction.carving import (
     DepthCarver,
+    NoCarver,
     SilhouetteCarver,
     carve,
     measured_points,
@@ -67,9 +71,12 @@ def test_the_silhouette_carver_is_the_depth_carver_without_depth(points, margin,
 
 
 def _belief(mesh: trimesh.Trimesh, carver) -> CarvedBelief:
+    return _belief_of(ShrunkSurface(mesh), carver)
+
+
+def _belief_of(predictor: ShrunkSurface, carver) -> CarvedBelief:
     fusion = DepthFusionConfig(resolution=24, predicted_points=4000, carver=carver)
-    prediction = PredictionBelief(ShrunkSurface(mesh), np.zeros(3), True,
-                                  fusion.predicted_points)
+    prediction = PredictionBelief(predictor, np.zeros(3), True, fusion.predicted_points)
     return CarvedBelief(prediction, fusion, n_points=500)
 
 
@@ -109,3 +116,42 @@ def test_only_the_depth_carver_reads_the_depth():
         assert a is not None and b is not None
         same = a.vertices.shape == b.vertices.shape and np.array_equal(a.vertices, b.vertices)
         assert same != changes
+
+
+class _Inflated(ShrunkSurface):
+    """A prediction 1.5 times the object's size, whatever the views."""
+
+    def sample(self, n: int, seed: int = 0) -> np.ndarray:
+        points = sample_surface(self.mesh, n, seed=seed)[0]
+        center = self.mesh.bounds.mean(axis=0)
+        inflated: np.ndarray = center + 1.5 * (points - center)
+        return inflated
+
+
+def test_the_mesh_visibility_ray_casts_the_prediction_as_it_is():
+    """Active-HOF's "mesh" visibility: the prediction filled into a closed mesh, ray-cast,
+    nothing carved (the masks would cut a too-large prediction down; the mesh keeps it)."""
+    mesh = _box()
+    space = ViewSpace(radius=0.4, center=(0.0, 0.0, 0.025))
+    planner = active_hof_planner(_Inflated(mesh), space, ActiveHOFConfig(visibility="mesh"))
+    belief = planner.belief
+    assert isinstance(belief, CarvedBelief) and isinstance(belief.carver, NoCarver)
+    planner.reset(VIEWS[0])
+    for o in VIEWS[1:]:
+        planner.update(o)
+    surface = belief.mesh()
+    assert surface is not None and surface.is_watertight
+    predicted = _Inflated(mesh).sample(4000)
+    distance, _ = cKDTree(predicted).query(belief.points())
+    assert np.median(distance) < 0.01  # the prediction's surface, to a voxel or so
+    assert np.ptp(belief.points()[:, 0]) > 1.3 * 0.10  # kept whole: wider than the box
+    carved = _run(_belief_of(_Inflated(mesh), SilhouetteCarver()), VIEWS).mesh()
+    assert carved is not None and carved.volume < 0.75 * surface.volume  # what masks would leave
+    assert belief.visibility()(belief.points(), VIEWS[0].camera_to_world[None]).any()
+    assert 0 < planner.predicted_coverage() <= 1
+
+
+def test_carving_nothing_keeps_every_point():
+    points = np.random.default_rng(0).uniform(-0.2, 0.2, (200, 3))
+    assert carve(points, VIEWS, 0.004, 1, 0.0, NoCarver()).all()
+    assert len(NoCarver().measured(VIEWS)) == 0

@@ -279,12 +279,13 @@ def test_cube_ground_truth_known_fractions(cube_truth):
 
 
 def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
-                       explore_after: float = 0.0):
+                       explore_after: float = 0.0, spread_weight: float = 0.0):
     """The greedy rule, choosing for candidates that see exactly gains[c] of 20 open voxels
     with one view ``taken`` (a ChoiceContext made by hand: all a choice rule reads)."""
     from activehof.planning.choice import ChoiceContext, GreedyChoice
 
-    rule = GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after)
+    rule = GreedyChoice(tie_tolerance=tolerance, explore_after=explore_after,
+                        spread_weight=spread_weight)
     n_voxels = 20
 
     def choose(candidates: np.ndarray) -> int:
@@ -310,3 +311,20 @@ def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
     assert before(candidates) == 0
     with pytest.raises(ValueError, match="tie_tolerance"):
         _greedy_with_gains(np.array([1]), taken, 1.5)
+
+
+def test_the_spread_weight_trades_a_little_gain_for_a_view_far_from_the_taken_ones():
+    vs = ViewSpace(radius=0.5, min_elevation_deg=0)
+    taken = view_at(vs, 0, 10)[0]
+    near, far, other = view_at(vs, 20, 10)[0], view_at(vs, 180, 10)[0], view_at(vs, 90, 10)[0]
+    candidates = np.stack([near, far, other])
+    # 6 / 20 beside the taken view against 5 / 20 opposite it: 0.30 + 0.15 x 20 / 180 < 0.25 +
+    # 0.15 x 1, so the weight takes the far view; without it, the larger gain
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0)(candidates) == 0
+    assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0, spread_weight=0.15)(
+        candidates) == 1
+    # ... but a much larger gain still wins (0.60 + 0.02 > 0.25 + 0.15), from the first choice on
+    assert _greedy_with_gains(np.array([12, 5, 4]), taken, 0.0, spread_weight=0.15)(
+        candidates) == 0
+    with pytest.raises(ValueError, match="spread_weight"):
+        _greedy_with_gains(np.array([1]), taken, 0.0, spread_weight=-0.1)

@@ -104,17 +104,27 @@ class GreedyChoice:
 
     tie_tolerance: float = 0.0
     explore_after: float = 1.0
+    spread_weight: float = 0.0
+    """Score = gain / |X| + this x (the angle to the nearest view taken) / pi: a hedge against
+    a wrong belief, which keeps the views apart while the gains are close (0: Algorithm 1)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.tie_tolerance < 1.0:
             raise ValueError(f"tie_tolerance is a fraction of |X| in [0, 1), got "
                              f"{self.tie_tolerance}")
+        if self.spread_weight < 0:
+            raise ValueError(f"spread_weight must be >= 0, got {self.spread_weight}")
 
     def reset(self) -> None:
         """Stateless."""
 
     def choose(self, context: ChoiceContext) -> int:
         gains = context.gains
+        if self.spread_weight and len(context.taken):
+            cosines = (context.candidates[:, :3, 2] @ context.taken_axes.T).max(axis=1)
+            spread = np.arccos(np.clip(cosines, -1.0, 1.0)) / np.pi
+            gains = gains / max(context.num_target, 1) + self.spread_weight * spread
+            return int(np.argmax(gains))
         tolerance = 0.0
         if self.tie_tolerance and context.fraction >= self.explore_after:
             tolerance = self.tie_tolerance * max(context.num_target, 1)

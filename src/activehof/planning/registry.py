@@ -16,12 +16,14 @@ from typing import Any, TypeVar
 
 from activehof.configs import flat_options, flat_values, is_switch, with_flat_values
 from activehof.geometry.viewspace import ViewSpace
+from activehof.model.predictor import Predictor
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import Planner
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
 from activehof.planning.choice import GreedyChoice
 from activehof.planning.cover import ReplannedCoverChoice, TourCosts
+from activehof.planning.ensemble import EnsemblePredictor
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.fitted_belief import FittedPredictor
 from activehof.planning.greedy import CoveragePlanner, CoverageSettings
@@ -240,6 +242,7 @@ class ActiveHOFRecipe:
         config = ActiveHOFConfig(dynamic=self.dynamic, resolution=options.resolution,
                                  visibility=options.visibility, seed=s.seed,
                                  explore_after=s.alpha, tie_tolerance=self.tie_tolerance,
+                                 spread_weight=options.spread_weight,
                                  depth_fusion=carved)
         choice = None
         if isinstance(options, ActiveHOFCoverOptions):
@@ -254,6 +257,8 @@ class ActiveHOFRecipe:
         if fit is not None:  # the prediction refined to the images (planning/fitted_belief):
             # after every image, or (steps 0) for the final reconstruction only
             predictor = FittedPredictor(predictor, fit)
+        if options.ensemble != "none" and isinstance(inputs.predictor, Predictor):
+            predictor = EnsemblePredictor(predictor, inputs.predictor, options.ensemble)
         return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
 
 

@@ -168,6 +168,24 @@ class SilhouetteCarver:
         return np.empty((0, 3))
 
 
+@dataclass(frozen=True)
+class NoCarver:
+    """Carve nothing and add nothing: the prediction alone, filled into a closed mesh
+    (Active-HOF's "mesh" visibility, which ray-casts the prediction as a surface)."""
+
+    reads_depth: ClassVar[bool] = False
+    oversample: ClassVar[int] = 1
+    nothing_left: ClassVar[str] = "the prediction has no surface to mesh"
+
+    def free_and_seen(self, centers: np.ndarray, observation: Observation, tolerance: float,
+                      mask_margin: int) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        nothing = np.zeros(len(centers), dtype=bool)
+        return nothing, nothing.copy()
+
+    def measured(self, observations: Sequence[Observation]) -> np.ndarray:
+        return np.empty((0, 3))
+
+
 def measured_points(observations: Sequence[Observation]) -> np.ndarray:
     """World points (M, 3) of every object pixel with a depth reading, over all observations."""
     clouds = [backproject_depth(o.depth, o.camera_to_world, o.intrinsics, o.mask)

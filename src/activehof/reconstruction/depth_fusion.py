@@ -42,6 +42,7 @@ from activehof.geometry.voxels import VoxelGrid, occupancy
 from activehof.reconstruction.carving import (
     Carver,
     DepthCarver,
+    NoCarver,
     SilhouetteCarver,
     carve,
     check_carve_fraction,
@@ -131,6 +132,10 @@ def fuse_depth(predicted: np.ndarray, observations: Sequence[Observation],
 SILHOUETTES = DepthFusionConfig(carver=SilhouetteCarver())
 """The prediction carved by the masks alone, the depth never read (``active-hof-hull``,
 ``eval recon --hull``)."""
+
+MESHED = DepthFusionConfig(carver=NoCarver())
+"""The prediction filled into a closed mesh, nothing carved (Active-HOF's "mesh"
+visibility)."""
 
 
 def predicted_draws(n: int, config: DepthFusionConfig) -> int:
