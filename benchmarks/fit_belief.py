@@ -54,6 +54,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
+from views_table import LEVELS, views_tables  # noqa: E402  (beside this one too)
 
 from activehof.capture.sensor import Observation  # noqa: E402
 from activehof.captures.replay import (  # noqa: E402
@@ -81,7 +82,6 @@ from activehof.reconstruction.fitting import FitConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT.parent / "shared/data/real-dev"
-LEVELS = (0.7, 0.8, 0.9)
 
 
 def parse_config(spec: str) -> FitConfig | None:
@@ -264,31 +264,8 @@ def plan_table(args: argparse.Namespace) -> dict:
                 seconds[name].append(record.seconds_per_view)
             print(seed, object_id, {n: views[n][-1] for n in names}, flush=True)
 
-    def table(rows: np.ndarray, label: str) -> dict[str, dict]:
-        """Mean views and ratios to the oracle over the episodes ``rows``, printed."""
-        oracle = np.mean(np.array(views["oracle"])[rows], axis=0)
-        print(f"\n{label}: {int(rows.sum())} episodes\n"
-              "| planner | views to 70 / 80 / 90 % | x oracle | s / view |\n|---|---|---|---|")
-        entries = {}
-        for name in names:
-            mean = np.mean(np.array(views[name])[rows], axis=0)
-            ratio = mean / oracle
-            entries[name] = {"views": [round(float(v), 2) for v in mean],
-                             "ratio": [round(float(r), 2) for r in ratio],
-                             "s_per_view": round(float(np.mean(seconds[name])), 3)}
-            print(f"| {name} | {' / '.join(f'{v:.2f}' for v in mean)} | "
-                  f"{' / '.join(f'{r:.2f}' for r in ratio)} | {entries[name]['s_per_view']:.3f} |")
-        return entries
-
-    # Episodes where some planner hit the view cap short of the highest level: a mean over
-    # capped counts says how long the cap is, so the table is given without them too.
-    capped = np.any([np.array(views[n])[:, -1] >= settings.max_views for n in names], axis=0)
-    everything = table(np.ones(len(capped), bool), "all")
-    out: dict = {name: {**entry, "per_mesh": views[name]} for name, entry in everything.items()}
     ids = [object_id for _ in range(args.seeds) for object_id, _ in objects]
-    out["capped"] = sorted({ids[i] for i in np.flatnonzero(capped)})
-    if capped.any() and not capped.all():
-        out["uncapped"] = table(~capped, "uncapped")
+    out = views_tables(views, ids, settings.max_views, seconds)
     return {"plan": out, "meshes": str(args.meshes), "fit": args.fit,
             "seeds": list(range(args.seed, args.seed + args.seeds))}
 

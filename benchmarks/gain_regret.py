@@ -90,9 +90,11 @@ def main() -> None:
         for name in args.planners.split(","):
             spec = planner_spec(name)
             views = episode_views(scene, spec, settings)
-            make = planner_spec("oracle").make
-            oracle = make(scene.viewspace, settings, None, scene.ground_truth, None)
+            oracle = planner_spec("oracle").make(scene.viewspace, settings, None,
+                                                 scene.ground_truth, None)
             built = spec.make(scene.viewspace, settings, predictor, scene.ground_truth, None)
+            if not isinstance(built, CoveragePlanner) or not isinstance(oracle, CoveragePlanner):
+                parser.error(f"{name} does not plan coverage on a belief")
             shadowed = Shadowed(built, oracle)
             record = run_episode(shadowed, scene.sensor, views, settings, scene.ground_truth)
             out.setdefault(name, {})[source.object_id] = {"views": record.views,

@@ -1,10 +1,12 @@
 """Views to 70 / 80 / 90 % true coverage of planners with options set: does an option pay?
 
-One episode per object and planner (``--stop true``, seed 0, like Table II-b), first on the
+One episode per object, planner and seed (``--stop true``, ``--seeds`` first views from seed
+``--seed``, default one: seed 0, like Table II-b), first on the
 real scans of ``--meshes`` (a mesh folder as ``activehof data build --meshes`` reads it:
 real-dev, or LIBERO's set from ``benchmarks/libero_objects.py``), then on the first
 ``--procedural`` held-out objects of Table II (one class after another), and a table of the
-mean views to each level and their ratio to the oracle's, per group. A planner is a
+mean views to each level and their ratio to the oracle's per group, over every episode and over
+those where no planner hit the view cap (``views_table.py``). A planner is a
 registered name with options by their flat names (the CLI's flags without ``--``), each after
 an ``@`` (``registry.planner_spec``)::
 
@@ -27,9 +29,9 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
+from views_table import LEVELS, views_tables  # noqa: E402  (beside this one too)
 
 from activehof.data.default import recipe_sources  # noqa: E402
 from activehof.data.sources import mesh_folder_sources, round_robin  # noqa: E402
@@ -38,8 +40,6 @@ from activehof.objects.mesh import load_mesh  # noqa: E402
 from activehof.planning.episode import EpisodeSettings  # noqa: E402
 from activehof.planning.registry import planner_spec  # noqa: E402
 from activehof.planning.scene import PlanningScene, plan  # noqa: E402
-
-LEVELS = (0.7, 0.8, 0.9)
 
 
 def objects(meshes: Path | None, procedural: int) -> list[tuple[str, str, trimesh.Trimesh]]:
@@ -61,35 +61,32 @@ def main() -> None:
     parser.add_argument("--model", default="default")
     parser.add_argument("--size", type=int, default=128)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="first views per object: seeds --seed, --seed + 1, ...")
     args = parser.parse_args()
     texts = [t for t in args.planners.split(";") if t]
     specs = {"oracle": planner_spec("oracle"), **{t: planner_spec(t) for t in texts}}
     predictor = load_predictor(args.model, device="cpu")
-    settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=args.seed)
     print("CPU:", cpu_model(), flush=True)
     views: dict[str, dict[str, list[list[int]]]] = {}
-    for group, object_id, mesh in objects(args.meshes, args.procedural):
-        scene = PlanningScene.from_mesh(mesh, args.size, seed=args.seed)
-        row = {}
-        for text, spec in specs.items():
-            record, _ = plan(scene, spec, settings, None if text == "oracle" else predictor)
-            row[text] = [record.views_to(a) or settings.max_views for a in LEVELS]
-            views.setdefault(group, {}).setdefault(text, []).append(row[text])
-        print(group, object_id, row, flush=True)
-    result: dict[str, dict] = {}
+    ids: dict[str, list[str]] = {}
+    cases = objects(args.meshes, args.procedural)
+    for seed in range(args.seed, args.seed + args.seeds):
+        settings = EpisodeSettings(alpha=max(LEVELS), stop="true", seed=seed)
+        for group, object_id, mesh in cases:
+            scene = PlanningScene.from_mesh(mesh, args.size, seed=seed)
+            row = {}
+            for text, spec in specs.items():
+                record, _ = plan(scene, spec, settings, None if text == "oracle" else predictor)
+                row[text] = [record.views_to(a) or settings.max_views for a in LEVELS]
+                views.setdefault(group, {}).setdefault(text, []).append(row[text])
+            ids.setdefault(group, []).append(object_id)
+            print(seed, group, object_id, row, flush=True)
+    result = {}
     for group, by_planner in views.items():
-        oracle = np.mean(by_planner["oracle"], axis=0)
-        print(f"\n{group} ({len(by_planner['oracle'])} objects)\n"
-              "| planner | views to 70 / 80 / 90 % | x oracle |\n|---|---|---|")
-        result[group] = {}
-        for text, per_object in by_planner.items():
-            mean = np.mean(per_object, axis=0)
-            result[group][text] = {"views": mean.round(2).tolist(),
-                                   "ratio": (mean / oracle).round(2).tolist(),
-                                   "per_object": per_object}
-            print(f"| {text} | {' / '.join(f'{v:.2f}' for v in mean)} | "
-                  f"{' / '.join(f'{r:.2f}' for r in mean / oracle)} |")
-    print(json.dumps(result))
+        print(f"\n## {group} objects")
+        result[group] = views_tables(by_planner, ids[group], settings.max_views)
+    print(json.dumps({"result": result, "seeds": list(range(args.seed, args.seed + args.seeds))}))
 
 
 if __name__ == "__main__":

@@ -17,9 +17,12 @@ from activehof.capture.camera_sim import SimulatedCamera
 from activehof.geometry.camera import Intrinsics, look_at
 from activehof.geometry.viewspace import ViewSpace
 from activehof.objects.mesh import sample_surface
-from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.belief import CarvedBelief, PredictionBelief
 from activehof.planning.checks import ShrunkSurface
+from activehof.planning.choice import GreedyChoice
+from activehof.planning.episode import EpisodeSettings
+from activehof.planning.greedy import CoveragePlanner
+from activehof.planning.registry import planner_spec
 from activehof.reconstruction.carving import (
     DepthCarver,
     NoCarver,
@@ -128,12 +131,15 @@ class _Inflated(ShrunkSurface):
         return inflated
 
 
-def test_the_mesh_visibility_ray_casts_the_prediction_as_it_is():
-    """Active-HOF's "mesh" visibility: the prediction filled into a closed mesh, ray-cast,
-    nothing carved (the masks would cut a too-large prediction down; the mesh keeps it)."""
+def test_active_hof_mesh_ray_casts_the_prediction_as_it_is():
+    """``active-hof-mesh``: the prediction filled into a closed mesh, ray-cast, nothing carved
+    (the masks would cut a too-large prediction down; the mesh keeps it), gains hedged by
+    spread."""
     mesh = _box()
     space = ViewSpace(radius=0.4, center=(0.0, 0.0, 0.025))
-    planner = active_hof_planner(_Inflated(mesh), space, ActiveHOFConfig(visibility="mesh"))
+    planner = planner_spec("active-hof-mesh").make(space, EpisodeSettings(), _Inflated(mesh))
+    assert isinstance(planner, CoveragePlanner)
+    assert isinstance(planner.choice, GreedyChoice) and planner.choice.spread_weight == 0.15
     belief = planner.belief
     assert isinstance(belief, CarvedBelief) and isinstance(belief.carver, NoCarver)
     planner.reset(VIEWS[0])

@@ -186,22 +186,14 @@ class Predictor:
         """The (4, 4) camera_to_world pose of every view added, object frame (origin removed)."""
         return list(self._poses)
 
-    def pooled(self, views: list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def pooled(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(z_* (1, C), yaw (1,)): the pooled code of the views so far and the yaw of the
-        frame f_theta predicts in (what a test-time fit starts from, planning/fitted_belief).
-
-        views: pool only these views (indices in the order added; None: every view)."""
+        frame f_theta predicts in (what a test-time fit starts from, planning/fitted_belief)."""
         if not self._codes:
             raise ValueError("Predictor.sample needs at least one observation; call add() first")
         codes = torch.stack(self._codes)[None]
         poses = torch.stack(self._poses)[None]
         valid = torch.ones(1, len(self._codes), dtype=torch.bool, device=self.device)
-        if views is not None:
-            if not views or not all(0 <= v < len(self._codes) for v in views):
-                raise ValueError(f"views must be a non-empty list of indices below "
-                                 f"{len(self._codes)}, got {views!r}")
-            valid[:] = False
-            valid[0, list(views)] = True
         with torch.no_grad():
             return self.model.pooled_code(codes, poses, valid)
 
@@ -232,20 +224,13 @@ class Predictor:
             pts = self.model.to_world(self.model.apply_f(theta, x), yaw)[0]
         return pts.double().cpu().numpy() + self._origin
 
-    def sample(self, n: int, seed: int | None = 0, views: list[int] | None = None
-               ) -> np.ndarray:
+    def sample(self, n: int, seed: int | None = 0) -> np.ndarray:
         """(n, 3) float64 points on the predicted surface, world frame, metres.
 
         seed: seeds the unit-ball samples (same seed + same views = same points); None = random.
-        views: predict from these views only (indices in the order added; None: every view).
         """
         if n < 1:
             raise ValueError(f"n must be a positive number of points, got {n}")
-        if views is None:
-            theta, yaw = self._pooled_theta()
-        else:
-            pooled, yaw = self.pooled(views)
-            with torch.no_grad():
-                theta = self.model.theta(pooled)
+        theta, yaw = self._pooled_theta()
         return self.sample_theta(theta, yaw, n, seed)
 

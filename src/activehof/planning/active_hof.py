@@ -11,22 +11,19 @@ prediction is corrected by the measured depth first (Active-HOF with depth).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from activehof.configs import check_choices
 from activehof.geometry.viewspace import ViewSpace
 from activehof.planning.belief import (
     CarvedBelief,
+    PointVisibility,
     PredictionBelief,
     PredictorLike,
     ShapeBelief,
 )
 from activehof.planning.choice import ChoiceRule, GreedyChoice
 from activehof.planning.greedy import CoveragePlanner, CoverageSettings
-from activehof.reconstruction.depth_fusion import MESHED, DepthFusionConfig
-
-PredictionVisibility = Literal["fast", "hpr", "mesh"]
-"""How Active-HOF finds the points of its prediction that a view sees (ActiveHOFConfig)."""
+from activehof.reconstruction.depth_fusion import DepthFusionConfig
 
 
 @dataclass(frozen=True)
@@ -40,12 +37,9 @@ class ActiveHOFConfig:
     from the depth-corrected surface)."""
     resolution: int = 24
     """Voxels per edge of P's bounding cube."""
-    visibility: PredictionVisibility = "fast"
-    """Which points of the prediction a view sees: "fast" (batched z-buffer of the points),
-    "hpr" (Katz et al., the paper) or "mesh" (the prediction filled into a closed mesh,
-    :data:`~activehof.reconstruction.depth_fusion.MESHED`, P sampled from it and exact ray
-    casting against it). With ``depth_fusion`` the visibility is exact ray casting against the
-    corrected mesh."""
+    visibility: PointVisibility = "fast"
+    """Point-set visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper).
+    With ``depth_fusion`` the visibility is exact ray casting against the corrected mesh."""
     reference_views: int = 64
     """X keeps only voxels seen from one of this many Fibonacci views of W (the paper's
     externally-visible assumption: "our algorithm can cover only the visible points"), so the
@@ -58,7 +52,8 @@ class ActiveHOFConfig:
     explore_after: float = 1.0
     """Own coverage estimate from which near-ties count (the registry sets the target α)."""
     spread_weight: float = 0.0
-    """Weigh the gain against the angle to the views taken (:class:`GreedyChoice`; 0 = none)."""
+    """Weigh each gain against the angle to the views taken (:class:`GreedyChoice`; 0 =
+    Algorithm 1's gain alone)."""
     depth_fusion: DepthFusionConfig | None = None
     """Correct P with the measured depth of every image so far
     (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
@@ -86,12 +81,10 @@ def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,
     if config.n_points < 16:
         raise ValueError(f"n_points must be >= 16, got {config.n_points}")
     fusion = config.depth_fusion
-    if fusion is None and config.visibility == "mesh":
-        fusion = MESHED
     prediction = PredictionBelief(
         predictor, viewspace.object_origin, config.dynamic,
         config.n_points if fusion is None else fusion.predicted_points, config.seed,
-        "fast" if config.visibility == "mesh" else config.visibility)
+        config.visibility)
     belief: ShapeBelief = prediction
     if fusion is not None:
         belief = CarvedBelief(prediction, fusion, config.n_points, config.seed)

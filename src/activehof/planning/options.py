@@ -26,9 +26,8 @@ import dataclasses
 from dataclasses import dataclass
 
 from activehof.configs import Bounds, check_config, option
-from activehof.planning.active_hof import PredictionVisibility
+from activehof.planning.belief import PointVisibility
 from activehof.planning.cover import CoverOrder, check_cover_alternatives
-from activehof.planning.ensemble import EnsembleMembers
 from activehof.planning.info_gain import InfoGainMetric
 from activehof.reconstruction.fitting import PRIOR_WEIGHTS, FitConfig, FitPrior, WarmCarry
 
@@ -67,25 +66,18 @@ class CoverageOptions(PlannerOptions):
 class ActiveHOFOptions(CoverageOptions):
     """The Active-HOF planners (greedy, on the prediction, carved or fitted)."""
 
-    visibility: PredictionVisibility = option(
-        "fast", "what of the prediction a view sees, for the Active-HOF planners that do not "
-                "carve: fast z-buffer of the points, Katz HPR (paper), or the prediction "
-                "filled into a closed mesh and ray-cast (mesh); active-hof-hull and "
-                "active-hof-depth (and their covers) ray-cast their carved mesh instead")
-    """What of the prediction a view sees: "fast" (batched z-buffer), "hpr" (Katz et al., the
-    paper) or "mesh" (the prediction as a closed mesh, exact ray casting). The carved planners
-    ray-cast their carved mesh instead."""
+    visibility: PointVisibility = option(
+        "fast", "point visibility of Active-HOF: fast z-buffer or Katz HPR (paper); "
+                "active-hof-hull, active-hof-mesh and active-hof-depth (and their covers) "
+                "ray-cast their mesh instead")
+    """Point visibility: "fast" (batched z-buffer) or "hpr" (Katz et al., the paper). The
+    planners on a mesh (carved or not) ray-cast it instead."""
     spread_weight: float = option(
         0.0, "Active-HOF planners: score each candidate by its new coverage (a share of the "
              "belief) plus this weight times its angle to the nearest view taken (over pi); "
-             "0 = Algorithm 1", bounds=Bounds(low=0), metavar="W")
+             "0 = Algorithm 1 (the default but for active-hof-mesh's 0.15)", bounds=Bounds(low=0),
+        metavar="W")
     """Hedge the belief's gains with the spread of the views (:class:`GreedyChoice`)."""
-    ensemble: EnsembleMembers = option(
-        "none", "Active-HOF planners: plan on the union of the prediction from every image and "
-                "the predictions from subsets of them (leave-one-out: all but one; singles: "
-                "each alone), which disagree where the images leave the shape open")
-    """Plan on the union of predictions from subsets of the images
-    (:mod:`activehof.planning.ensemble`); "none": the prediction from every image."""
     carve_fraction: float = option(
         0.0, "the hull and depth planners (and their covers): carve a voxel when more than this "
              "share of the images that see it show it empty (0: any one; about 0.2 for real "

@@ -16,14 +16,12 @@ from typing import Any, TypeVar
 
 from activehof.configs import flat_options, flat_values, is_switch, with_flat_values
 from activehof.geometry.viewspace import ViewSpace
-from activehof.model.predictor import Predictor
 from activehof.planning.active_hof import ActiveHOFConfig, active_hof_planner
 from activehof.planning.base import Planner
 from activehof.planning.baselines import RandomPlanner, UniformSpreadPlanner
 from activehof.planning.belief import PredictorLike, TrueSurfaceBelief
 from activehof.planning.choice import GreedyChoice
 from activehof.planning.cover import ReplannedCoverChoice, TourCosts
-from activehof.planning.ensemble import EnsemblePredictor
 from activehof.planning.episode import EpisodeSettings
 from activehof.planning.fitted_belief import FittedPredictor
 from activehof.planning.greedy import CoveragePlanner, CoverageSettings
@@ -43,11 +41,15 @@ from activehof.planning.options import (
 from activehof.planning.pb_nbv import PBNBVConfig, PBNBVPlanner
 from activehof.planning.set_cover import SetCoverChoice
 from activehof.reconstruction.carving import DepthCarver
-from activehof.reconstruction.depth_fusion import SILHOUETTES, DepthFusionConfig
+from activehof.reconstruction.depth_fusion import MESHED, SILHOUETTES, DepthFusionConfig
 from activehof.reconstruction.fitting import FitConfig
 from activehof.registries import Registry
 
 _Options = TypeVar("_Options", bound=PlannerOptions)
+
+MESH_SPREAD_WEIGHT = 0.15
+"""``active-hof-mesh``'s spread weight (chosen among 0, 0.15 and 0.3 on real-dev and LIBERO's
+objects, docs/planning.md)."""
 
 
 @dataclass(frozen=True)
@@ -257,8 +259,6 @@ class ActiveHOFRecipe:
         if fit is not None:  # the prediction refined to the images (planning/fitted_belief):
             # after every image, or (steps 0) for the final reconstruction only
             predictor = FittedPredictor(predictor, fit)
-        if options.ensemble != "none" and isinstance(inputs.predictor, Predictor):
-            predictor = EnsemblePredictor(predictor, inputs.predictor, options.ensemble)
         return active_hof_planner(predictor, inputs.viewspace, config, inputs.name, choice)
 
 
@@ -314,6 +314,16 @@ register_planner(PlannerSpec(
     "Algorithm 1 on the prediction carved by the silhouettes of the masked RGB images",
     ActiveHOFRecipe(carving=SILHOUETTES), needs_predictor=True,
     cover_variant="active-hof-hull-cover", options=ActiveHOFOptions()))
+# The prediction as a closed mesh, ray-cast (no carving), with each gain hedged by the spread of
+# the views: on real scans the z-buffer of the points misjudges what a view sees of a wrong
+# prediction, and the spread keeps a belief that jitters from view to view from chasing its own
+# noise (docs/planning.md, "Active-HOF on a mesh").
+register_planner(PlannerSpec(
+    "active-hof-mesh", "Active-HOF mesh",
+    "Algorithm 1 on the prediction filled into a closed mesh and ray-cast, each gain weighed "
+    "against the angle to the views taken",
+    ActiveHOFRecipe(carving=MESHED), needs_predictor=True,
+    options=ActiveHOFOptions(spread_weight=MESH_SPREAD_WEIGHT)))
 register_planner(PlannerSpec(
     "active-hof-fit", "Active-HOF fitted",
     "Algorithm 1 on the prediction fitted to the masks of every image so far",
