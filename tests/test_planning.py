@@ -296,11 +296,16 @@ def _greedy_with_gains(gains: np.ndarray, taken: np.ndarray, tolerance: float,
     return choose
 
 
-def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
+def _near_far_other() -> tuple[np.ndarray, np.ndarray]:
+    """A view taken at azimuth 0 and three candidates: 20 degrees from it, opposite, 90."""
     vs = ViewSpace(radius=0.5, min_elevation_deg=0)
     taken = view_at(vs, 0, 10)[0]
     near, far, other = view_at(vs, 20, 10)[0], view_at(vs, 180, 10)[0], view_at(vs, 90, 10)[0]
-    candidates = np.stack([near, far, other])
+    return taken, np.stack([near, far, other])
+
+
+def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
+    taken, candidates = _near_far_other()
     # exact ties between 0 and 1: the far one wins; a smaller gain never does
     assert _greedy_with_gains(np.array([5, 5, 4]), taken, 0.0)(candidates) == 1
     assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0)(candidates) == 0
@@ -314,10 +319,7 @@ def test_ties_go_to_the_candidate_farthest_from_the_taken_views():
 
 
 def test_the_spread_weight_trades_a_little_gain_for_a_view_far_from_the_taken_ones():
-    vs = ViewSpace(radius=0.5, min_elevation_deg=0)
-    taken = view_at(vs, 0, 10)[0]
-    near, far, other = view_at(vs, 20, 10)[0], view_at(vs, 180, 10)[0], view_at(vs, 90, 10)[0]
-    candidates = np.stack([near, far, other])
+    taken, candidates = _near_far_other()
     # 6 / 20 beside the taken view against 5 / 20 opposite it: 0.30 + 0.15 x 20 / 180 < 0.25 +
     # 0.15 x 1, so the weight takes the far view; without it, the larger gain
     assert _greedy_with_gains(np.array([6, 5, 4]), taken, 0.0)(candidates) == 0
