@@ -12,8 +12,9 @@ visibility function that says which points of P a camera would see. The greedy c
 * :class:`CarvedBelief`: a prediction carved by every image so far, as a mesh, with exact ray
   casting against that mesh. Its carver says what of the images carves: the masks and the
   measured depth (a :class:`~activehof.reconstruction.carving.DepthCarver`, Active-HOF with
-  depth) or the masks alone (a :class:`~activehof.reconstruction.carving.SilhouetteCarver`,
-  Active-HOF hull).
+  depth), the masks alone (a :class:`~activehof.reconstruction.carving.SilhouetteCarver`,
+  Active-HOF hull) or nothing (a :class:`~activehof.reconstruction.carving.NoCarver`,
+  ``active-hof-mesh``: the prediction as a mesh).
 
 Optional capabilities are protocols of their own: :class:`Reconstructing` (a high-resolution
 reconstruction from every image taken) and :class:`MeshBelief` (the belief is a mesh).

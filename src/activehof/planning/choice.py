@@ -100,6 +100,8 @@ class GreedyChoice:
     best count as ties too. Algorithm 1 is unchanged up to its own stopping point; past it,
     chasing the last few predicted voxels re-picks near-duplicate views of an object whose
     prediction is wrong, while spreading keeps exploring W (measured: docs/planning.md).
+    With a ``spread_weight`` the score is the gain as a share of |X| plus the weighted spread,
+    at every step (``active-hof-mesh``); the tie rules then do not apply.
     """
 
     tie_tolerance: float = 0.0

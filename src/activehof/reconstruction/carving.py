@@ -171,7 +171,7 @@ class SilhouetteCarver:
 @dataclass(frozen=True)
 class NoCarver:
     """Carve nothing and add nothing: the prediction alone, filled into a closed mesh
-    (Active-HOF's "mesh" visibility, which ray-casts the prediction as a surface)."""
+    (``active-hof-mesh``, which ray-casts the prediction as a surface)."""
 
     reads_depth: ClassVar[bool] = False
     oversample: ClassVar[int] = 1

@@ -134,8 +134,7 @@ SILHOUETTES = DepthFusionConfig(carver=SilhouetteCarver())
 ``eval recon --hull``)."""
 
 MESHED = DepthFusionConfig(carver=NoCarver())
-"""The prediction filled into a closed mesh, nothing carved (Active-HOF's "mesh"
-visibility)."""
+"""The prediction filled into a closed mesh, nothing carved (``active-hof-mesh``)."""
 
 
 def predicted_draws(n: int, config: DepthFusionConfig) -> int:
