@@ -40,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "procedural training objects, made on the fly)")
     p.add_argument("--planners", type=_names, default=None,
                    help="learned planners, comma-separated (active-hof, active-hof-hull, "
-                        "active-hof-depth)")
+                        "active-hof-depth, active-hof-mesh)")
     p.add_argument("--objects", type=positive_int, default=60, help="training objects (60)")
     p.add_argument("--seeds", type=positive_int, default=None,
                    help="first views per object (default 1, 2 with --quick)")

@@ -63,7 +63,7 @@ from activehof.planning.episode import StopRule, first_reach
 from activehof.planning.registry import planner_spec
 
 NAME = "stopping"
-PLANNERS = ("active-hof", "active-hof-hull", "active-hof-depth")
+PLANNERS = ("active-hof", "active-hof-hull", "active-hof-depth", "active-hof-mesh")
 REFERENCE = "oracle"
 """The planner whose views to each level the stops are compared with (greedy on the truth)."""
 CALIBRATION_ALPHA = 0.97
