@@ -32,10 +32,7 @@ from activehof.capture.sensor import Observation  # noqa: E402
 from activehof.data.sources import mesh_folder_sources  # noqa: E402
 from activehof.model.predictor import load_predictor  # noqa: E402
 from activehof.objects.mesh import load_mesh  # noqa: E402
-from activehof.planning.episode import (
-    EpisodeSettings,  # noqa: E402
-    run_episode,  # noqa: E402
-)
+from activehof.planning.episode import EpisodeSettings, run_episode  # noqa: E402
 from activehof.planning.greedy import CoveragePlanner  # noqa: E402
 from activehof.planning.registry import planner_spec  # noqa: E402
 from activehof.planning.scene import PlanningScene, episode_views  # noqa: E402

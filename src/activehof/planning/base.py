@@ -226,10 +226,18 @@ def check_object_in_view_space(mesh_bounds_radius: float, viewspace: ViewSpace,
             f"fit_radius gives {FRAMING_MARGIN * need:.3f} m)")
 
 
+def nearest_taken_cosine(candidate_directions: np.ndarray, taken_directions: np.ndarray
+                         ) -> np.ndarray:
+    """(n,) the cosine of each candidate's angle to its nearest taken view (unit view
+    directions, (n, 3) and (k, 3))."""
+    cosines: np.ndarray = (candidate_directions @ taken_directions.T).max(axis=1)
+    return cosines
+
+
 def least_crowded(candidate_directions: np.ndarray, taken_directions: np.ndarray) -> int:
     """Index of the candidate whose nearest taken view is farthest away in angle.
 
     Both arguments are unit view directions, (n, 3) and (k, 3): farthest-point sampling on the
     view sphere, the largest angle to the nearest taken view being the smallest maximum cosine.
     """
-    return int(np.argmin((candidate_directions @ taken_directions.T).max(axis=1)))
+    return int(np.argmin(nearest_taken_cosine(candidate_directions, taken_directions)))

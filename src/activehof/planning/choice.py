@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from activehof.planning.base import least_crowded
+from activehof.planning.base import least_crowded, nearest_taken_cosine
 from activehof.planning.coverage import CoverageCounts
 
 
@@ -123,7 +123,7 @@ class GreedyChoice:
     def choose(self, context: ChoiceContext) -> int:
         gains = context.gains
         if self.spread_weight and len(context.taken):
-            cosines = (context.candidates[:, :3, 2] @ context.taken_axes.T).max(axis=1)
+            cosines = nearest_taken_cosine(context.candidates[:, :3, 2], context.taken_axes)
             spread = np.arccos(np.clip(cosines, -1.0, 1.0)) / np.pi
             gains = gains / max(context.num_target, 1) + self.spread_weight * spread
             return int(np.argmax(gains))
