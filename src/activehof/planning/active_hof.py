@@ -54,8 +54,6 @@ class ActiveHOFConfig:
     spread_weight: float = 0.0
     """Weigh each gain against the angle to the views taken (:class:`GreedyChoice`; 0 =
     Algorithm 1's gain alone)."""
-    first_spread_scale: float = 1.0
-    """The first choice's spread weight is this times ``spread_weight`` (:class:`GreedyChoice`)."""
     depth_fusion: DepthFusionConfig | None = None
     """Correct P with the measured depth of every image so far
     (:mod:`activehof.reconstruction.depth_fusion`), or with their masks alone
@@ -91,6 +89,6 @@ def active_hof_planner(predictor: PredictorLike, viewspace: ViewSpace,
     if fusion is not None:
         belief = CarvedBelief(prediction, fusion, config.n_points, config.seed)
     choice = choice or GreedyChoice(config.tie_tolerance, config.explore_after,
-                                   config.spread_weight, config.first_spread_scale)
+                                   config.spread_weight)
     return CoveragePlanner(name, belief, choice,
                            CoverageSettings(config.resolution, config.reference_views), viewspace)

@@ -109,9 +109,6 @@ class GreedyChoice:
     spread_weight: float = 0.0
     """Score = gain / |X| + this x (the angle to the nearest view taken) / pi: a hedge against
     a wrong belief, which keeps the views apart while the gains are close (0: Algorithm 1)."""
-    first_spread_scale: float = 1.0
-    """The first choice (one image taken, the belief at its least sure) weighs the spread by
-    this times ``spread_weight``."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.tie_tolerance < 1.0:
@@ -128,9 +125,7 @@ class GreedyChoice:
         if self.spread_weight and len(context.taken):
             cosines = nearest_taken_cosine(context.candidates[:, :3, 2], context.taken_axes)
             spread = np.arccos(np.clip(cosines, -1.0, 1.0)) / np.pi
-            weight = self.spread_weight * (self.first_spread_scale if len(context.taken) == 1
-                                           else 1.0)
-            gains = gains / max(context.num_target, 1) + weight * spread
+            gains = gains / max(context.num_target, 1) + self.spread_weight * spread
             return int(np.argmax(gains))
         tolerance = 0.0
         if self.tie_tolerance and context.fraction >= self.explore_after:

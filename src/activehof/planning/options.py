@@ -78,9 +78,6 @@ class ActiveHOFOptions(CoverageOptions):
              "0 = Algorithm 1 (the default but for active-hof-mesh's 0.15)", bounds=Bounds(low=0),
         metavar="W")
     """Hedge the belief's gains with the spread of the views (:class:`GreedyChoice`)."""
-    first_spread_scale: float = option(
-        1.0, "the first choice (one image taken) weighs the spread by this times "
-             "--spread-weight", bounds=Bounds(low=0), metavar="S")
     carve_fraction: float = option(
         0.0, "the hull and depth planners (and their covers): carve a voxel when more than this "
              "share of the images that see it show it empty (0: any one; about 0.2 for real "

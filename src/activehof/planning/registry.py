@@ -245,7 +245,6 @@ class ActiveHOFRecipe:
                                  visibility=options.visibility, seed=s.seed,
                                  explore_after=s.alpha, tie_tolerance=self.tie_tolerance,
                                  spread_weight=options.spread_weight,
-                                 first_spread_scale=options.first_spread_scale,
                                  depth_fusion=carved)
         choice = None
         if isinstance(options, ActiveHOFCoverOptions):
