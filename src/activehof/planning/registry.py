@@ -334,12 +334,6 @@ register_planner(PlannerSpec(
     ActiveHOFRecipe(carving=SILHOUETTES, fit=FitConfig()), needs_predictor=True,
     options=ActiveHOFFitOptions()))
 register_planner(PlannerSpec(
-    "active-hof-mesh-fit", "Active-HOF mesh fitted",
-    "Algorithm 1 on the fitted prediction filled into a closed mesh and ray-cast, each gain "
-    "weighed against the angle to the views taken",
-    ActiveHOFRecipe(carving=MESHED, fit=FitConfig()), needs_predictor=True,
-    options=ActiveHOFFitOptions(spread_weight=MESH_SPREAD_WEIGHT)))
-register_planner(PlannerSpec(
     "active-hof-cover", "Active-HOF cover",
     "the minimum set cover of the rest of the prediction, re-solved every view",
     ActiveHOFRecipe(), needs_predictor=True, fixed_candidates=True, alpha_dependent=True,
