@@ -183,6 +183,9 @@ CASES = [
      "--motion-weight: expected a finite number, got 'nan'", "e4"),
     ("experiment robot --quick --motion-weight -1 --out {root}/e5", 2,
      "--motion-weight: must be at least 0, got -1", "e5"),
+    # an option the experiment would not read is refused, not ignored
+    ("experiment robot --quick --meshes {root} --out {root}/e6", 2,
+     "experiment robot plans on objects of its own and reads no --meshes", "e6"),
     # issue 28: the benchmark
     ("benchmark --suite folder --meshes {root}/no-such-folder --out {root}/b1", 2,
      "--meshes", "b1"),

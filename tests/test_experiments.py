@@ -270,8 +270,10 @@ TABLE_SHAPES = {  # experiment -> {table id: (rows, columns)} of the --quick run
     "multiview": {"III": (2, 5), "IV": (4, 3), "V": (4, 7)},
     "novel-class": {"VI": (4, 4), "VII": (3, 5)},
     "robot": {"VIII": (10, 7)},
-    "stopping": {"IX": (9, 12)},  # quick: active-hof x 3 levels x (calibrated, own, true)
+    # quick: active-hof x 3 levels x (calibrated, own, true); IX-a, IX-b: each group's
+    "stopping": {"IX": (9, 12), "IX-a": (9, 12), "IX-b": (9, 12)},
 }
+READS_MESHES = ("coverage", "stopping")  # the quick runs given --meshes REAL_DEV
 
 
 @pytest.fixture(scope="module")
@@ -282,7 +284,7 @@ def quick_runs(exp_data, tiny_model, tmp_path_factory) -> dict[str, Path]:
         out = root / name
         argv = ["experiment", name, "--out", str(out), "--data", str(exp_data), "--model",
                 str(tiny_model), "--quick", "--device", "cpu", "--json"]
-        if name == "coverage" and REAL_DEV.exists():
+        if name in READS_MESHES and REAL_DEV.exists():
             argv += ["--meshes", str(REAL_DEV)]
         t0 = time.perf_counter()
         assert main(argv) == 0, name
@@ -301,8 +303,8 @@ def test_quick_run_writes_results_tables_and_figures(quick_runs, name):
     assert "--quick" in data["command"]
     shapes = {t["id"]: Table.from_dict(t).shape for t in data["tables"]}
     expected = dict(TABLE_SHAPES[name])
-    if name == "coverage" and not REAL_DEV.exists():
-        expected = {"II": (3, 14), "II-c": (15, 8), "II-d": (10, 3)}
+    if name in READS_MESHES and not REAL_DEV.exists():  # no group tables
+        expected = {k: v for k, v in expected.items() if k[-2:] not in ("-a", "-b")}
     assert shapes == expected
     assert (out / "results.csv").read_text().count("\n") >= 2
     md = (out / "tables.md").read_text()
@@ -342,7 +344,7 @@ def test_stopping_fits_a_calibration_on_training_objects_and_stops_on_it(
 
 
 def test_stopping_measures_each_rule_against_a_perfect_stop_on_the_same_path(quick_runs):
-    summary = json.loads((quick_runs["stopping"] / "results.json").read_text())["summary"]
+    summary = json.loads((quick_runs["stopping"] / "results.json").read_text())["summary"]["all"]
     perfect = [summary["active-hof"][a]["true"] for a in ("0.7", "0.8", "0.9")]
     for cell in perfect:
         assert cell["n"] >= 1 and cell["over_path"] == pytest.approx(1.0)
@@ -354,6 +356,22 @@ def test_stopping_measures_each_rule_against_a_perfect_stop_on_the_same_path(qui
         for stop in ("calibrated", "own"):
             cell = summary["active-hof"][a][stop]
             assert cell["over_path"] == pytest.approx(cell["views"] / cell["own_path"])
+
+
+@pytest.mark.skipif(not REAL_DEV.exists(), reason="needs shared/data/real-dev")
+def test_stopping_evaluates_a_mesh_folder_beside_the_held_out_objects(quick_runs):
+    data = json.loads((quick_runs["stopping"] / "results.json").read_text())
+    rows = list(csv.DictReader((quick_runs["stopping"] / "results.csv").open()))
+    scans = {r["object"] for r in rows if r["group"] == "mesh folder"}
+    assert scans and scans <= {p.stem if p.is_file() else p.name for p in REAL_DEV.iterdir()}
+    assert {r["object"] for r in rows if r["group"] == "dataset"}.isdisjoint(scans)
+    summary = data["summary"]
+    for level in ("0.7", "0.8", "0.9"):
+        cells = [summary[g]["active-hof"][level]["calibrated"]["n"]
+                 for g in ("dataset", "mesh folder")]
+        assert all(n >= 1 for n in cells)
+        assert sum(cells) == summary["all"]["active-hof"][level]["calibrated"]["n"]
+    assert any(line.startswith("mesh folder objects: ") for line in data["findings"])
 
 
 def test_calibrate_command_writes_the_file_it_names(tiny_model, exp_data, tmp_path, capsys):

@@ -221,7 +221,13 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from activehof.experiments.registry import EXPERIMENTS
     from activehof.outdir import claimed_output
+
+    if args.meshes is not None and not EXPERIMENTS.spec(args.experiment).reads_meshes:
+        readers = ", ".join(n for n, e in EXPERIMENTS.items() if e.reads_meshes)
+        raise ValueError(f"experiment {args.experiment} plans on objects of its own and reads "
+                         f"no --meshes; leave it out (these experiments read one: {readers})")
 
     # Locked, and refused where another experiment (or command) wrote the folder, before any
     # work; the units cache is kept (resume), figures of an earlier run not remade are removed.

@@ -37,6 +37,8 @@ class ExperimentSpec:
     """The report's line on why our numbers differ from the paper's."""
     needs_data: bool = True
     """False: it makes its objects itself (no default dataset is built for it)."""
+    reads_meshes: bool = True
+    """False: its objects are its own, and the CLI refuses ``--meshes`` rather than ignore it."""
 
 
 EXPERIMENTS: Registry[ExperimentSpec] = Registry("experiment")
@@ -81,7 +83,7 @@ register_experiment(ExperimentSpec(
     "robot", robot.RobotConfig, robot.default_config, robot.run,
     "Experiment 5: the robot system (Table VIII)",
     "Ours is the simulated Jaco2 cell (IK reachability, noisy simulated depth, table-plane "
-    "segmentation) on procedural shoes, not the physical robot."))
+    "segmentation) on procedural shoes, not the physical robot.", reads_meshes=False))
 register_experiment(ExperimentSpec(
     "stopping", stopping.StoppingConfig, stopping.default_config, stopping.run,
     "Stopping at a coverage target: the calibrated stop (Table IX, Fig. 9; ours)",

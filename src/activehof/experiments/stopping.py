@@ -8,8 +8,9 @@ Two sweeps of planning episodes with the simulated camera:
   true coverage after every view fit :mod:`activehof.model.calibration`, which is written beside
   the model's weights;
 * **evaluation** (``activehof experiment stopping``): each planner on the held-out objects of
-  Table II, once per level α with ``stop="calibrated"`` and once with ``stop="own"``, and the
-  oracle to the highest level. Table IX: per planner, level and rule, the true coverage at stop
+  Table II (and with ``--meshes`` a mesh folder's, e.g. real scans: Table IX-b), once per
+  level α with ``stop="calibrated"`` and once with ``stop="own"``, and the oracle to the
+  highest level. Table IX: per planner, level and rule, the true coverage at stop
   (mean and 10th percentile), the share of episodes that stopped at true coverage >= α, and the
   views at stop against the oracle's views to α and against the planner's own views to α (its
   episode run with ``stop="true"``: what a perfect stop would take on the same path). Fig. 9:
@@ -38,6 +39,7 @@ from activehof.experiments.common import (
     failures_of,
     figure_path,
     last_value,
+    mesh_sources,
     model_identity,
     pyplot,
     result_fields,
@@ -111,15 +113,22 @@ def objects(ctx: Context, split: str) -> list[ObjectSource]:
     return ctx.limit(round_robin(sources, lambda s: s.class_name), quick_default=2)
 
 
-def _units(ctx: Context, sources: list[ObjectSource], seeds: int, planner: str,
+def held_out(ctx: Context) -> list[tuple[ObjectSource, str]]:
+    """The evaluation's objects with their group: the held-out objects ("dataset") and, with
+    ``--meshes``, the mesh folder's ("mesh folder"), each limited by ``--objects``."""
+    return ([(s, "dataset") for s in objects(ctx, "test")]
+            + [(s, "mesh folder") for s in ctx.limit(mesh_sources(ctx.meshes))])
+
+
+def _units(ctx: Context, sources: list[tuple[ObjectSource, str]], seeds: int, planner: str,
            alpha: float, stop: StopRule, config: EpisodeConfig, sha: str | None, role: str
            ) -> list[Unit[EpisodeParams]]:
-    """One unit per object and first view. ``role`` names it in its key and labels its params
-    ("calibration", "reference": the oracle's views to each level, "<stop><level>")."""
+    """One unit per (object, group) and first view. ``role`` names it in its key and labels its
+    params ("calibration", "reference": the oracle's views to each level, "<stop><level>")."""
     return [Unit(f"{s.object_id}__{planner}__s{seed}__{role}",
-                 episode_params(ctx, s, "dataset", planner, seed, alpha, stop, config,
+                 episode_params(ctx, s, group, planner, seed, alpha, stop, config,
                                 ctx.model, sha, label=role))
-            for s in sources for seed in range(seeds)]
+            for s, group in sources for seed in range(seeds)]
 
 
 def calibrate(ctx: Context, cfg: StoppingConfig | None = None, out: Path | None = None
@@ -133,7 +142,8 @@ def calibrate(ctx: Context, cfg: StoppingConfig | None = None, out: Path | None 
     sha = model_identity(ctx.model)
     config = cfg.planning()
     units = [u for planner in cfg.planners
-             for u in _units(ctx, sources, cfg.calibration_seeds, planner, CALIBRATION_ALPHA,
+             for u in _units(ctx, [(s, "dataset") for s in sources], cfg.calibration_seeds,
+                             planner, CALIBRATION_ALPHA,
                              "true", config, sha, "calibration")]
     results = ctx.sweep(episode_unit, units, "calibration episodes", "calibration-units")
     calibration = CoverageCalibration(sha, settings={
@@ -171,7 +181,7 @@ def calibration_for(ctx: Context, cfg: StoppingConfig) -> Path:
 
 def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
     cfg = cfg or default_config(ctx.quick)
-    sources = objects(ctx, "test")
+    sources = held_out(ctx)
     if not sources:
         raise ValueError("experiment stopping: no test objects")
     sha = model_identity(ctx.model)
@@ -192,27 +202,38 @@ def run(ctx: Context, cfg: StoppingConfig | None = None) -> dict:
                 units += _units(ctx, sources, seeds, planner, alpha, stop, config, sha,
                                 f"{stop}{round(100 * alpha)}")
     results = ctx.sweep(episode_unit, units, "stopping")
-    rows = [{"object": u.params.source.object_id, "planner": u.params.planner,
-             "seed": u.params.seed, "alpha": u.params.alpha, "stop": u.params.stop,
+    rows = [{"object": u.params.source.object_id, "group": u.params.group,
+             "planner": u.params.planner, "seed": u.params.seed, "alpha": u.params.alpha,
+             "stop": u.params.stop,
              **result_fields(r, ("views", "stopped_by")),
              "true_at_stop": last_value(r.coverage_true if isinstance(r, EpisodeResult)
                                         else None), "error": error_of(r)}
             for u, r in zip(units, results, strict=True)]
-    summary = summarize(units, results, cfg)
-    tables = [stop_table(summary, cfg)]
+    # {"all": ..., and per group where there are two}, as experiment coverage's summary
+    summary = {"all": summarize(units, results, cfg)}
+    tables = [stop_table(summary["all"], cfg)]
+    lines = findings(summary["all"], cfg)
+    groups = sorted({u.params.group for u in units})
+    if len(groups) > 1:  # IX-a: the held-out procedural objects, IX-b: the mesh folder's
+        for i, group in enumerate(groups):
+            summary[group] = summarize(units, results, cfg, group)
+            tables.append(stop_table(summary[group], cfg, f"IX-{'ab'[i]}", f"{group} objects"))
+            lines += [f"{group} objects: {line}" for line in findings(summary[group], cfg)]
     figures = [reliability_figure(ctx, units, results, cfg)]
     return write_outputs(ctx, NAME, {**asdict(cfg), "seeds": ctx.n_seeds(cfg.seeds),
-                                     "objects": [s.object_id for s in sources],
+                                     "objects": [s.object_id for s, _ in sources],
                                      "calibration": str(calibration)},
-                         rows, summary, tables, findings(summary, cfg), figures,
-                         failures_of(units, results))
+                         rows, summary, tables, lines, figures, failures_of(units, results))
 
 
-def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConfig) -> dict:
+def summarize(units: list[Unit[EpisodeParams]], results: list, cfg: StoppingConfig,
+              group: str | None = None) -> dict:
     """{planner: {alpha: {stop: {n, true_mean, true_p10, reached, views, capped, oracle, ratio,
     own_path, over_path}}}} for the stops "calibrated", "own" and "true" (the planner's first
-    view at true coverage >= alpha, from its ``stop="true"`` episode)."""
-    done = succeeded(units, results)
+    view at true coverage >= alpha, from its ``stop="true"`` episode); over the episodes of
+    ``group`` ("dataset", "mesh folder"), or all."""
+    done = [(u, r) for u, r in succeeded(units, results)
+            if group is None or u.params.group == group]
     # Views to each level of the episodes run with the true stop: the oracle's ("reference")
     # and each planner's ("true"), by (planner, object, first view).
     reach: dict[tuple[str, str, int], dict[float, int]] = {}
@@ -273,7 +294,9 @@ def _f(value: float | None, digits: int = 2) -> str:
     return "—" if value is None else f"{value:.{digits}f}"
 
 
-def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
+def stop_table(summary: dict, cfg: StoppingConfig, table_id: str = "IX",
+               objects: str | None = None) -> Table:
+    """Table IX (or IX-a / IX-b: only the episodes of ``objects``)."""
     header = ["Planner", "Target", "Stop", "Episodes", "True cov. at stop (mean)",
               "10th percentile", "Stopped at >= target", "Capped", "Views at stop",
               "Oracle views", "Ratio", "Over the true stop"]
@@ -287,8 +310,9 @@ def stop_table(summary: dict, cfg: StoppingConfig) -> Table:
                              "—" if c["capped"] is None else f"{100 * c['capped']:.0f} %",
                              _f(c["views"]), _f(c["oracle"]), _f(c["ratio"]),
                              _f(c["over_path"])])
-    return Table("IX", "Stopping at a coverage target: the calibrated lower bound against the "
-                 "paper's own estimate", header, rows,
+    title = ("Stopping at a coverage target: the calibrated lower bound against the paper's "
+             "own estimate" + (f", {objects} only" if objects else ""))
+    return Table(table_id, title, header, rows,
                  [f"the calibrated stop ends an episode when the lower bound on the true "
                   "coverage reaches the target (fitted on training objects so that it fires "
                   f"below the target in at most {cfg.delta:.0%} of such episodes); 'own': "
