@@ -12,7 +12,8 @@ table at the end sums the regret by the true coverage it was made at (below 70 %
     OMP_WAIT_POLICY=PASSIVE python benchmarks/gain_regret.py --meshes data/libero-eval \\
         --planners active-hof,active-hof-hull
 
-The last line printed is the whole result as JSON.
+``--procedural N`` adds the first N held-out objects of Table II (as ``planner_options.py``
+takes them), with a table per group. The last line printed is the whole result as JSON.
 """
 
 from __future__ import annotations
@@ -27,11 +28,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from determinism import cpu_model  # noqa: E402  (benchmarks/determinism.py, beside this one)
+from planner_options import objects  # noqa: E402  (beside this one too)
 
 from activehof.capture.sensor import Observation  # noqa: E402
-from activehof.data.sources import mesh_folder_sources  # noqa: E402
 from activehof.model.predictor import load_predictor  # noqa: E402
-from activehof.objects.mesh import load_mesh  # noqa: E402
 from activehof.planning.episode import EpisodeSettings, run_episode  # noqa: E402
 from activehof.planning.greedy import CoveragePlanner  # noqa: E402
 from activehof.planning.registry import planner_spec  # noqa: E402
@@ -72,7 +72,8 @@ class Shadowed:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--meshes", type=Path, required=True)
+    parser.add_argument("--meshes", type=Path, default=None)
+    parser.add_argument("--procedural", type=int, default=0)
     parser.add_argument("--planners", default="active-hof,active-hof-hull")
     parser.add_argument("--model", default="default")
     parser.add_argument("--size", type=int, default=128)
@@ -81,9 +82,12 @@ def main() -> None:
     predictor = load_predictor(args.model, device="cpu")
     settings = EpisodeSettings(alpha=0.9, stop="true", seed=args.seed)
     print("CPU:", cpu_model(), flush=True)
-    out: dict[str, dict] = {}
-    for source in mesh_folder_sources(args.meshes):
-        scene = PlanningScene.from_mesh(load_mesh(str(source.path)), args.size, seed=args.seed)
+    out: dict[str, dict[str, dict]] = {}  # group -> planner -> object -> views and steps
+    cases = objects(args.meshes, args.procedural)
+    if not cases:
+        parser.error("nothing to plan on: give --meshes DIR and/or --procedural N")
+    for group, object_id, mesh in cases:
+        scene = PlanningScene.from_mesh(mesh, args.size, seed=args.seed)
         for name in args.planners.split(","):
             spec = planner_spec(name)
             views = episode_views(scene, spec, settings)
@@ -94,17 +98,19 @@ def main() -> None:
                 parser.error(f"{name} does not plan coverage on a belief")
             shadowed = Shadowed(built, oracle)
             record = run_episode(shadowed, scene.sensor, views, settings, scene.ground_truth)
-            out.setdefault(name, {})[source.object_id] = {"views": record.views,
-                                                          "steps": shadowed.steps}
-            print(source.object_id, name, record.views, " ".join(
+            out.setdefault(group, {}).setdefault(name, {})[object_id] = {
+                "views": record.views, "steps": shadowed.steps}
+            print(group, object_id, name, record.views, " ".join(
                 f"[{s['true_before']:.2f} own {s['own_before']:.2f}: {s['gain']:.2f}/"
                 f"{s['best']:.2f}]" for s in shadowed.steps), flush=True)
-    print("\n| planner | regret below 70 % | 70-80 % | 80-90 % | steps |\n|---|---|---|---|---|")
-    for name, by_mesh in out.items():
-        steps = [s for m in by_mesh.values() for s in m["steps"]]
-        sums = [sum(s["best"] - s["gain"] for s in steps if lo <= s["true_before"] < hi)
-                for lo, hi in BANDS]
-        print(f"| {name} | " + " | ".join(f"{v:.2f}" for v in sums) + f" | {len(steps)} |")
+    for group, by_planner in out.items():
+        print(f"\n## {group} objects\n\n| planner | regret below 70 % | 70-80 % | 80-90 % | "
+              "steps |\n|---|---|---|---|---|")
+        for name, by_mesh in by_planner.items():
+            steps = [s for m in by_mesh.values() for s in m["steps"]]
+            sums = [sum(s["best"] - s["gain"] for s in steps if lo <= s["true_before"] < hi)
+                    for lo, hi in BANDS]
+            print(f"| {name} | " + " | ".join(f"{v:.2f}" for v in sums) + f" | {len(steps)} |")
     print(json.dumps(out))
 
 
