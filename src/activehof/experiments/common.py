@@ -172,9 +172,15 @@ def test_objects(ctx: Context, dataset, classes: tuple[str, ...] | None = None
     ("dataset") and, with ``--meshes``, the mesh folder's objects ("mesh folder"); each source
     limited by ``ctx.limit`` after interleaving the classes, so that a limit spans them."""
     spread = round_robin(dataset_sources(dataset, "test", classes), lambda s: s.class_name)
-    found = [(s, "dataset") for s in ctx.limit(spread)]
+    return [(s, "dataset") for s in ctx.limit(spread)] + mesh_folder_objects(ctx, classes)
+
+
+def mesh_folder_objects(ctx: Context, classes: tuple[str, ...] | None = None
+                        ) -> list[tuple[ObjectSource, str]]:
+    """The objects of ``--meshes`` (of ``classes``, or all), each with its group "mesh folder",
+    limited by ``ctx.limit``; none without ``--meshes``."""
     extra = [s for s in mesh_sources(ctx.meshes) if classes is None or s.class_name in classes]
-    return found + [(s, "mesh folder") for s in ctx.limit(extra)]
+    return [(s, "mesh folder") for s in ctx.limit(extra)]
 
 
 # --- models ----------------------------------------------------------------------------------

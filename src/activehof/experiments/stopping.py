@@ -39,7 +39,7 @@ from activehof.experiments.common import (
     failures_of,
     figure_path,
     last_value,
-    mesh_sources,
+    mesh_folder_objects,
     model_identity,
     pyplot,
     result_fields,
@@ -116,8 +116,7 @@ def objects(ctx: Context, split: str) -> list[ObjectSource]:
 def held_out(ctx: Context) -> list[tuple[ObjectSource, str]]:
     """The evaluation's objects with their group: the held-out objects ("dataset") and, with
     ``--meshes``, the mesh folder's ("mesh folder"), each limited by ``--objects``."""
-    return ([(s, "dataset") for s in objects(ctx, "test")]
-            + [(s, "mesh folder") for s in ctx.limit(mesh_sources(ctx.meshes))])
+    return [(s, "dataset") for s in objects(ctx, "test")] + mesh_folder_objects(ctx)
 
 
 def _units(ctx: Context, sources: list[tuple[ObjectSource, str]], seeds: int, planner: str,
